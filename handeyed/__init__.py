@@ -1,0 +1,51 @@
+"""handeyed: CyberGlove bend sensors to calibrated hand joint angles, streamed over Zenoh.
+
+The public API is what this module exports; everything else is internal.
+"""
+
+from handeyed.errors import (
+    CalibrationError,
+    ConfigError,
+    DeviceError,
+    DeviceInitError,
+    DeviceIOError,
+    DeviceReportedError,
+    DeviceTimeout,
+    FrameError,
+    HandeyedError,
+    ProtocolUsageError,
+    SessionError,
+    SubjectError,
+    TransportError,
+    VisionError,
+)
+from handeyed.hand import GLOVE_MODELS, JOINT_NAMES, POSTURE_JOINTS, SENSORS_18, SENSORS_22
+from handeyed.records import JointSample, LinkState, RawRecord
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CalibrationError",
+    "ConfigError",
+    "DeviceError",
+    "DeviceIOError",
+    "DeviceInitError",
+    "DeviceReportedError",
+    "DeviceTimeout",
+    "FrameError",
+    "GLOVE_MODELS",
+    "HandeyedError",
+    "JOINT_NAMES",
+    "JointSample",
+    "LinkState",
+    "POSTURE_JOINTS",
+    "ProtocolUsageError",
+    "RawRecord",
+    "SENSORS_18",
+    "SENSORS_22",
+    "SessionError",
+    "SubjectError",
+    "TransportError",
+    "VisionError",
+    "__version__",
+]

@@ -1,0 +1,1 @@
+"""One module per ``handeyed`` subcommand (see :mod:`handeyed.cli`)."""
