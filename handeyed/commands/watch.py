@@ -1,0 +1,100 @@
+"""``handeyed watch``: a live table of joint angles (or raw sensors) from the Zenoh stream."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+
+def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "watch",
+        help="show live angles from a running daemon",
+        description=(
+            "Subscribe to <namespace>/<glove>/joints (or /raw with --raw) and show the latest "
+            "values as a table refreshed in place (degrees for angles, counts for raw). Connects "
+            "as a Zenoh client to the daemon's endpoint."
+        ),
+    )
+    p.add_argument("--glove", default="right", help="glove key segment (default right)")
+    p.add_argument("--raw", action="store_true", help="show raw sensor counts instead of angles")
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="Zenoh endpoint of the daemon (default tcp/127.0.0.1:7447; repeatable)",
+    )
+    p.add_argument("--namespace", default="handeyed", help="key namespace (default handeyed)")
+    p.add_argument("--count", type=int, default=0, metavar="N", help="exit after N samples")
+    p.add_argument("--timeout", type=float, default=0.0, metavar="S",
+                   help="exit with an error if nothing arrives for S seconds (0: wait forever)")
+    p.add_argument("--plain", action="store_true",
+                   help="print one JSON line per sample instead of the refreshed table")
+    return p
+
+
+def _table(msg: dict, raw: bool, rate_hz: float) -> str:
+    head = (f"seq {msg.get('seq')}  glove {msg.get('glove')}  {rate_hz:6.1f} Hz"
+            + ("" if raw else f"  calibration {msg.get('calibration')}  filtered {msg.get('filtered')}"))
+    lines = [head, ""]
+    if raw:
+        from handeyed.hand import SENSORS_18, SENSORS_22
+
+        sensors = msg.get("sensors", [])
+        names = SENSORS_22 if len(sensors) == 22 else SENSORS_18 if len(sensors) == 18 else ()
+        for i, v in enumerate(sensors):
+            name = names[i] if i < len(names) else f"sensor {i}"
+            lines.append(f"  {name:18} {v:6d}")
+    else:
+        for name, rad in msg.get("angles", {}).items():
+            deg = math.degrees(rad) if isinstance(rad, int | float) else float("nan")
+            bar = "#" * max(0, min(30, int(abs(deg) / 4)))
+            lines.append(f"  {name:14} {deg:8.1f}°  {bar}")
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    import queue
+
+    import zenoh
+
+    from handeyed.errors import DeviceTimeout
+
+    endpoints = args.connect or ["tcp/127.0.0.1:7447"]
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps(endpoints))
+    key = f"{args.namespace}/{args.glove}/{'raw' if args.raw else 'joints'}"
+    inbox: queue.Queue[bytes] = queue.Queue(maxsize=64)
+
+    def on_sample(sample: zenoh.Sample) -> None:  # zenoh's thread: copy and hand over
+        try:
+            inbox.put_nowait(sample.payload.to_bytes())
+        except queue.Full:
+            pass
+
+    tty = sys.stdout.isatty() and not args.plain
+    seen = 0
+    stamps: list[float] = []
+    with zenoh.open(conf) as session:
+        session.declare_subscriber(key, on_sample)
+        print(f"watching {key} via {', '.join(endpoints)} (Ctrl-C to stop)", file=sys.stderr)
+        while not args.count or seen < args.count:
+            try:
+                payload = inbox.get(timeout=args.timeout or None)
+            except queue.Empty:
+                raise DeviceTimeout(f"nothing on {key} for {args.timeout} s") from None
+            msg = json.loads(payload)
+            seen += 1
+            now = time.monotonic()
+            stamps = [t for t in stamps if now - t < 1.0] + [now]
+            if tty:
+                sys.stdout.write("\x1b[H\x1b[J" + _table(msg, args.raw, len(stamps)) + "\n")
+                sys.stdout.flush()
+            else:
+                print(json.dumps(msg), flush=True)
+    return 0

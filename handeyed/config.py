@@ -1,0 +1,322 @@
+"""The daemon's configuration: one typed object, validated once.
+
+Sources, highest precedence first: command line (applied by the caller through
+:func:`apply_overrides`), ``HANDEYED_<SECTION>_<KEY>`` environment variables, the TOML file, the
+defaults below. Every key is optional. Unknown keys, wrong types and out-of-range values raise
+:class:`~handeyed.errors.ConfigError` naming the source and the dotted key; only the CLI turns
+that into exit code 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import ipaddress
+import json
+import os
+import re
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from handeyed.errors import ConfigError
+
+GLOVE_MODELS = ("auto", "cg2-18", "cg2-22", "cg3")
+GLOVE_MODES = ("poll", "stream")
+ZENOH_MODES = ("peer", "client", "router")
+BAUD_RATES = (9600, 19200, 38400, 57600, 115200)
+_PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")
+_NAMESPACE = re.compile(r"^[A-Za-z0-9_-]+(/[A-Za-z0-9_-]+)*$")
+
+
+@dataclass(frozen=True, slots=True)
+class GloveConfig:
+    """``[glove]``: the serial link. ``rate_hz`` is records per second (poll rate or stream period)."""
+
+    port: str = "/dev/ttyUSB0"
+    model: str = "auto"
+    baud: int = 115200
+    rate_hz: float = 100.0
+    mode: str = "poll"
+    reply_timeout_s: float = 0.5
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationConfig:
+    """``[calibration]``: profiles are ``<profile_dir>/<active>.json``.
+
+    An empty ``profile_dir`` means the profiles shipped with handeyed (the generic ones).
+    """
+
+    profile_dir: str = ""
+    active: str = "generic"
+    watch: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class FilterConfig:
+    """``[filter]``: the constant-velocity Kalman smoother per joint.
+
+    ``process_noise`` is the white-noise acceleration spectral density (rad²/s³);
+    ``measurement_noise`` the variance of one mapped angle (rad²).
+    """
+
+    enabled: bool = True
+    process_noise: float = 50.0
+    measurement_noise: float = 1e-4
+
+
+@dataclass(frozen=True, slots=True)
+class ZenohConfig:
+    """``[zenoh]``: the session. ``glove`` names the key segment (default: the glove's hand)."""
+
+    mode: str = "peer"
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    namespace: str = "handeyed"
+    config_file: str = ""
+    glove: str = ""
+    #: Opt-in for control queryables on non-loopback endpoints without access control/auth.
+    allow_remote_control: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class ControlConfig:
+    """``[control]``: the ``control/*`` queryables (reload, gain, profile)."""
+
+    enabled: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class CameraConfig:
+    """``[camera]``: the calibration camera: device index, URL, video file, image folder or
+    ``synthetic``."""
+
+    source: str = "synthetic"
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    glove: GloveConfig = field(default_factory=GloveConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    #: Where the file came from (for messages), or None for pure defaults.
+    source: str | None = None
+
+
+_SECTION_TYPES = {
+    "glove": GloveConfig,
+    "calibration": CalibrationConfig,
+    "filter": FilterConfig,
+    "zenoh": ZenohConfig,
+    "control": ControlConfig,
+    "camera": CameraConfig,
+}
+
+
+def _field_types(cls: type) -> dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
+
+
+def _coerce(value: Any, hint: Any, *, source: str, key: str) -> Any:
+    """Check ``value`` against the annotation ``hint``; TOML gives ints for floats, allow that."""
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"expected true or false, got {value!r}", source=source, key=key)
+    if hint is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        raise ConfigError(f"expected an integer, got {value!r}", source=source, key=key)
+    if hint is float:
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+        raise ConfigError(f"expected a number, got {value!r}", source=source, key=key)
+    if hint is str:
+        if isinstance(value, str):
+            return value
+        raise ConfigError(f"expected a string, got {value!r}", source=source, key=key)
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+            raise ConfigError(f"expected a list of strings, got {value!r}", source=source, key=key)
+        return tuple(value)
+    if origin is types.UnionType:  # pragma: no cover - no optional keys yet
+        return value
+    raise ConfigError(f"unsupported type {hint}", source=source, key=key)  # pragma: no cover
+
+
+def _build(data: Mapping[str, Any], *, source: str, base: Config | None = None) -> Config:
+    base = base or Config()
+    sections: dict[str, Any] = {}
+    for name, value in data.items():
+        if name not in _SECTION_TYPES:
+            known = ", ".join(_SECTION_TYPES)
+            raise ConfigError(f"unknown section (known: {known})", source=source, key=name)
+        if not isinstance(value, Mapping):
+            raise ConfigError("expected a table", source=source, key=name)
+        cls = _SECTION_TYPES[name]
+        hints = _field_types(cls)
+        current = getattr(base, name)
+        updates = {}
+        for key, v in value.items():
+            dotted = f"{name}.{key}"
+            if key not in hints:
+                known = ", ".join(hints)
+                raise ConfigError(f"unknown key (known: {known})", source=source, key=dotted)
+            updates[key] = _coerce(v, hints[key], source=source, key=dotted)
+        sections[name] = dataclasses.replace(current, **updates)
+    config = dataclasses.replace(base, **sections)
+    return config
+
+
+def validate(config: Config, *, source: str) -> Config:
+    """Range and consistency checks; raise ConfigError naming the key."""
+
+    def fail(key: str, reason: str) -> typing.NoReturn:
+        raise ConfigError(reason, source=source, key=key)
+
+    g = config.glove
+    if g.model not in GLOVE_MODELS:
+        fail("glove.model", f"must be one of {', '.join(GLOVE_MODELS)}, got {g.model!r}")
+    if g.mode not in GLOVE_MODES:
+        fail("glove.mode", f"must be one of {', '.join(GLOVE_MODES)}, got {g.mode!r}")
+    if g.baud not in BAUD_RATES:
+        fail("glove.baud", f"must be one of {', '.join(map(str, BAUD_RATES))}, got {g.baud}")
+    if not 0.1 <= g.rate_hz <= 200.0:
+        fail("glove.rate_hz", f"must be between 0.1 and 200 records/s, got {g.rate_hz}")
+    if not 0.01 <= g.reply_timeout_s <= 30.0:
+        fail("glove.reply_timeout_s", f"must be between 0.01 and 30 s, got {g.reply_timeout_s}")
+    if not g.port:
+        fail("glove.port", "must not be empty (use --emulate for the emulated glove)")
+    c = config.calibration
+    if not _PROFILE_NAME.match(c.active):
+        fail("calibration.active", f"not a profile name (letters, digits, _ . -): {c.active!r}")
+    f = config.filter
+    if not f.process_noise > 0:
+        fail("filter.process_noise", f"must be > 0, got {f.process_noise}")
+    if not f.measurement_noise > 0:
+        fail("filter.measurement_noise", f"must be > 0, got {f.measurement_noise}")
+    z = config.zenoh
+    if z.mode not in ZENOH_MODES:
+        fail("zenoh.mode", f"must be one of {', '.join(ZENOH_MODES)}, got {z.mode!r}")
+    for key, endpoints in (("zenoh.listen", z.listen), ("zenoh.connect", z.connect)):
+        for ep in endpoints:
+            if not _ENDPOINT.match(ep):
+                fail(key, f"not a Zenoh endpoint like tcp/127.0.0.1:7447: {ep!r}")
+    if z.mode == "client" and not z.connect and not z.config_file:
+        fail("zenoh.connect", "client mode needs at least one endpoint to connect to")
+    if not _NAMESPACE.match(z.namespace):
+        fail("zenoh.namespace", f"not a key expression prefix: {z.namespace!r}")
+    if z.glove and not _NAMESPACE.match(z.glove):
+        fail("zenoh.glove", f"not a key expression segment: {z.glove!r}")
+    if z.config_file and not Path(z.config_file).is_file():
+        fail("zenoh.config_file", f"no such file: {z.config_file}")
+    return config
+
+
+def load(path: str | os.PathLike[str] | None, *, environ: Mapping[str, str] | None = None) -> Config:
+    """Defaults, then the TOML file at ``path`` (if any), then ``HANDEYED_*`` variables.
+
+    The result is not yet range-checked: apply command-line overrides, then :func:`validate`.
+    """
+    config = Config()
+    if path is not None:
+        source = str(path)
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ConfigError("no such file", source=source) from None
+        except OSError as err:
+            raise ConfigError(f"cannot read: {err.strerror}", source=source) from err
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"not valid TOML: {err}", source=source) from err
+        config = dataclasses.replace(_build(data, source=source), source=source)
+    return from_environment(config, os.environ if environ is None else environ)
+
+
+def _env_value(raw: str, hint: Any) -> Any:
+    if hint is bool:
+        lowered = raw.strip().lower()
+        if lowered in ("1", "true", "yes", "on"):
+            return True
+        if lowered in ("0", "false", "no", "off"):
+            return False
+        return raw
+    if hint is int:
+        try:
+            return int(raw)
+        except ValueError:
+            return raw
+    if hint is float:
+        try:
+            return float(raw)
+        except ValueError:
+            return raw
+    if typing.get_origin(hint) is tuple:
+        text = raw.strip()
+        if text.startswith("["):
+            try:
+                return json.loads(text)
+            except json.JSONDecodeError:
+                return raw
+        return [p.strip() for p in text.split(",") if p.strip()]
+    return raw
+
+
+def from_environment(config: Config, environ: Mapping[str, str]) -> Config:
+    """Apply ``HANDEYED_<SECTION>_<KEY>`` variables (e.g. ``HANDEYED_GLOVE_PORT``).
+
+    Lists are comma-separated or JSON; booleans 1/0, true/false, yes/no, on/off.
+    """
+    data: dict[str, dict[str, Any]] = {}
+    for section, cls in _SECTION_TYPES.items():
+        for key, hint in _field_types(cls).items():
+            var = f"HANDEYED_{section}_{key}".upper()
+            if var in environ:
+                data.setdefault(section, {})[key] = _env_value(environ[var], hint)
+    if not data:
+        return config
+    return _build(data, source="environment", base=config)
+
+
+def apply_overrides(config: Config, overrides: Mapping[str, Any]) -> Config:
+    """Apply command-line values by dotted key (``{"glove.port": "/dev/pts/3"}``)."""
+    data: dict[str, dict[str, Any]] = {}
+    for dotted, value in overrides.items():
+        section, _, key = dotted.partition(".")
+        data.setdefault(section, {})[key] = value
+    return _build(data, source="command line", base=config) if data else config
+
+
+def is_loopback_endpoint(endpoint: str) -> bool:
+    """True when a Zenoh endpoint only reaches this machine (127.0.0.0/8, ::1, localhost, unix)."""
+    proto, _, rest = endpoint.partition("/")
+    if proto.startswith("unixsock"):
+        return True
+    host = rest.split("#", 1)[0]
+    if host.startswith("["):
+        host = host[1 : host.find("]")]
+    else:
+        host = host.rsplit(":", 1)[0]
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def valid_profile_name(name: str) -> bool:
+    """Profile names are file stems, never paths."""
+    return bool(_PROFILE_NAME.match(name)) and ".." not in name

@@ -1,0 +1,81 @@
+"""The profile directory: finding, loading and watching per-user calibration profiles.
+
+A profile is ``<profile_dir>/<name>.json``. Names are file stems, never paths. The profiles
+shipped with handeyed (``handeyed/data/profiles``) are the fallback for ``generic``: a
+directory without its own ``generic.json`` still starts with plausible angles, using the
+shipped generic profile that matches the glove model.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import AsyncIterator
+from importlib import resources
+from pathlib import Path
+
+from handeyed.calibration.profile import Profile
+from handeyed.config import valid_profile_name
+from handeyed.errors import CalibrationError
+
+log = logging.getLogger(__name__)
+
+#: Shipped generic profile per glove model (``generic`` resolves to one of these).
+GENERIC_FILES = {"cg2-22": "generic.json", "cg2-18": "generic-cg2-18.json", "cg3": "generic-cg3.json"}
+
+
+def shipped_dir() -> Path:
+    """The directory of profiles installed with handeyed."""
+    return Path(str(resources.files("handeyed") / "data" / "profiles"))
+
+
+class ProfileStore:
+    """Resolves profile names in one directory (``None``: the shipped profiles)."""
+
+    def __init__(self, directory: str | Path | None, glove_model: str) -> None:
+        self.directory = Path(directory).expanduser() if directory else shipped_dir()
+        self.glove_model = glove_model
+
+    def path_of(self, name: str) -> Path:
+        """The file a profile name refers to; CalibrationError for names that are paths."""
+        if not valid_profile_name(name):
+            raise CalibrationError(
+                f"not a profile name: {name!r} (letters, digits, '_', '.', '-'; no paths)"
+            )
+        path = self.directory / f"{name}.json"
+        if name == "generic" and not path.exists():
+            shipped = shipped_dir() / GENERIC_FILES.get(self.glove_model, "generic.json")
+            if shipped.exists():
+                return shipped
+        return path
+
+    def load(self, name: str) -> tuple[Profile, Path]:
+        """Load and validate the named profile; CalibrationError names the file and the reason."""
+        path = self.path_of(name)
+        if not path.exists():
+            raise CalibrationError(f"{path}: no such profile")
+        return Profile.load(path), path
+
+    def names(self) -> list[str]:
+        """Profile names present in the directory."""
+        try:
+            return sorted(p.stem for p in self.directory.glob("*.json"))
+        except OSError:
+            return []
+
+    async def changes(self, stop: asyncio.Event, debounce_ms: int = 20) -> AsyncIterator[set[str]]:
+        """Yield the set of profile names whose files changed, until ``stop`` is set.
+
+        Watches the directory, not the file: after an atomic replace a file watch goes silent.
+        """
+        import watchfiles
+
+        if not self.directory.is_dir():
+            log.warning("profile directory %s does not exist; not watching", self.directory)
+            return
+        async for batch in watchfiles.awatch(
+            self.directory, debounce=debounce_ms, step=10, stop_event=stop, recursive=False
+        ):
+            names = {Path(p).stem for _, p in batch if p.endswith(".json")}
+            if names:
+                yield names
