@@ -1,0 +1,1 @@
+"""The emulated glove, the synthetic subject and its motion: a CyberGlove without hardware."""

@@ -1,0 +1,291 @@
+"""Synthetic hand motion: the true joint angles a subject moves through, radians.
+
+:class:`MotionGenerator` moves from one random plausible posture to the next with minimum-jerk
+transitions (zero velocity and acceleration at both ends, so velocity is continuous), rests a
+little at each, and adds a slow drift. Postures come from :func:`random_poses`, which builds them
+from synergies rather than independent joints: the long fingers close together in grasps (each
+finger a little off the common closure, sometimes one extended as in pointing), abduction narrows
+as the fingers flex, the three CMC joints follow the palm arch (:data:`handeyed.hand.ARCH_WEIGHTS`)
+and every DIP is the subject's ``dip_ratio`` × PIP. Speeds were matched to the real CyberGlove
+grasp recordings in ``shared/datasets/graspdb14-hbrs`` (docs/subject.md gives the figures).
+
+Everything is a pure function of ``(seed, t)``: asking for the same time twice, or in any order,
+gives the same pose, so the emulator, the synthetic camera and the evaluation agree on the truth.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Mapping
+from types import MappingProxyType
+
+import numpy as np
+
+from handeyed.emulator.subject import Subject
+from handeyed.hand import (
+    ARCH_WEIGHTS,
+    DEFAULT_DIP_RATIO,
+    DIP_OF_PIP,
+    JOINT_INDEX,
+    JOINT_LOWER,
+    JOINT_NAMES,
+    JOINT_UPPER,
+    LONG_FINGERS,
+)
+
+_N = len(JOINT_NAMES)
+_J = JOINT_INDEX
+
+#: Duration of one transition between postures, seconds (uniform). With the postures' typical
+#: amplitudes this gives flexion speeds like graspdb14-hbrs: p90 ≈ 60–90 °/s, p99 ≈ 200–300 °/s.
+MOVE_S = (0.45, 1.4)
+#: Rest at each posture, seconds (uniform); real grasp recordings are still about half the time.
+DWELL_S = (0.2, 1.5)
+#: Slow drift added to the free motion: amplitude (radians, per sinusoid) and frequencies (Hz).
+DRIFT_RAD = math.radians(0.8)
+DRIFT_HZ = (0.1, 0.5)
+#: Physiological tremor while holding: 8–12 Hz, ≈ 0.05° RMS per joint (finger postural tremor
+#: is a fraction of a degree; at ~70 counts/rad this is well under one 8-bit count).
+TREMOR_HZ = (8.0, 12.0)
+TREMOR_RAD = math.radians(0.05)  # per sinusoid; two of them give this RMS
+#: Postures of the free motion keep this far inside the range of motion (radians), so that the
+#: drift never has to be clipped.
+_MARGIN = 2 * DRIFT_RAD + math.radians(0.5)
+
+
+def _min_jerk(tau: np.ndarray | float) -> np.ndarray | float:
+    """The minimum-jerk blend 10τ³ − 15τ⁴ + 6τ⁵ on 0..1 (flat ends, monotone)."""
+    return tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+
+
+def _dip_ratios(subject: Subject | None) -> np.ndarray:
+    if subject is None:
+        return np.full(len(LONG_FINGERS), DEFAULT_DIP_RATIO)
+    return np.array([subject.dip_ratio[f] for f in LONG_FINGERS])
+
+
+_DIP_IDX = np.array([_J[d] for d in DIP_OF_PIP])
+_PIP_IDX = np.array([_J[p] for p in DIP_OF_PIP.values()])
+_ARCH_IDX = np.array([_J[j] for j in ARCH_WEIGHTS])
+_ARCH_W = np.array(list(ARCH_WEIGHTS.values()))
+_PINKY_CMC = _J["pinky_cmc"]
+
+
+def _derive(poses: np.ndarray, ratios: np.ndarray) -> np.ndarray:
+    """Set the coupled joints in place: DIP = ratio × PIP, the CMCs from the pinky CMC (arch)."""
+    poses[..., _DIP_IDX] = np.clip(
+        poses[..., _PIP_IDX] * ratios, JOINT_LOWER[_DIP_IDX], JOINT_UPPER[_DIP_IDX]
+    )
+    arch = poses[..., _PINKY_CMC : _PINKY_CMC + 1] / ARCH_WEIGHTS["pinky_cmc"]
+    poses[..., _ARCH_IDX] = np.clip(
+        arch * _ARCH_W, JOINT_LOWER[_ARCH_IDX], JOINT_UPPER[_ARCH_IDX]
+    )
+    return poses
+
+
+def random_poses(
+    rng: np.random.Generator, n: int, *, subject: Subject | None = None, margin: float = 0.0
+) -> np.ndarray:
+    """``n`` random plausible postures, (n, 25) radians in JOINT_NAMES order.
+
+    Built from synergies (see the module docstring). DIPs follow ``subject``'s ratio, or 2/3
+    without one. ``margin`` (radians) keeps every joint that far inside its range of motion.
+    """
+    deg = math.radians
+    out = np.zeros((n, _N))
+    closure = rng.beta(1.1, 1.1, n)  # the common grasp closure, 0 open .. 1 fist
+    per_finger = np.clip(closure[:, None] + rng.normal(0.0, 0.18, (n, 4)), 0.0, 1.0)
+    # now and then one finger does its own thing (pointing, a lifted pinky …)
+    odd = rng.random((n, 4)) < 0.12
+    per_finger = np.where(odd, rng.uniform(0.0, 1.0, (n, 4)), per_finger)
+    pip_share = np.clip(per_finger + rng.normal(0.0, 0.12, (n, 4)), 0.0, 1.0)
+    for k, f in enumerate(LONG_FINGERS):
+        out[:, _J[f"{f}_mcp"]] = deg(-12.0) + deg(102.0) * per_finger[:, k] + rng.normal(
+            0.0, deg(4.0), n
+        )
+        out[:, _J[f"{f}_pip"]] = deg(100.0) * pip_share[:, k]
+    # spread, narrowed by flexion (the fingers cannot spread in a fist)
+    open_hand = 1.0 - per_finger.mean(axis=1)
+    spread = rng.uniform(0.0, 1.0, n) * open_hand**1.5
+    noise = rng.normal(0.0, deg(1.5), (n, 4))
+    out[:, _J["index_abd"]] = deg(17.0) * spread + noise[:, 0]
+    out[:, _J["middle_abd"]] = deg(2.0) * spread + noise[:, 1]
+    out[:, _J["ring_abd"]] = -deg(11.0) * spread + noise[:, 2]
+    out[:, _J["pinky_abd"]] = -deg(22.0) * spread + noise[:, 3]
+    # thumb: opposition goes with closure, but the thumb also moves on its own
+    own = rng.uniform(0.0, 1.0, (n, 4))
+    mix = 0.5 * closure[:, None] + 0.5 * own
+    out[:, _J["thumb_tm_abd"]] = deg(5.0) + deg(50.0) * own[:, 0]
+    out[:, _J["thumb_tm_flex"]] = deg(-12.0) + deg(58.0) * mix[:, 1]
+    out[:, _J["thumb_mcp"]] = deg(-8.0) + deg(60.0) * mix[:, 2]
+    out[:, _J["thumb_ip"]] = deg(-12.0) + deg(88.0) * mix[:, 3]
+    # palm arch: cupping goes with ulnar closure and thumb opposition
+    cup = 0.5 * per_finger[:, 3] + 0.3 * own[:, 0] + 0.2 * rng.uniform(0.0, 1.0, n)
+    out[:, _PINKY_CMC] = deg(25.0) * np.clip(cup, 0.0, 1.0)
+    out[:, _J["wrist_pitch"]] = rng.normal(0.0, deg(18.0), n)
+    out[:, _J["wrist_yaw"]] = rng.normal(deg(3.0), deg(7.0), n)
+    out = np.clip(out, JOINT_LOWER + margin, JOINT_UPPER - margin)
+    return _derive(out, _dip_ratios(subject))
+
+
+def random_pose(rng: np.random.Generator, *, subject: Subject | None = None) -> np.ndarray:
+    """One random plausible posture, (25,) radians (for held-out evaluation)."""
+    return random_poses(rng, 1, subject=subject)[0]
+
+
+def _pose(**deg: float) -> np.ndarray:
+    v = np.zeros(_N)
+    for name, value in deg.items():
+        v[_J[name]] = math.radians(value)
+    return v
+
+
+def _fingers(mcp: float, pip: float, abd: tuple[float, float, float, float] = (0, 0, 0, 0),
+             **extra: float) -> dict[str, float]:  # fmt: skip
+    d = {f"{f}_mcp": mcp for f in LONG_FINGERS} | {f"{f}_pip": pip for f in LONG_FINGERS}
+    d |= dict(zip((f"{f}_abd" for f in LONG_FINGERS), abd, strict=True))
+    return d | extra
+
+
+#: The named postures, degrees for readability (DIP and the index/ring CMC are derived).
+_NAMED_DEG: Mapping[str, dict[str, float]] = MappingProxyType(
+    {
+        "flat": _fingers(0, 0, thumb_tm_abd=10),
+        "fist": _fingers(85, 100, pinky_cmc=15, thumb_tm_flex=35, thumb_tm_abd=25,
+                         thumb_mcp=45, thumb_ip=30),
+        "spread": _fingers(0, 0, (18, 0, -12, -22), thumb_tm_abd=55, thumb_tm_flex=-5),
+        "point": _fingers(80, 95, pinky_cmc=12, thumb_tm_flex=30, thumb_tm_abd=20,
+                          thumb_mcp=35, thumb_ip=20)
+        | {"index_mcp": 0.0, "index_pip": 0.0, "index_abd": 3.0},
+        "thumb_opposition": _fingers(15, 15, pinky_cmc=20, thumb_tm_flex=45,
+                                     thumb_tm_abd=50, thumb_mcp=30, thumb_ip=20),
+        "pinch": _fingers(30, 35, pinky_cmc=8, thumb_tm_flex=30, thumb_tm_abd=45,
+                          thumb_mcp=25, thumb_ip=20)
+        | {"index_mcp": 45.0, "index_pip": 50.0},
+        "power_grasp": _fingers(90, 100, pinky_cmc=20, thumb_tm_flex=40, thumb_tm_abd=35,
+                                thumb_mcp=40, thumb_ip=35),
+    }
+)  # fmt: skip
+NAMED_POSES: tuple[str, ...] = tuple(_NAMED_DEG)
+
+
+def named_pose(name: str, *, subject: Subject | None = None) -> np.ndarray:
+    """A named posture, (25,) radians: one of :data:`NAMED_POSES`.
+
+    ``power_grasp`` reaches MCP 90° and PIP 100° (the calibration poses must, or the gains are
+    extrapolated). DIPs follow ``subject``'s ratio, or 2/3 without one.
+    """
+    try:
+        deg = _NAMED_DEG[name]
+    except KeyError:
+        raise KeyError(f"unknown pose {name!r} (known: {', '.join(NAMED_POSES)})") from None
+    pose = np.clip(_pose(**deg), JOINT_LOWER, JOINT_UPPER)
+    return _derive(pose, _dip_ratios(subject))
+
+
+class MotionGenerator:
+    """Smooth, plausible, deterministic true motion of ``subject``'s hand.
+
+    ``pose_at(t_s)`` is a pure function of ``seed`` and ``t_s`` (seconds, from 0) while no pose is
+    held; ``hold(pose)`` pins the hand to a pose (plus tremor) for calibration captures.
+    ``seed`` defaults to the subject's own seed.
+    """
+
+    def __init__(self, subject: Subject | None = None, seed: int | None = None) -> None:
+        self.subject = subject if subject is not None else Subject.default()
+        self.seed = int(self.subject.seed if seed is None else seed)
+        self._ratios = _dip_ratios(self.subject)
+        self._starts: list[float] = [0.0]  # start time of each segment, s
+        self._moves: list[float] = []  # transition duration of each segment, s
+        self._keys: list[np.ndarray] = [named_pose("flat", subject=self.subject)]
+        rng = np.random.default_rng([self.seed, 0xD81F7])
+        self._drift_f = rng.uniform(*DRIFT_HZ, (2, _N)) * 2 * math.pi
+        self._drift_p = rng.uniform(0.0, 2 * math.pi, (2, _N))
+        self._tremor_f = rng.uniform(*TREMOR_HZ, (2, _N)) * 2 * math.pi
+        self._tremor_p = rng.uniform(0.0, 2 * math.pi, (2, _N))
+        self._held: np.ndarray | None = None
+        self._blend: tuple[float, float, np.ndarray] | None = None  # (t0, duration, from pose)
+
+    # --- the free motion ---------------------------------------------------------------------
+
+    def _segment(self, k: int) -> None:
+        """Append segment ``k`` (its target posture and timing), drawn from its own stream."""
+        rng = np.random.default_rng([self.seed, 0x5E6, k])
+        move = float(rng.uniform(*MOVE_S))
+        dwell = float(rng.uniform(*DWELL_S))
+        self._keys.append(random_poses(rng, 1, subject=self.subject, margin=_MARGIN)[0])
+        self._moves.append(move)
+        self._starts.append(self._starts[-1] + move + dwell)
+
+    def free_pose_at(self, t_s: float) -> np.ndarray:
+        """The free motion at ``t_s`` seconds (ignores :meth:`hold`), (25,) radians."""
+        t = max(float(t_s), 0.0)
+        while self._starts[-1] <= t:
+            self._segment(len(self._moves))
+        k = bisect.bisect_right(self._starts, t) - 1
+        tau = min((t - self._starts[k]) / self._moves[k], 1.0)
+        a, b = self._keys[k], self._keys[k + 1]
+        pose = a + (b - a) * _min_jerk(tau)
+        drift = (DRIFT_RAD * np.sin(self._drift_f * t + self._drift_p)).sum(axis=0)
+        pose = np.clip(pose + drift, JOINT_LOWER, JOINT_UPPER)
+        return _derive(pose, self._ratios)
+
+    # --- holding -----------------------------------------------------------------------------
+
+    def tremor(self, t_s: float) -> np.ndarray:
+        """Physiological tremor at ``t_s``: 8–12 Hz, ≈ 0.05° RMS per joint, radians."""
+        return (TREMOR_RAD * np.sin(self._tremor_f * t_s + self._tremor_p)).sum(axis=0)
+
+    def hold(
+        self, pose: np.ndarray | None, *, t_s: float | None = None, transition_s: float = 1.0
+    ) -> None:
+        """Hold ``pose`` (25 radians, kept as given, within range) from now on; None resumes.
+
+        Without ``t_s`` the change is immediate. With ``t_s`` (the current time, s) the hand moves
+        there, or back into the free motion, with a minimum-jerk transition of ``transition_s``.
+        """
+        start = self.pose_at(t_s) if t_s is not None else None
+        if pose is None:
+            self._held = None
+        else:
+            p = np.asarray(pose, dtype=float)
+            if p.shape != (_N,):
+                raise ValueError(f"expected {_N} joint angles, got shape {p.shape}")
+            self._held = np.clip(p, JOINT_LOWER, JOINT_UPPER)
+        if start is not None and transition_s > 0:
+            self._blend = (float(t_s), float(transition_s), start)  # type: ignore[arg-type]
+        else:
+            self._blend = None
+
+    @property
+    def held(self) -> np.ndarray | None:
+        """The pose being held (radians), or None during free motion."""
+        return None if self._held is None else self._held.copy()
+
+    def pose_at(self, t_s: float) -> np.ndarray:
+        """The true joint angles at ``t_s`` seconds, (25,) radians in JOINT_NAMES order."""
+        if self._held is None:
+            target = self.free_pose_at(t_s)
+        else:
+            target = np.clip(self._held + self.tremor(t_s), JOINT_LOWER, JOINT_UPPER)
+        if self._blend is not None:
+            t0, dur, start = self._blend
+            tau = (t_s - t0) / dur
+            if tau < 1.0:
+                return start + (target - start) * _min_jerk(max(tau, 0.0))
+            self._blend = None
+        return target
+
+    def trajectory(self, times_s: np.ndarray) -> np.ndarray:
+        """``pose_at`` for each time, (len(times), 25) radians."""
+        return np.array([self.pose_at(float(t)) for t in np.asarray(times_s, dtype=float)])
+
+
+__all__ = [
+    "MotionGenerator",
+    "NAMED_POSES",
+    "named_pose",
+    "random_pose",
+    "random_poses",
+]
