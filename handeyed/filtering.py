@@ -30,7 +30,10 @@ DEFAULT_P0 = (10.0, 100.0)
 
 
 def _noise_array(value: float | np.ndarray, n: int, name: str) -> np.ndarray:
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+    except ValueError:
+        raise ValueError(f"{name} must be a scalar or one value per joint ({n})") from None
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
         raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
     return arr

@@ -277,7 +277,8 @@ class _Validator:
         self.source = source
 
     def fail(self, key: str, reason: str) -> CalibrationError:
-        return CalibrationError(f"{self.source}: {key}: {reason}")
+        where = f"{self.source}: {key}" if key else self.source
+        return CalibrationError(f"{where}: {reason}")
 
     def obj(self, value: Any, key: str, allowed: Sequence[str], required: Sequence[str]) -> dict:
         if not isinstance(value, dict):
@@ -386,6 +387,8 @@ class _Validator:
         model = value["model"]
         if model not in MODELS:
             raise self.fail(f"{key}.model", f"unknown model {model!r} (known: {', '.join(MODELS)})")
+        if model == "ratio" and JOINT_BY_NAME[joint].group is not JointGroup.DIP:
+            raise self.fail(f"{key}.model", "model 'ratio' is only for DIP joints")
         want_features, (lo, hi) = MODELS[model]
         features = value.get("features", want_features)
         if features not in FEATURES:
@@ -423,11 +426,8 @@ class _Validator:
                 f"sensor(s), got {len(coef)}",
             )
         gain = self.number(value.get("gain", 1.0), f"{key}.gain")
-        if model == "ratio":
-            if JOINT_BY_NAME[joint].group is not JointGroup.DIP:
-                raise self.fail(f"{key}.model", "model 'ratio' is only for DIP joints")
-            if intercept != 0.0:
-                raise self.fail(f"{key}.intercept", "must be 0 for model 'ratio'")
+        if model == "ratio" and intercept != 0.0:
+            raise self.fail(f"{key}.intercept", "must be 0 for model 'ratio'")
         fit = self.fit(value["fit"], f"{key}.fit") if "fit" in value else None
         return JointMap(model, sensors, features, intercept, coef, gain, fit)
 
