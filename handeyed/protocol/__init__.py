@@ -1,0 +1,86 @@
+"""The CyberGlove serial protocol without I/O (protocol notes §2–§4, §10).
+
+:class:`HostCodec` is the host side (commands out, events in); :class:`DeviceCodec` is the glove
+side the emulator uses (commands in, reply/record builders out). Both are pure objects: they
+never touch a port, a clock or a thread.
+"""
+
+from handeyed.protocol.commands import (
+    Actuate,
+    Ascii,
+    AsciiPoll,
+    BatteryVoltage,
+    ClearCts,
+    Command,
+    ControlMode,
+    LevelOne,
+    Poll,
+    Query,
+    Reinit,
+    Restart,
+    SetBaud,
+    SetCount,
+    SetFlag,
+    SetMask,
+    SetParameters,
+    SetPeriod,
+    StartStream,
+    StartStream16,
+    Stop,
+    StopStream16,
+    StreamSettings,
+    UnknownCommand,
+    WriteEeprom,
+    encode,
+)
+from handeyed.protocol.events import NEED_DATA, ErrorReply, Event, FrameDropped, Reply
+from handeyed.protocol.frames import (
+    RECORD16_LENGTH,
+    TICKS_PER_SECOND,
+    Layout8,
+    decode_timestamp,
+    encode_timestamp,
+)
+from handeyed.protocol.host import HostCodec, decode_stream16, scan_stream16
+
+__all__ = [
+    "NEED_DATA",
+    "RECORD16_LENGTH",
+    "TICKS_PER_SECOND",
+    "Actuate",
+    "Ascii",
+    "AsciiPoll",
+    "BatteryVoltage",
+    "ClearCts",
+    "Command",
+    "ControlMode",
+    "ErrorReply",
+    "Event",
+    "FrameDropped",
+    "HostCodec",
+    "Layout8",
+    "LevelOne",
+    "Poll",
+    "Query",
+    "Reinit",
+    "Reply",
+    "Restart",
+    "SetBaud",
+    "SetCount",
+    "SetFlag",
+    "SetMask",
+    "SetParameters",
+    "SetPeriod",
+    "StartStream",
+    "StartStream16",
+    "Stop",
+    "StopStream16",
+    "StreamSettings",
+    "UnknownCommand",
+    "WriteEeprom",
+    "decode_stream16",
+    "decode_timestamp",
+    "encode",
+    "encode_timestamp",
+    "scan_stream16",
+]
