@@ -1,0 +1,655 @@
+"""Fit a user's sensor→angle map from calibration captures (Hand-Eye paper §7, and beyond).
+
+A calibration session gives, per capture, the glove counts (mean over the hold) and the joint
+angles vision measured. :func:`fit_profile` fits every joint with every requested model,
+scores each by K-fold cross-validated RMSE, keeps the best per joint, and returns a profile dict
+in the calibration-file format of DESIGN §4.4 together with the per-model scores.
+
+Models (angle = gain × (intercept + coef · φ(sensors)), counts raw):
+
+- ``linear``  — one sensor, the paper's eqs 6-8 (Table 2 one-to-one joints);
+- ``linear2`` — two sensors, the paper's eqs 12-15 (Table 2 one-to-two joints);
+- ``ridge``   — linear features over *all* live sensors of the glove (many-to-many), penalty
+  chosen by exact leave-one-out inside each training set;
+- ``poly``    — quadratic features over the joint's paper sensors and its neighbours
+  (:data:`POLY_SENSORS`), ridge-penalised the same way, so it cannot run away on few captures;
+- ``ratio``   — the DIP joints of 18-sensor gloves: DIP = ``dip_ratio`` × PIP, the ratio fitted
+  by least squares through the origin on the captures where vision measured both.
+
+The per-joint choice: the model with the lowest CV RMSE wins, unless a simpler model (order
+``linear``/``linear2`` < ``ridge`` < ``poly``) is within one standard error of the paired
+per-capture difference in squared error — then the simpler one is kept (the one-SE rule).
+
+Pure and CPU-bound: callers on the event loop run it with ``asyncio.to_thread``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+
+from handeyed.calibration.fit_models import (
+    RIDGE_ALPHAS,
+    Standardiser,
+    feature_map,
+    fit_features,
+    fit_linear2_paper,
+    fit_linear_paper,
+    solve,
+)
+from handeyed.calibration.fit_robust import find_dead_sensors, gross_labels
+from handeyed.errors import CalibrationError
+from handeyed.hand import (
+    DEFAULT_DIP_RATIO,
+    DIP_OF_PIP,
+    GLOVE_MODELS,
+    JOINT_BY_NAME,
+    JOINT_NAMES,
+    LONG_FINGERS,
+    SENSORS_22,
+    JointGroup,
+)
+
+__all__ = [
+    "MODELS",
+    "POLY_SENSORS",
+    "FitData",
+    "FitResult",
+    "JointFit",
+    "fit_joint",
+    "fit_linear2_paper",
+    "fit_linear_paper",
+    "fit_profile",
+    "profile_for_model",
+]
+
+#: Models :func:`fit_profile` knows, simplest first (the order the one-SE rule prefers).
+MODELS: tuple[str, ...] = ("linear", "linear2", "ridge", "poly")
+_SIMPLICITY = {"linear": 0, "linear2": 0, "ratio": 0, "ridge": 1, "poly": 2}
+#: The labelled captures a joint needs before it is fitted at all.
+MIN_CAPTURES = 4
+#: A capture whose labels are gross on at least this fraction of its labelled joints (and on
+#: three or more) is a wrong pose or a glove/vision mismatch: it is excluded as a whole.
+WHOLE_CAPTURE_FRACTION = 0.5
+
+
+def _poly_neighbourhoods() -> dict[str, tuple[str, ...]]:
+    """Sensors of each joint's ``poly`` model: its paper sensors first, then the neighbours.
+
+    Why these neighbours (calibration-literature §2, "known cross-couplings"): abduction
+    sensors move with the flexion of the neighbouring MCPs and with the next abduction sensor
+    (whose own MCPs then matter too); the thumb's rotation and abduction sensors mix with each
+    other, with thumb MCP flexion, and the thumb-index web sensor with index MCP flexion;
+    the palm-arch sensor is pulled by ring and pinky MCP flexion; a flexion sensor's fabric is
+    pulled by the next joint of the same finger.
+    """
+    mcps = ("index_mcp", "middle_mcp", "ring_mcp", "pinky_mcp")
+    table: dict[str, tuple[str, ...]] = {
+        "thumb_tm_flex": ("thumb_rotation", "thumb_index_abd", "thumb_mcp", "index_mcp"),
+        "thumb_tm_abd": ("thumb_rotation", "thumb_index_abd", "thumb_mcp", "index_mcp"),
+        "thumb_mcp": ("thumb_mcp", "thumb_rotation", "thumb_ip"),
+        "thumb_ip": ("thumb_ip", "thumb_mcp"),
+        "index_abd": ("index_middle_abd", "middle_ring_abd", *mcps[:3]),
+        "middle_abd": ("index_middle_abd", "middle_ring_abd", *mcps[:3]),
+        "ring_abd": ("middle_ring_abd", "ring_pinky_abd", *mcps[1:]),
+        "pinky_abd": ("ring_pinky_abd", "middle_ring_abd", *mcps[1:]),
+        "wrist_pitch": ("wrist_pitch", "wrist_yaw"),
+        "wrist_yaw": ("wrist_yaw", "wrist_pitch"),
+    }
+    for cmc in ("index_cmc", "ring_cmc", "pinky_cmc"):
+        table[cmc] = ("palm_arch", "ring_mcp", "pinky_mcp")
+    for f in LONG_FINGERS:
+        table[f"{f}_mcp"] = (f"{f}_mcp", f"{f}_pip")
+        table[f"{f}_pip"] = (f"{f}_pip", f"{f}_mcp", f"{f}_dip")
+        table[f"{f}_dip"] = (f"{f}_dip", f"{f}_pip")
+    return table
+
+
+#: Joint → sensors of its ``poly`` model (those the glove has and that are alive are used).
+POLY_SENSORS: dict[str, tuple[str, ...]] = _poly_neighbourhoods()
+
+
+# --- value types ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FitData:
+    """What a calibration session gives the fitter.
+
+    ``counts`` ``(n, S)``: the glove counts per capture (mean over the hold), columns in
+    ``sensors`` (record) order. ``angles`` ``(n, 25)``: measured joint angles in radians, columns
+    in :data:`handeyed.hand.JOINT_NAMES` order, NaN where not measured. ``weights`` ``(n, 25)``:
+    vision confidence 0..1 per label (0 = ignore), ``None`` = all 1.
+    """
+
+    sensors: tuple[str, ...]
+    counts: np.ndarray
+    angles: np.ndarray
+    weights: np.ndarray | None = None
+    glove_model: str = "cg2-22"
+    hand: str = "right"
+    subject: str = ""
+
+    def __post_init__(self) -> None:
+        unknown = [s for s in self.sensors if s not in SENSORS_22]
+        if unknown:
+            raise CalibrationError(f"fit data: unknown sensor name(s) {unknown}")
+        if len(set(self.sensors)) != len(self.sensors):
+            raise CalibrationError("fit data: sensor names repeat")
+        n = np.shape(self.counts)[0] if np.ndim(self.counts) == 2 else -1
+        if np.shape(self.counts) != (n, len(self.sensors)):
+            raise CalibrationError(
+                f"fit data: counts must be (captures, {len(self.sensors)} sensors), "
+                f"got {np.shape(self.counts)}"
+            )
+        if np.shape(self.angles) != (n, len(JOINT_NAMES)):
+            raise CalibrationError(
+                f"fit data: angles must be ({n} captures, {len(JOINT_NAMES)} joints), "
+                f"got {np.shape(self.angles)}"
+            )
+        if self.weights is not None and np.shape(self.weights) != (n, len(JOINT_NAMES)):
+            raise CalibrationError(
+                f"fit data: weights must be the shape of angles {(n, len(JOINT_NAMES))}, "
+                f"got {np.shape(self.weights)}"
+            )
+        if not np.all(np.isfinite(self.counts)):
+            raise CalibrationError("fit data: counts contain NaN or infinity")
+        if self.hand not in ("right", "left"):
+            raise CalibrationError(f"fit data: hand must be 'right' or 'left', got {self.hand!r}")
+
+    @property
+    def n(self) -> int:
+        """Number of captures."""
+        return int(np.shape(self.counts)[0])
+
+    @property
+    def measures_dip(self) -> bool:
+        return "index_dip" in self.sensors
+
+    @property
+    def max_count(self) -> int:
+        """Largest count a healthy channel sends (255 for 8-bit gloves, 4094 for the CG III)."""
+        model = GLOVE_MODELS.get(self.glove_model)
+        if model is not None:
+            return model.max_count
+        return 255 if float(np.max(self.counts, initial=0.0)) <= 255.0 else 4094
+
+    @property
+    def bits(self) -> int:
+        model = GLOVE_MODELS.get(self.glove_model)
+        if model is not None:
+            return model.bits
+        return 8 if self.max_count == 255 else 12
+
+
+@dataclass(frozen=True)
+class JointFit:
+    """One model fitted to one joint.
+
+    ``intercept`` (radians) and ``coef`` (radians per count, per count² for the quadratic
+    terms) are in the profile's layout over ``features`` of ``sensors``. ``n`` labelled
+    captures used; ``rmse_deg`` in-sample and ``cv_rmse_deg`` K-fold cross-validated RMSE in
+    degrees; ``r2`` in-sample coefficient of determination; ``lam`` the ridge penalty chosen
+    (on standardised features, 0 for plain least squares); ``note`` why the model differs from
+    what was asked (dead sensor fallbacks), else empty.
+    """
+
+    model: str
+    sensors: tuple[str, ...]
+    features: str
+    intercept: float
+    coef: tuple[float, ...]
+    n: int
+    rmse_deg: float
+    r2: float
+    cv_rmse_deg: float
+    lam: float = 0.0
+    note: str = ""
+
+    def entry(self, gain: float = 1.0) -> dict[str, Any]:
+        """This fit as a ``joints`` entry of the calibration file."""
+        return {
+            "model": self.model,
+            "sensors": list(self.sensors),
+            "features": self.features,
+            "intercept": float(self.intercept),
+            "coef": [float(c) for c in self.coef],
+            "gain": float(gain),
+            "fit": {
+                "n": int(self.n),
+                "rmse_deg": _finite(self.rmse_deg),
+                "r2": _finite(self.r2),
+                "cv_rmse_deg": _finite(self.cv_rmse_deg),
+            },
+        }
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Everything :func:`fit_profile` found.
+
+    ``profile`` the calibration file (dict) with the chosen model per joint; ``per_model``
+    ``{model: {joint: JointFit}}`` for every model that could be fitted to each joint;
+    ``chosen`` ``{joint: model}``; ``paper`` ``{joint: model}`` naming the ``per_model`` entry
+    that stands for the paper's map (``linear``/``linear2`` per Table 2, or the fallback when its
+    sensors are dead); ``excluded_captures`` ``[(capture index, reason)]``; ``dead_sensors``
+    ``[(sensor, reason)]``; ``dip_ratio`` per long finger; ``unfitted`` ``[(joint, reason)]``
+    for joints left out of the profile; ``notes`` ``{joint: text}`` for fallbacks.
+    """
+
+    profile: dict[str, Any]
+    per_model: dict[str, dict[str, JointFit]]
+    chosen: dict[str, str]
+    paper: dict[str, str]
+    excluded_captures: list[tuple[int, str]]
+    dead_sensors: list[tuple[str, str]]
+    dip_ratio: dict[str, float]
+    unfitted: list[tuple[str, str]] = field(default_factory=list)
+    notes: dict[str, str] = field(default_factory=dict)
+
+    def fit_of(self, joint: str, model: str | None = None) -> JointFit:
+        """The fit of ``joint`` under ``model`` (default: the chosen one)."""
+        name = model or self.chosen[joint]
+        return self.per_model[name][joint]
+
+
+Progress = Callable[[int, int, str], None]
+
+
+def _finite(v: float) -> float:
+    # JSON has no NaN: a statistic that cannot be computed (one capture, no spread) is 0
+    return float(v) if np.isfinite(v) else 0.0
+
+
+# --- one joint, one model ------------------------------------------------------------------------
+
+
+def fit_joint(
+    model: str, x: np.ndarray, y: np.ndarray, w: np.ndarray | None = None
+) -> tuple[float, np.ndarray]:
+    """Fit one model to one joint: ``(intercept, coef)`` in the profile's raw-count layout.
+
+    ``x`` counts of the model's sensors ``(n, k)`` (``(n,)`` for one sensor), ``y`` angles in
+    radians ``(n,)`` (NaN = not measured, skipped), ``w`` confidence weights or ``None``.
+    ``linear`` needs one sensor, ``linear2`` two; unweighted they are the paper's closed forms
+    (eqs 7-8, 13-15); ``ridge`` uses linear features of all given sensors, ``poly`` quadratic
+    features, both with the penalty chosen by leave-one-out.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 1:
+        x = x[:, None]
+    y = np.asarray(y, dtype=float)
+    if x.shape[0] != y.shape[0]:
+        raise CalibrationError(f"{x.shape[0]} sample rows of counts but {y.shape[0]} labels")
+    need = {"linear": 1, "linear2": 2}.get(model)
+    if model not in MODELS:
+        raise CalibrationError(f"unknown model {model!r} (known: {', '.join(MODELS)})")
+    if need is not None and x.shape[1] != need:
+        raise CalibrationError(f"model {model!r} takes {need} sensor(s), got {x.shape[1]}")
+    if need is not None and w is None:
+        keep = np.isfinite(y)
+        if model == "linear":
+            alpha, beta = fit_linear_paper(x[keep, 0], y[keep])
+            return alpha, np.array([beta])
+        alpha, beta, gamma = fit_linear2_paper(x[keep, 0], x[keep, 1], y[keep])
+        return alpha, np.array([beta, gamma])
+    features = "quadratic" if model == "poly" else "linear"
+    intercept, coef, _ = fit_features(feature_map(x, features), y, w, ridge=need is None)
+    return intercept, coef
+
+
+# --- the whole profile ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class _Spec:
+    """One candidate model for one joint."""
+
+    model: str
+    sensors: tuple[str, ...]
+    features: str
+    ridge: bool
+    note: str = ""
+
+
+def _fold_ids(n: int, seed: int) -> np.ndarray:
+    """Rank of each capture in one seeded permutation; a joint's folds follow this order."""
+    rank = np.empty(n, dtype=np.int64)
+    rank[np.random.default_rng(seed).permutation(n)] = np.arange(n)
+    return rank
+
+
+def _specs(joint: str, data: FitData, live: set[str], models: Sequence[str]) -> list[_Spec]:
+    """The candidate models for ``joint`` on this glove with these live sensors."""
+    j = JOINT_BY_NAME[joint]
+    if j.group is JointGroup.DIP:
+        paper: tuple[str, ...] = (joint,) if data.measures_dip else ()
+    else:
+        paper = j.paper_sensors
+    if not paper:
+        return []  # an 18-sensor DIP joint: the ratio model, fitted separately
+    all_live = tuple(s for s in data.sensors if s in live)
+    specs: list[_Spec] = []
+    alive = tuple(s for s in paper if s in live)
+    paper_name = "linear" if len(paper) == 1 else "linear2"
+    if paper_name in models:
+        if alive == paper:
+            specs.append(_Spec(paper_name, paper, "linear", ridge=False))
+        elif alive:
+            dead = ", ".join(s for s in paper if s not in live)
+            note = f"paper sensor {dead} dead: linear on {alive[0]}"
+            specs.append(_Spec("linear", alive, "linear", False, note))
+        elif all_live:
+            dead = ", ".join(paper)
+            note = f"paper sensor {dead} dead: ridge over the live sensors"
+            specs.append(_Spec("ridge", all_live, "linear", True, note))
+    if "ridge" in models and all_live and not any(s.model == "ridge" for s in specs):
+        specs.append(_Spec("ridge", all_live, "linear", ridge=True))
+    hood = tuple(s for s in POLY_SENSORS.get(joint, ()) if s in live and s in data.sensors)
+    if "poly" in models and hood:
+        specs.append(_Spec("poly", hood, "quadratic", ridge=True))
+    return specs
+
+
+def _weighted_stats(y: np.ndarray, err: np.ndarray, w: np.ndarray) -> tuple[float, float]:
+    """``(rmse_deg, r2)`` of errors ``err`` (radians) against labels ``y``, weighted."""
+    wsum = float(w.sum())
+    mse = float(w @ (err * err)) / wsum
+    ybar = float(w @ y) / wsum
+    sst = float(w @ ((y - ybar) ** 2)) / wsum
+    r2 = 1.0 - mse / sst if sst > 0 else float("nan")
+    return float(np.degrees(np.sqrt(mse))), r2
+
+
+def _cross_validate(
+    phi: np.ndarray, y: np.ndarray, w: np.ndarray, fold: np.ndarray, folds: int, ridge: bool
+) -> np.ndarray:
+    """Out-of-fold prediction errors (radians) of every row; NaN where a fold was too small."""
+    alphas = RIDGE_ALPHAS if ridge else None
+    oof = np.full(len(y), np.nan)
+    min_train = 2 if ridge else phi.shape[1] + 1
+    for f in range(folds):
+        test = fold == f
+        train = ~test
+        if not test.any() or train.sum() < min_train:
+            continue
+        std = Standardiser.of(phi[train])
+        sol = solve(std.apply(phi[train]), y[train], w[train], alphas)
+        oof[test] = y[test] - sol.predict(std.apply(phi[test]))
+    return oof
+
+
+def _fit_spec(
+    spec: _Spec, x_all: np.ndarray, col: dict[str, int], y: np.ndarray, w: np.ndarray,
+    fold: np.ndarray, folds: int,
+) -> tuple[JointFit, np.ndarray]:  # fmt: skip
+    """Full fit plus cross-validation of one candidate on the labelled rows of one joint."""
+    phi = feature_map(x_all[:, [col[s] for s in spec.sensors]], spec.features)
+    std = Standardiser.of(phi)
+    z = std.apply(phi)
+    sol = solve(z, y, w, RIDGE_ALPHAS if spec.ridge else None)
+    intercept, coef = std.to_raw(sol.b0, sol.beta)
+    rmse_deg, r2 = _weighted_stats(y, y - sol.predict(z), w)
+    oof = _cross_validate(phi, y, w, fold, folds, spec.ridge)
+    ok = np.isfinite(oof)
+    cv = _weighted_stats(y[ok], oof[ok], w[ok])[0] if ok.any() else float("nan")
+    fit = JointFit(
+        spec.model, spec.sensors, spec.features, intercept, tuple(float(c) for c in coef),
+        int(len(y)), rmse_deg, r2, cv, sol.lam, spec.note,
+    )  # fmt: skip
+    return fit, oof
+
+
+def _choose(cands: list[tuple[JointFit, np.ndarray]], w: np.ndarray) -> int:
+    """Index of the model kept for a joint: the one-SE rule over paired out-of-fold errors."""
+    ok = np.all([np.isfinite(oof) for _, oof in cands], axis=0)
+    if not ok.any():
+        return min(range(len(cands)), key=lambda i: _SIMPLICITY[cands[i][0].model])
+    sq = np.array([oof[ok] ** 2 for _, oof in cands])
+    ww = w[ok]
+    mse = sq @ ww / ww.sum()
+    best = int(np.argmin(mse))
+    keep = best
+    for i in sorted(range(len(cands)), key=lambda i: _SIMPLICITY[cands[i][0].model]):
+        if _SIMPLICITY[cands[i][0].model] >= _SIMPLICITY[cands[best][0].model]:
+            break
+        diff = sq[i] - sq[best]
+        se = float(np.std(diff)) / np.sqrt(max(len(diff) - 1, 1))
+        if mse[i] - mse[best] <= se:
+            keep = i
+            break
+    return keep
+
+
+def _exclude_gross(
+    data: FitData, labels: np.ndarray, w: np.ndarray, live: set[str]
+) -> list[tuple[int, str]]:
+    """Flag gross labels (set to NaN in ``labels``) and report them per capture."""
+    col = {s: i for i, s in enumerate(data.sensors)}
+    all_live = np.array([col[s] for s in data.sensors if s in live], dtype=np.intp)
+    hits: dict[int, list[str]] = {}
+    for j, joint in enumerate(JOINT_NAMES):
+        rows = np.flatnonzero(np.isfinite(labels[:, j]))
+        hood = np.array(
+            [col[s] for s in POLY_SENSORS.get(joint, ()) if s in live and s in col], dtype=np.intp
+        )
+        if not hood.size and not all_live.size:
+            continue
+        # the flexible judge: the poly neighbourhood (it knows the curvature), else all sensors
+        phi = feature_map(data.counts[np.ix_(rows, hood)], "quadratic") if hood.size else \
+            data.counts[np.ix_(rows, all_live)]  # fmt: skip
+        flagged, resid = gross_labels(Standardiser.of(phi).apply(phi), labels[rows, j], w[rows, j])
+        for r, e in zip(rows[flagged], resid[flagged], strict=True):
+            hits.setdefault(int(r), []).append(f"{joint} {np.degrees(e):+.1f}°")
+        labels[rows[flagged], j] = np.nan
+    excluded: list[tuple[int, str]] = []
+    labelled = np.isfinite(labels).sum(axis=1)
+    for r in sorted(hits):
+        bad = len(hits[r])
+        total = bad + int(labelled[r])
+        if bad >= 3 and bad >= WHOLE_CAPTURE_FRACTION * total:
+            labels[r, :] = np.nan
+            why = f"whole capture: {bad} of {total} labels gross ({', '.join(hits[r])})"
+            excluded.append((r, why))
+        else:
+            excluded.append((r, "gross label residual: " + ", ".join(hits[r])))
+    return excluded
+
+
+def _fit_ratio(
+    finger: str, labels: np.ndarray, w: np.ndarray, fold_rank: np.ndarray, folds: int
+) -> tuple[float, JointFit | None, str]:
+    """DIP/PIP ratio of one finger by weighted least squares through the origin.
+
+    Returns ``(ratio, fit or None, note)``; with too few pairs or no PIP motion the default
+    2/3 is kept and the note says why.
+    """
+    dip_j = JOINT_NAMES.index(f"{finger}_dip")
+    pip_j = JOINT_NAMES.index(DIP_OF_PIP[f"{finger}_dip"])
+    rows = np.flatnonzero(np.isfinite(labels[:, dip_j]) & np.isfinite(labels[:, pip_j]))
+    d, p = labels[rows, dip_j], labels[rows, pip_j]
+    ww = np.minimum(w[rows, dip_j], w[rows, pip_j])
+    if len(rows) < MIN_CAPTURES or float(np.ptp(p)) < np.radians(10.0):
+        return DEFAULT_DIP_RATIO, None, f"{finger}: too few DIP/PIP labels, default ratio 2/3"
+
+    def ratio(sel: np.ndarray) -> float:
+        den = float((ww[sel] * p[sel]) @ p[sel])
+        return float((ww[sel] * d[sel]) @ p[sel]) / den if den > 0 else DEFAULT_DIP_RATIO
+
+    everything = np.ones(len(rows), dtype=bool)
+    r = ratio(everything)
+    fold = np.argsort(np.argsort(fold_rank[rows])) % min(folds, len(rows))
+    oof = np.full(len(rows), np.nan)
+    for f in range(int(fold.max()) + 1):
+        test = fold == f
+        if test.any() and (~test).sum() >= 1:
+            oof[test] = d[test] - ratio(~test) * p[test]
+    rmse_deg, r2 = _weighted_stats(d, d - r * p, ww)
+    ok = np.isfinite(oof)
+    cv = _weighted_stats(d[ok], oof[ok], ww[ok])[0] if ok.any() else float("nan")
+    note = f"DIP = {r:.3f} × PIP, fitted on {len(rows)} captures"
+    fit = JointFit("ratio", (), "linear", 0.0, (), len(rows), rmse_deg, r2, cv, 0.0, note)
+    return r, fit, note
+
+
+def _profile_dict(
+    data: FitData, joints: dict[str, JointFit], dip_ratio: dict[str, float], ident: str
+) -> dict[str, Any]:
+    created = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+    entries = {name: joints[name].entry() for name in JOINT_NAMES if name in joints}
+    return {
+        "format": "handeyed.calibration",
+        "version": 1,
+        "id": ident,
+        "created": created,
+        "subject": data.subject,
+        "glove": {
+            "model": data.glove_model,
+            "sensors": list(data.sensors),
+            "hand": data.hand,
+            "bits": data.bits,
+        },
+        "joints": entries,
+        "dip_ratio": {f: float(dip_ratio[f]) for f in LONG_FINGERS},
+    }
+
+
+def _ident(data: FitData, models: Sequence[str], seed: int, folds: int) -> str:
+    digest = hashlib.sha256()
+    for arr in (data.counts, data.angles, data.weights):
+        if arr is not None:
+            digest.update(np.ascontiguousarray(arr, dtype=float).tobytes())
+    digest.update(repr((data.sensors, tuple(models), seed, folds)).encode())
+    return f"{data.subject or 'user'}-{digest.hexdigest()[:12]}"
+
+
+def fit_profile(
+    data: FitData,
+    *,
+    models: Sequence[str] = MODELS,
+    choose: str = "cv",
+    folds: int = 5,
+    seed: int = 0,
+    progress: Progress | None = None,
+) -> FitResult:
+    """Fit every joint of ``data`` with every model in ``models`` and build a profile.
+
+    ``choose``: ``"cv"`` keeps per joint the model with the lowest ``folds``-fold CV RMSE (with
+    the one-SE preference for simpler models); ``"paper"`` keeps the paper's map; any model name
+    keeps that model wherever it could be fitted (the paper's map elsewhere). Folds are
+    deterministic from ``seed``. ``progress(done, total, joint)`` is called after each joint.
+    Raises :class:`CalibrationError` when no joint could be fitted.
+    """
+    unknown = [m for m in models if m not in MODELS]
+    if unknown:
+        raise CalibrationError(f"unknown model(s) {unknown} (known: {', '.join(MODELS)})")
+    if choose not in ("cv", "paper", *MODELS):
+        raise CalibrationError(f"unknown choice rule {choose!r} (cv, paper or a model name)")
+    if folds < 2:
+        raise CalibrationError(f"need two or more cross-validation folds, got {folds}")
+
+    dead = find_dead_sensors(np.asarray(data.counts, dtype=float), data.sensors, data.max_count)
+    live = set(data.sensors) - {name for name, _ in dead}
+    x_all = np.asarray(data.counts, dtype=float)
+    labels = np.array(data.angles, dtype=float)
+    w_all = np.ones_like(labels) if data.weights is None else np.array(data.weights, dtype=float)
+    labels[~(w_all > 0)] = np.nan  # confidence 0 = not measured
+    excluded = _exclude_gross(data, labels, w_all, live)
+    fold_rank = _fold_ids(data.n, seed)
+    col = {s: i for i, s in enumerate(data.sensors)}
+
+    per_model: dict[str, dict[str, JointFit]] = {}
+    chosen: dict[str, str] = {}
+    paper: dict[str, str] = {}
+    unfitted: list[tuple[str, str]] = []
+    notes: dict[str, str] = {}
+    dip_ratio: dict[str, float] = {}
+    for finger in LONG_FINGERS:
+        r, rfit, note = _fit_ratio(finger, labels, w_all, fold_rank, folds)
+        dip_ratio[finger] = r
+        joint = f"{finger}_dip"
+        if not data.measures_dip:
+            if rfit is not None:
+                per_model.setdefault("ratio", {})[joint] = rfit
+            else:
+                # no labels to fit from: the paper's 2/3, and say so
+                per_model.setdefault("ratio", {})[joint] = JointFit(
+                    "ratio", (), "linear", 0.0, (), 0, 0.0, 0.0, 0.0, 0.0, note
+                )
+            chosen[joint] = paper[joint] = "ratio"
+            notes[joint] = note
+
+    targets = [j for j in JOINT_NAMES if j not in chosen]
+    for done, joint in enumerate(targets, start=1):
+        j = JOINT_NAMES.index(joint)
+        rows = np.flatnonzero(np.isfinite(labels[:, j]))
+        specs = _specs(joint, data, live, models)
+        if not specs:
+            unfitted.append((joint, "no live sensor for any requested model"))
+        elif len(rows) < MIN_CAPTURES:
+            unfitted.append((joint, f"{len(rows)} labelled capture(s), need {MIN_CAPTURES}"))
+        else:
+            y, w = labels[rows, j], w_all[rows, j]
+            fold = np.argsort(np.argsort(fold_rank[rows])) % min(folds, len(rows))
+            cands = [_fit_spec(s, x_all[rows], col, y, w, fold, folds) for s in specs]
+            for (fit, _), spec in zip(cands, specs, strict=True):
+                # a fallback that shares a model name with a requested model stays separate
+                per_model.setdefault(fit.model, {}).setdefault(joint, fit)
+                if spec.note:
+                    notes[joint] = spec.note
+            paper_fit = cands[0][0] if specs[0].model in ("linear", "linear2") or specs[0].note \
+                else None  # fmt: skip
+            if paper_fit is not None:
+                paper[joint] = paper_fit.model
+            if choose == "cv":
+                pick = cands[_choose(cands, w)][0]
+            elif choose == "paper":
+                pick = paper_fit or cands[0][0]
+            else:
+                pick = next((c for c, _ in cands if c.model == choose), paper_fit or cands[0][0])
+            chosen[joint] = pick.model
+            per_model[pick.model][joint] = pick
+        if progress is not None:
+            progress(done, len(targets), joint)
+
+    if not any(j in chosen for j in targets):
+        raise CalibrationError(
+            "no joint could be fitted: "
+            + "; ".join(f"{j}: {why}" for j, why in unfitted[:4])
+            + (" …" if len(unfitted) > 4 else "")
+        )
+    joints = {name: per_model[model][name] for name, model in chosen.items()}
+    profile = _profile_dict(data, joints, dip_ratio, _ident(data, models, seed, folds))
+    return FitResult(profile, per_model, chosen, paper, excluded, dead, dip_ratio, unfitted, notes)
+
+
+def profile_for_model(result: FitResult, model: str) -> dict[str, Any]:
+    """A profile that uses ONE model for every joint (for evaluation), as a new dict.
+
+    ``model`` is ``"paper"`` (the paper's ``linear``/``linear2`` per Table 2), ``"ridge"``,
+    ``"poly"``, ``"linear"`` or ``"linear2"``; a joint that model could not be fitted to keeps
+    its paper map, and an 18-sensor DIP joint stays ``ratio``.
+    """
+    if model not in ("paper", *MODELS):
+        raise CalibrationError(f"unknown model {model!r} (paper, {', '.join(MODELS)})")
+    out = dict(result.profile)
+    joints: dict[str, Any] = {}
+    for name in result.profile["joints"]:
+        fit: JointFit | None = None
+        if model != "paper":
+            fit = result.per_model.get(model, {}).get(name)
+        if fit is None and name in result.paper:
+            fit = result.per_model[result.paper[name]][name]
+        if fit is None:
+            fit = result.per_model[result.chosen[name]][name]
+        joints[name] = fit.entry()
+    out["joints"] = joints
+    out["glove"] = dict(result.profile["glove"])
+    out["dip_ratio"] = dict(result.profile["dip_ratio"])
+    out["id"] = f"{result.profile['id']}-{model}"
+    return out
