@@ -357,3 +357,13 @@ def test_sensors_18_profile_has_no_dip_sensor_joints() -> None:
     p2 = Profile.from_dict(data)
     data["joints"]["index_mcp"]["coef"][0] = 99.0
     assert p2.joints["index_mcp"].coef == (0.01,)
+
+
+def test_save_keeps_the_mode_of_the_file_it_replaces(tmp_path: Path) -> None:
+    p = Profile.from_dict(make_dict())
+    fresh = tmp_path / "fresh.json"
+    save_profile(p, fresh)
+    assert fresh.stat().st_mode & 0o777 == 0o644  # not mkstemp's 0600
+    fresh.chmod(0o640)
+    save_profile(p.with_gain("index_mcp", 1.1), fresh)
+    assert fresh.stat().st_mode & 0o777 == 0o640

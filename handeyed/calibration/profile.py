@@ -21,6 +21,7 @@ import datetime as _dt
 import json
 import math
 import os
+import stat
 import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -470,6 +471,13 @@ def save_profile(profile: Profile, path: str | os.PathLike[str]) -> None:
     tmp_name: str | None = None
     try:
         fd, tmp_name = tempfile.mkstemp(dir=directory, prefix=f".{target.name}.", suffix=".tmp")
+        # mkstemp makes the file 0600; keep the old file's mode, or make it world-readable
+        # like any config file (the daemon may run as another user than the calibrator).
+        try:
+            mode = stat.S_IMODE(os.stat(target).st_mode)
+        except FileNotFoundError:
+            mode = 0o644
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()
