@@ -65,7 +65,8 @@ def test_the_documented_example_loads_with_defaults_for_the_rest():
     assert (s.name, s.hand, s.seed, s.hand_length_mm) == ("alice", "right", 7, 185.0)
     assert s.dip_ratio["middle"] == 0.70
     p = s.sensors["index_mcp"]
-    assert (p.offset, p.gain, p.curvature, dict(p.coupling)) == (48, 105.0, -9.0, {"middle_mcp": 6.0})
+    assert (p.offset, p.gain, p.curvature) == (48, 105.0, -9.0)
+    assert dict(p.coupling) == {"middle_mcp": 6.0}
     # a sensor without a table gets the average subject's response
     assert s.sensors["ring_pip"] == Subject.default().sensors["ring_pip"]
     assert s.noise_counts == 0.8
@@ -89,7 +90,7 @@ def test_the_listed_seeds_cover_dead_and_stuck_sensors():
 @settings(max_examples=25, deadline=None)
 @given(st.integers(min_value=0, max_value=2**31), st.sampled_from(["right", "left"]))
 def test_any_random_subject_round_trips(seed, hand):
-    s = Subject.random(seed, hand=hand, name="n\"quoted\\")
+    s = Subject.random(seed, hand=hand, name='n"quoted\\')
     assert Subject.from_toml(s.to_toml()) == s
 
 
@@ -155,8 +156,10 @@ BAD = [
     ("[sensors.index_mcp]\noffset = nan\n", "sensors.index_mcp.offset"),
     ("[sensors.index_mcp]\ncurvature = [1]\n", "sensors.index_mcp.curvature"),
     ("[sensors.index_mcp]\ncoupling = 3\n", "sensors.index_mcp.coupling"),
-    ("[sensors.index_mcp]\ncoupling = { middle_knuckle = 3 }\n", "sensors.index_mcp.coupling.middle_knuckle"),
-    ("[sensors.index_mcp]\ncoupling = { middle_mcp = 'a' }\n", "sensors.index_mcp.coupling.middle_mcp"),
+    ("[sensors.index_mcp]\ncoupling = { middle_knuckle = 3 }\n",
+     "sensors.index_mcp.coupling.middle_knuckle"),
+    ("[sensors.index_mcp]\ncoupling = { middle_mcp = 'a' }\n",
+     "sensors.index_mcp.coupling.middle_mcp"),
     ("[sensors]\nindex_mcp = 3\n", "sensors.index_mcp"),
 ]  # fmt: skip
 
@@ -234,7 +237,9 @@ def test_rejects_wrong_shapes():
         Subject.default().sensor_response(np.zeros(23), CG22)
 
 
-@pytest.mark.parametrize(("high_res", "attr"), [(False, "noise_counts"), (True, "noise_counts_high_res")])
+@pytest.mark.parametrize(
+    ("high_res", "attr"), [(False, "noise_counts"), (True, "noise_counts_high_res")]
+)
 def test_noise_std_matches_the_file(high_res, attr):
     text = MINIMAL.replace("noise_counts = 0.8", "noise_counts = 0.8\nnoise_counts_high_res = 1.3")
     s = Subject.from_toml(text)
@@ -268,7 +273,9 @@ def test_per_sensor_noise_scale_makes_some_channels_still():
 
 
 def test_dead_and_stuck_sensors_read_a_constant():
-    text = MINIMAL.replace("dead = []", "dead = ['index_pip', 'ring_mcp']\nstuck = { ring_mcp = 200 }")
+    text = MINIMAL.replace(
+        "dead = []", "dead = ['index_pip', 'ring_mcp']\nstuck = { ring_mcp = 200 }"
+    )
     s = Subject.from_toml(text)
     rng = np.random.default_rng(2)
     poses = random_poses(rng, 500)

@@ -78,9 +78,7 @@ def _derive(poses: np.ndarray, ratios: np.ndarray) -> np.ndarray:
         poses[..., _PIP_IDX] * ratios, JOINT_LOWER[_DIP_IDX], JOINT_UPPER[_DIP_IDX]
     )
     arch = poses[..., _PINKY_CMC : _PINKY_CMC + 1] / ARCH_WEIGHTS["pinky_cmc"]
-    poses[..., _ARCH_IDX] = np.clip(
-        arch * _ARCH_W, JOINT_LOWER[_ARCH_IDX], JOINT_UPPER[_ARCH_IDX]
-    )
+    poses[..., _ARCH_IDX] = np.clip(arch * _ARCH_W, JOINT_LOWER[_ARCH_IDX], JOINT_UPPER[_ARCH_IDX])
     return poses
 
 
@@ -101,8 +99,8 @@ def random_poses(
     per_finger = np.where(odd, rng.uniform(0.0, 1.0, (n, 4)), per_finger)
     pip_share = np.clip(per_finger + rng.normal(0.0, 0.12, (n, 4)), 0.0, 1.0)
     for k, f in enumerate(LONG_FINGERS):
-        out[:, _J[f"{f}_mcp"]] = deg(-12.0) + deg(102.0) * per_finger[:, k] + rng.normal(
-            0.0, deg(4.0), n
+        out[:, _J[f"{f}_mcp"]] = (
+            deg(-12.0) + deg(102.0) * per_finger[:, k] + rng.normal(0.0, deg(4.0), n)
         )
         out[:, _J[f"{f}_pip"]] = deg(100.0) * pip_share[:, k]
     # spread, narrowed by flexion (the fingers cannot spread in a fist)

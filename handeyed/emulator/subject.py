@@ -557,7 +557,7 @@ def _parse(doc: dict[str, Any], source: str) -> Subject:
         raise r.fail("subject.name", f"must be a non-empty string, got {_type(name)}")
     hand = subj.get("hand", "right")
     if hand not in HANDS:
-        raise r.fail("subject.hand", f"must be \"right\" or \"left\", got {hand!r}")
+        raise r.fail("subject.hand", f'must be "right" or "left", got {hand!r}')
     seed = subj.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise r.fail("subject.seed", f"must be a non-negative integer, got {seed!r}")
