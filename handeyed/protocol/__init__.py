@@ -33,6 +33,18 @@ from handeyed.protocol.commands import (
     WriteEeprom,
     encode,
 )
+from handeyed.protocol.device import (
+    DeviceCodec,
+    encode_ack,
+    encode_ascii_record,
+    encode_control_reply,
+    encode_error,
+    encode_record8,
+    encode_record16,
+    encode_reply_query,
+    encode_text_reply,
+    timecode_for,
+)
 from handeyed.protocol.events import NEED_DATA, ErrorReply, Event, FrameDropped, Reply
 from handeyed.protocol.frames import (
     RECORD16_LENGTH,
@@ -53,6 +65,7 @@ __all__ = [
     "BatteryVoltage",
     "ClearCts",
     "Command",
+    "DeviceCodec",
     "ControlMode",
     "ErrorReply",
     "Event",
@@ -81,6 +94,15 @@ __all__ = [
     "decode_stream16",
     "decode_timestamp",
     "encode",
+    "encode_ack",
+    "encode_ascii_record",
+    "encode_control_reply",
+    "encode_error",
+    "encode_record16",
+    "encode_record8",
+    "encode_reply_query",
+    "encode_text_reply",
+    "timecode_for",
     "encode_timestamp",
     "scan_stream16",
 ]

@@ -303,9 +303,15 @@ class AsciiPoll:
 
 @dataclass(frozen=True, slots=True)
 class UnknownCommand:
-    """A byte the device side does not understand (the glove answers `` e?\\r\\n\\0``)."""
+    """A byte the device side does not understand (the glove answers `` e?\\r\\n\\0``).
+
+    ``args`` holds the bytes read with it when a known command letter had arguments the codec
+    could not represent (``N`` 0, ``1E`` with bad digits, ``A`` n pairs, ``C`` pot calibration);
+    the emulator may acknowledge or reject those.
+    """
 
     byte: int
+    args: bytes = b""
 
 
 Command: TypeAlias = (
