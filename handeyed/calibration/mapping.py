@@ -3,8 +3,9 @@
 A :class:`Mapper` compiles a :class:`~handeyed.calibration.profile.Profile` against the live
 glove's record order into one matrix ``W`` (25 × F) and a feature plan, so that mapping a record
 is: fill ``φ = [1, x_0 … x_{S-1}, x_a·x_b for the products any joint needs]``, ``angles = W @ φ``
-(gains folded into the rows of ``W``), then the DIP rows that follow their PIP joint. No Python
-loop runs per joint, and the buffers are allocated once.
+with the gains folded into the rows of ``W``. A DIP joint that follows its PIP joint
+(``ratio``) is linear in the same φ, so its row is ``ratio × gain × (PIP row)`` and costs nothing
+extra. No Python loop runs per joint, and the buffers are allocated once.
 """
 
 from __future__ import annotations
@@ -57,13 +58,17 @@ class Mapper:
             [profile.dip_ratio[JOINT_BY_NAME[JOINT_NAMES[r]].finger] for r in dip_rows], float
         )
         self._dip_scale = self._dip_ratio * self._gains[dip_rows]
+        self._fold_dip_rows()
         n_features = weights.shape[1]
         self._phi = np.zeros(n_features)
         self._phi[0] = 1.0
         self._products = self._phi[1 + self._n_sensors :]  # a view: products land in φ
         self._ta = np.empty(len(pairs))
         self._tb = np.empty(len(pairs))
-        self._tdip = np.empty(len(dip_rows))
+
+    def _fold_dip_rows(self) -> None:
+        # DIP = ratio × gain_dip × PIP angle, and the PIP angle is (gain_pip × its row) · φ
+        self._w[self._dip_rows] = self._dip_scale[:, None] * self._w[self._pip_rows]
 
     @classmethod
     def from_profile(
@@ -157,10 +162,6 @@ class Mapper:
         if out is None:
             out = np.empty(_N_JOINTS)
         np.dot(self._w, phi, out=out)
-        if self._tdip.size:
-            np.take(out, self._pip_rows, out=self._tdip)
-            self._tdip *= self._dip_scale
-            out[self._dip_rows] = self._tdip
         return out
 
     def map_batch(self, counts: np.ndarray) -> np.ndarray:
@@ -172,10 +173,7 @@ class Mapper:
         phi[:, 0] = 1.0
         phi[:, 1 : 1 + self._n_sensors] = x
         phi[:, 1 + self._n_sensors :] = phi[:, self._pa] * phi[:, self._pb]
-        angles = phi @ self._w.T
-        if self._dip_rows.size:
-            angles[:, self._dip_rows] = angles[:, self._pip_rows] * self._dip_scale
-        return angles
+        return phi @ self._w.T
 
     def set_gain(self, joint: str, gain: float) -> None:
         """Trim ``joint``'s gain live (paper §8): only its row of the map changes.
@@ -195,3 +193,5 @@ class Mapper:
         hits = np.flatnonzero(self._dip_rows == row)
         if hits.size:
             self._dip_scale[hits] = self._dip_ratio[hits] * gain
+        if hits.size or np.any(self._pip_rows == row):
+            self._fold_dip_rows()
