@@ -435,6 +435,8 @@ def _exclude_gross(
     hits: dict[int, list[str]] = {}
     for j, joint in enumerate(JOINT_NAMES):
         rows = np.flatnonzero(np.isfinite(labels[:, j]))
+        if len(rows) == 0:
+            continue
         hood = np.array(
             [col[s] for s in POLY_SENSORS.get(joint, ()) if s in live and s in col], dtype=np.intp
         )
