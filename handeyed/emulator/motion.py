@@ -200,7 +200,12 @@ class MotionGenerator:
         rng = np.random.default_rng([self.seed, 0xD81F7])
         self._drift_f = rng.uniform(*DRIFT_HZ, (2, _N)) * 2 * math.pi
         self._drift_p = rng.uniform(0.0, 2 * math.pi, (2, _N))
-        self._tremor_f = rng.uniform(*TREMOR_HZ, (2, _N)) * 2 * math.pi
+        # one sinusoid in each half of the band, ≥ 1 Hz apart, so that their beat does not
+        # silence a joint for seconds
+        lo, hi = TREMOR_HZ
+        mid = (lo + hi) / 2
+        bands = np.array([[lo], [mid + 0.5]]), np.array([[mid - 0.5], [hi]])
+        self._tremor_f = rng.uniform(bands[0], bands[1], (2, _N)) * 2 * math.pi
         self._tremor_p = rng.uniform(0.0, 2 * math.pi, (2, _N))
         self._held: np.ndarray | None = None
         self._blend: tuple[float, float, np.ndarray] | None = None  # (t0, duration, from pose)
