@@ -1,0 +1,17 @@
+"""Hand-Eye vision: the skeleton renderer, the synthetic camera, and the marker/edge pipeline.
+
+Modules: :mod:`~handeyed.vision.camera` (pinhole model), :mod:`~handeyed.vision.views` (the
+camera poses a calibration pose asks for), :mod:`~handeyed.vision.layout` (markers and
+capsules of the posed hand), :mod:`~handeyed.vision.render` (the one renderer: prompts,
+synthetic camera, live view), :mod:`~handeyed.vision.synthetic` (the synthetic camera),
+:mod:`~handeyed.vision.sources` (OpenCV capture, image folder, synthetic), and the pipeline:
+:mod:`~handeyed.vision.markers` (colour filtering, §6.2), :mod:`~handeyed.vision.edges` (LoG,
+§6.3), :mod:`~handeyed.vision.features` (angles and lengths, §6.4) and
+:mod:`~handeyed.vision.pipeline` (``measure(image, view) -> VisionResult``).
+
+OpenCV is imported lazily inside functions, so importing this package does not load it.
+"""
+
+from handeyed.vision.result import Marker, VisionResult
+
+__all__ = ["Marker", "VisionResult"]

@@ -1,0 +1,200 @@
+"""The gloved hand as the renderer and the vision features both see it.
+
+One place turns joint angles (radians) into the geometry everyone shares: the capsules
+(linked cylinders, paper §8) that make up the skeleton and the glove, and the coloured markers
+stuck on the glove (paper §6.1).
+
+Marker layout. Only four colours exist (the paper's red, green, blue, yellow), so a marker's
+colour says its *joint level* and its finger comes from where it is in the view:
+
+====================  ========  ==========================================================
+marker                colour    where
+====================  ========  ==========================================================
+``F_meta``            yellow    back of the hand, middle of each long finger's metacarpal
+``F_mcp``             red       dorsal knuckle of each MCP joint (thumb too)
+``F_pip``             green     dorsal knuckle of each PIP joint (thumb: the IP joint)
+``F_dip``             blue      dorsal knuckle of each DIP joint
+``thumb_meta``        blue      back of the thumb metacarpal (the thumb has no DIP)
+====================  ========  ==========================================================
+
+Every marker sits on the dorsal surface, over the joint, along the bisector of the two links
+that meet there (where a sticker on a knuckle ends up when the joint bends), so it lies in the
+finger's flexion plane. The fingertip carries no marker (paper §6.4): it is found from the edge
+map. The middle finger's yellow marker is the palm reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Mapping
+
+import numpy as np
+
+from handeyed import hand
+from handeyed.hand import (  # the FK's own frame helpers, so the axes match it exactly
+    _frame_along,
+    _rot_x,
+    _rot_y,
+    _rot_z,
+)
+
+#: Marker colours, BGR (what the glove's stickers reflect under white light).
+COLOURS: Mapping[str, tuple[int, int, int]] = MappingProxyType(
+    {"red": (40, 35, 215), "green": (50, 190, 40), "blue": (205, 80, 30), "yellow": (35, 210, 225)}
+)
+COLOUR_NAMES: tuple[str, ...] = tuple(COLOURS)
+
+#: Marker name → colour; the order is the marker index used by the renderer's id buffer.
+MARKERS: Mapping[str, str] = MappingProxyType(
+    {
+        "thumb_meta": "blue",
+        "thumb_mcp": "red",
+        "thumb_ip": "green",
+        **{
+            f"{f}_{lvl}": colour
+            for f in hand.LONG_FINGERS
+            for lvl, colour in (("meta", "yellow"), ("mcp", "red"), ("pip", "green"),
+                                ("dip", "blue"))
+        },
+    }
+)  # fmt: skip
+MARKER_NAMES: tuple[str, ...] = tuple(MARKERS)
+
+#: The marker chain of each finger, proximal first; the chain's fingertip follows it.
+FINGER_MARKERS: Mapping[str, tuple[str, ...]] = MappingProxyType(
+    {
+        "thumb": ("thumb_meta", "thumb_mcp", "thumb_ip"),
+        **{f: (f"{f}_meta", f"{f}_mcp", f"{f}_pip", f"{f}_dip") for f in hand.LONG_FINGERS},
+    }
+)
+
+#: Marker disc radius, fraction of hand length (≈ 3.5 mm stickers on a 185 mm hand).
+MARKER_RADIUS = 0.019
+#: Metacarpals are drawn fatter than the finger so that they merge into a palm.
+METACARPAL_SCALE = 1.15
+#: Glove cuff (forearm) radius and length, fractions of hand length.
+CUFF_RADIUS = 0.15
+CUFF_LENGTH = 0.45
+
+
+def metacarpal_radius(finger: str) -> float:
+    """Radius of a finger's metacarpal capsule, fraction of hand length."""
+    return hand.LINK_RADIUS[finger] * METACARPAL_SCALE
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class HandGeometry:
+    """The posed hand, in the hand frame, millimetres.
+
+    ``points``: joint positions by :data:`handeyed.hand.POINT_NAMES`. Capsules are ``cap_a`` →
+    ``cap_b`` (N×3) with ``cap_r`` (N) radii and ``cap_part`` names (``"index_1"`` = the index
+    proximal phalanx, ``_0`` the metacarpal, ``"cuff"``). Markers: ``marker_pos``,
+    ``marker_normal`` (M×3, unit, outward) in :data:`MARKER_NAMES` order. ``flex_axis``: each
+    finger's flexion axis (unit, hand frame; right-hand sense, mirrored for a left hand).
+    """
+
+    hand_length: float
+    hand: str
+    points: dict[str, np.ndarray]
+    cap_a: np.ndarray
+    cap_b: np.ndarray
+    cap_r: np.ndarray
+    cap_part: tuple[str, ...]
+    marker_pos: np.ndarray
+    marker_normal: np.ndarray
+    flex_axis: dict[str, np.ndarray]
+
+
+def finger_axes(angles: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per finger (right hand): (flexion axis of the phalanges, dorsal normal of the metacarpal).
+
+    The phalanges of a finger all flex about one axis (the FK's local ``x`` after abduction);
+    for the thumb that is the MCP/IP axis after the TM rotations.
+    """
+    q = {n: float(angles[i]) for n, i in hand.JOINT_INDEX.items()}
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for f in hand.FINGERS:
+        rot = _frame_along(hand.REST_DIRECTION[f])
+        if f == "thumb":
+            a = q["thumb_tm_abd"]
+            rot = rot @ _rot_z(-a * 0.5) @ _rot_y(hand.THUMB_ROLL)
+            rot = rot @ _rot_x(-q["thumb_tm_flex"]) @ _rot_z(-a * 0.5)
+            out[f] = (rot[:, 0].copy(), rot[:, 2].copy())
+        else:
+            rot = rot @ _rot_x(-q.get(f"{f}_cmc", 0.0))
+            meta_dorsal = rot[:, 2].copy()
+            rot = rot @ _rot_z(-q[f"{f}_abd"])
+            out[f] = (rot[:, 0].copy(), meta_dorsal)
+    return out
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def hand_geometry(
+    angles: Mapping[str, float] | np.ndarray,
+    *,
+    hand_length: float = 185.0,
+    side: str = "right",
+    radius_scale: float = 1.0,
+) -> HandGeometry:
+    """The capsules and markers of the hand posed at ``angles`` (radians), in millimetres.
+
+    ``radius_scale`` thins the links (the prompt's skeleton look); markers stay on the surface.
+    """
+    a = hand.angles_vector(angles)
+    pts = hand.forward_kinematics(a, hand_length=1.0, hand="right")
+    axes = finger_axes(a)
+    cap_a, cap_b, cap_r, parts = [], [], [], []
+    marker: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for f in hand.FINGERS:
+        chain = [pts[n] for n in hand.CHAIN_POINTS[f]]
+        axis, meta_dorsal = axes[f]
+        r_f = hand.LINK_RADIUS[f] * radius_scale
+        r_m = metacarpal_radius(f) * radius_scale
+        for k in range(len(chain) - 1):
+            cap_a.append(chain[k])
+            cap_b.append(chain[k + 1])
+            cap_r.append(r_m if k == 0 else r_f)
+            parts.append(f"{f}_{k}")
+        dirs = [_unit(chain[k + 1] - chain[k]) for k in range(len(chain) - 1)]
+        # Dorsal normal of each link: the metacarpal's own, the phalanges' from their axis.
+        normals = [meta_dorsal if f != "thumb" else _unit(np.cross(axis, dirs[0]))]
+        normals += [_unit(np.cross(axis, d)) for d in dirs[1:]]
+        names = FINGER_MARKERS[f]
+        mid = 0.5 * (chain[0] + chain[1])
+        marker[names[0]] = (mid + r_m * normals[0], normals[0])
+        for k, name in enumerate(names[1:], start=1):
+            b = _unit(normals[k - 1] + normals[k])
+            r = r_m if k == 1 else r_f  # the MCP knuckle is the metacarpal's head
+            marker[name] = (chain[k] + r * b, b)
+    # The cuff: the glove's wrist band over the forearm, behind the wrist.
+    wrist = pts["wrist"]
+    cap_a.append(wrist + np.array([0.0, 0.02, 0.0]))
+    cap_b.append(wrist - np.array([0.0, CUFF_LENGTH, 0.0]))
+    cap_r.append(CUFF_RADIUS * radius_scale)
+    parts.append("cuff")
+    # A transverse capsule across the carpus closes the palm between thumb and pinky.
+    cap_a.append(pts["thumb_cmc"] * np.array([1.0, 1.0, 0.0]))
+    cap_b.append(pts["pinky_cmc"])
+    cap_r.append(hand.LINK_RADIUS["thumb"] * radius_scale)
+    parts.append("carpus")
+
+    mirror = np.array([-1.0, 1.0, 1.0]) if side == "left" else np.ones(3)
+    s = hand_length
+    m_pos = np.array([marker[n][0] for n in MARKER_NAMES]) * s * mirror
+    m_nrm = np.array([marker[n][1] for n in MARKER_NAMES]) * mirror
+    return HandGeometry(
+        hand_length=hand_length,
+        hand=side,
+        points={k: v * s * mirror for k, v in pts.items()},
+        cap_a=np.array(cap_a) * s * mirror,
+        cap_b=np.array(cap_b) * s * mirror,
+        cap_r=np.array(cap_r) * s,
+        cap_part=tuple(parts),
+        marker_pos=m_pos,
+        marker_normal=m_nrm,
+        flex_axis={f: axes[f][0] * mirror for f in hand.FINGERS},
+    )

@@ -1,0 +1,119 @@
+"""The camera views a calibration pose can ask for, in one place.
+
+Each :class:`View` is a camera pose relative to the hand (right-hand frame of
+:mod:`handeyed.hand`; a left hand uses the mirror image) and the joints the vision features can
+measure from it. Angles are measured in 2-D from marker lines after rectifying the image onto
+the plane the joint moves in, so a view only needs that plane to face the camera well.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Mapping
+
+import numpy as np
+
+from handeyed import hand
+from handeyed.vision.camera import PinholeCamera
+
+_LONG_FLEX = tuple(f"{f}_{j}" for f in hand.LONG_FINGERS for j in ("mcp", "pip", "dip"))
+
+
+@dataclass(frozen=True, slots=True)
+class View:
+    """A camera pose: ``direction`` from the hand toward the camera, ``up`` toward image top.
+
+    ``distance`` is in hand lengths from ``target`` (a point in hand lengths, hand frame).
+    ``measures`` lists the joints the features can measure in this view.
+    """
+
+    name: str
+    direction: tuple[float, float, float]
+    up: tuple[float, float, float]
+    distance: float
+    target: tuple[float, float, float]
+    measures: tuple[str, ...]
+    description: str
+
+
+def _thumb_view_direction() -> tuple[float, float, float]:
+    """Along the thumb's MCP/IP flexion axis at rest, tilted 55° toward the thumb's back.
+
+    Straight along the axis the dorsal markers would be seen edge-on; the tilt shows them, and
+    the features rectify the foreshortening away.
+    """
+    from handeyed.vision.layout import finger_axes
+
+    axis, dorsal = finger_axes(np.zeros(len(hand.JOINT_NAMES)))["thumb"]
+    if axis[2] < 0:  # of the axis' two ends, look from the back-of-hand side
+        axis = -axis
+    tilt = np.radians(55.0)
+    d = np.cos(tilt) * axis + np.sin(tilt) * dorsal
+    return tuple(float(x) for x in d / np.linalg.norm(d))  # type: ignore[return-value]
+
+
+_ELEVATION = np.radians(40.0)  # side views look down on the back a little so all fingers show
+
+VIEWS: Mapping[str, View] = MappingProxyType(
+    {
+        "back": View(
+            "back", (0.0, 0.0, 1.0), (0.0, 1.0, 0.0), 1.6, (0.0, 0.42, 0.0),
+            ("index_abd", "middle_abd", "ring_abd", "pinky_abd", "thumb_tm_abd"),
+            "dorsal view, fingers up: abduction lies in the image plane",
+        ),
+        "side_radial": View(
+            "side_radial", (float(np.cos(_ELEVATION)), 0.0, float(np.sin(_ELEVATION))),
+            (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX,
+            "from the thumb side, 40° above the palm plane: flexion of the long fingers",
+        ),
+        "side_ulnar": View(
+            "side_ulnar", (-float(np.cos(_ELEVATION)), 0.0, float(np.sin(_ELEVATION))),
+            (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX,
+            "from the little-finger side, 40° above the palm plane: flexion of the long fingers",
+        ),
+        "thumb": View(
+            "thumb", _thumb_view_direction(), (0.0, 1.0, 0.0), 1.5, (0.17, 0.36, -0.06),
+            ("thumb_tm_flex", "thumb_mcp", "thumb_ip"),
+            "along the thumb's MCP/IP axis: thumb flexion in the image plane",
+        ),
+    }
+)  # fmt: skip
+
+
+def get_view(name: str) -> View:
+    """The :class:`View` called ``name``; ``KeyError`` lists the known views."""
+    try:
+        return VIEWS[name]
+    except KeyError:
+        raise KeyError(f"unknown view {name!r} (known: {', '.join(VIEWS)})") from None
+
+
+def camera_for(
+    view: str | View,
+    *,
+    hand_side: str = "right",
+    hand_length: float = 185.0,
+    width: int = 640,
+    height: int = 480,
+    pose: np.ndarray | None = None,
+) -> PinholeCamera:
+    """The camera of ``view`` for a hand of ``hand_length`` mm.
+
+    ``pose`` (4×4, optional) is a rigid motion of the hand (hand frame, mm) that the camera
+    sees: the synthetic user's imperfect hold. Focal length scales with the image width.
+    """
+    v = get_view(view) if isinstance(view, str) else view
+    mirror = np.array([-1.0, 1.0, 1.0]) if hand_side == "left" else np.ones(3)
+    target = np.asarray(v.target) * hand_length * mirror
+    eye = target + np.asarray(v.direction) * mirror * v.distance * hand_length
+    up = np.asarray(v.up) * mirror
+    cam = PinholeCamera.look_at(eye, target, up, width=width, height=height,
+                                focal_px=620.0 * width / 640.0)  # fmt: skip
+    if pose is None:
+        return cam
+    # Moving the hand by T is the same image as moving the camera by T⁻¹.
+    rot, trans = pose[:3, :3], pose[:3, 3]
+    new_r = cam.R @ rot
+    new_t = cam.R @ trans + cam.t
+    return PinholeCamera(cam.fx, cam.fy, cam.cx, cam.cy, width, height, new_r, new_t)
