@@ -166,7 +166,11 @@ class Daemon:
     async def startup(self) -> None:
         from handeyed.driver import GloveDriver  # the serial stack is only needed to run
 
+        from handeyed.transport import build_zenoh_config, check_exposure
+
         cfg = self.config
+        # Refuse an unsafe network exposure before touching the glove.
+        check_exposure(cfg.zenoh, build_zenoh_config(cfg.zenoh), cfg.control.enabled)
         port = cfg.glove.port
         model = cfg.glove.model
         if self.emulate is not None:
@@ -403,7 +407,7 @@ class Daemon:
             "reloads": c.reloads,
             "reload_failures": c.reload_failures,
             "filter": dataclasses.asdict(self.config.filter),
-            "gains": self._pipeline.mapper.gains() if self._pipeline else None,
+            "gains": dict(self._pipeline.mapper.gains) if self._pipeline else None,
             "uptime_s": round((time.time_ns() - self.started_ns) / 1e9, 3),
             "pid": os.getpid(),
         }

@@ -20,8 +20,14 @@ from handeyed.errors import CalibrationError
 
 log = logging.getLogger(__name__)
 
-#: Shipped generic profile per glove model (``generic`` resolves to one of these).
-GENERIC_FILES = {"cg2-22": "generic.json", "cg2-18": "generic-cg2-18.json", "cg3": "generic-cg3.json"}
+#: Shipped generic profile per (glove model, record resolution in bits): ``generic`` resolves to
+#: one of these. A CyberGlove III polled with 8-bit ``G`` records uses the 22-sensor 8-bit map.
+GENERIC_FILES = {
+    ("cg2-22", 8): "generic.json",
+    ("cg2-18", 8): "generic-cg2-18.json",
+    ("cg3", 8): "generic.json",
+    ("cg3", 12): "generic-cg3.json",
+}
 
 
 def shipped_dir() -> Path:
@@ -32,9 +38,10 @@ def shipped_dir() -> Path:
 class ProfileStore:
     """Resolves profile names in one directory (``None``: the shipped profiles)."""
 
-    def __init__(self, directory: str | Path | None, glove_model: str) -> None:
+    def __init__(self, directory: str | Path | None, glove_model: str, bits: int = 8) -> None:
         self.directory = Path(directory).expanduser() if directory else shipped_dir()
         self.glove_model = glove_model
+        self.bits = bits
 
     def path_of(self, name: str) -> Path:
         """The file a profile name refers to; CalibrationError for names that are paths."""
@@ -44,7 +51,7 @@ class ProfileStore:
             )
         path = self.directory / f"{name}.json"
         if name == "generic" and not path.exists():
-            shipped = shipped_dir() / GENERIC_FILES.get(self.glove_model, "generic.json")
+            shipped = shipped_dir() / GENERIC_FILES.get((self.glove_model, self.bits), "generic.json")
             if shipped.exists():
                 return shipped
         return path

@@ -70,3 +70,31 @@ def no_leaks():
         time.sleep(0.02)
     assert not leaked, f"test leaked threads: {[t.name for t in leaked]}"
     assert not ptys, f"test leaked pty file descriptors: {sorted(ptys)}"
+
+
+def free_tcp_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (for Zenoh endpoints in tests)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def zenoh_endpoint() -> str:
+    """A fresh loopback endpoint, ``tcp/127.0.0.1:PORT``."""
+    return f"tcp/127.0.0.1:{free_tcp_port()}"
+
+
+def zenoh_client_config(endpoint: str):
+    """A Zenoh client config that connects to ``endpoint`` only (no scouting)."""
+    import json
+
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    return conf

@@ -1,0 +1,123 @@
+"""Test harness: a real ``handeyed run --emulate`` process and a Zenoh client beside it."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+from conftest import zenoh_client_config
+
+
+class Collector:
+    """Collects JSON samples from one key on Zenoh's thread (copy only, never block)."""
+
+    def __init__(self) -> None:
+        self.samples: list[dict] = []
+        self.lock = threading.Lock()
+        self.arrived = threading.Condition(self.lock)
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        msg = json.loads(sample.payload.to_bytes())
+        msg["_rx_ns"] = time.time_ns()
+        with self.arrived:
+            self.samples.append(msg)
+            self.arrived.notify_all()
+
+    def wait_for(self, predicate, timeout: float = 10.0) -> list[dict]:
+        deadline = time.monotonic() + timeout
+        with self.arrived:
+            while not predicate(self.samples):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"condition not met within {timeout} s; {len(self.samples)} samples")
+                self.arrived.wait(left)
+            return list(self.samples)
+
+    def count(self) -> int:
+        with self.lock:
+            return len(self.samples)
+
+
+class DaemonProcess:
+    """``handeyed run`` in a subprocess, listening on ``endpoint``; stops it on exit."""
+
+    def __init__(self, endpoint: str, *args: str, env: dict[str, str] | None = None) -> None:
+        self.endpoint = endpoint
+        self.args = ["--listen", endpoint, *args]
+        self.env = {**os.environ, **(env or {})}
+        self.proc: subprocess.Popen[str] | None = None
+
+    def __enter__(self) -> DaemonProcess:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "handeyed", "run", *self.args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=self.env,
+        )
+        return self
+
+    def signal(self, sig: int) -> None:
+        assert self.proc is not None
+        self.proc.send_signal(sig)
+
+    def stop(self, timeout: float = 10.0) -> tuple[int, str]:
+        assert self.proc is not None
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            _, err = self.proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            _, err = self.proc.communicate()
+        return self.proc.returncode, err
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def query(session: zenoh.Session, key: str, payload: bytes | str | None = None, timeout: float = 5.0):
+    """``[("ok"|"err", decoded JSON)]`` for a get on ``key``."""
+    if isinstance(payload, str):
+        payload = payload.encode()
+    out = []
+    for reply in session.get(key, payload=payload, timeout=timeout):
+        if reply.ok is not None:
+            out.append(("ok", json.loads(reply.ok.payload.to_bytes())))
+        else:
+            out.append(("err", json.loads(reply.err.payload.to_bytes())))
+    return out
+
+
+def wait_status(session: zenoh.Session, key: str, predicate, timeout: float = 20.0) -> dict:
+    """Poll the status queryable until ``predicate(status)`` holds."""
+    deadline = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < deadline:
+        replies = query(session, key, timeout=1.0)
+        if replies and replies[0][0] == "ok":
+            last = replies[0][1]
+            if predicate(last):
+                return last
+        time.sleep(0.05)
+    raise AssertionError(f"status never satisfied the condition; last: {last}")
+
+
+def client(endpoint: str) -> zenoh.Session:
+    return zenoh.open(zenoh_client_config(endpoint))
+
+
+def copy_profile(src: Path, dst: Path, **changes: object) -> dict:
+    data = json.loads(src.read_text())
+    data.update(changes)
+    tmp = dst.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data))
+    os.replace(tmp, dst)
+    return data

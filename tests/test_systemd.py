@@ -1,0 +1,126 @@
+"""The notify client against a fake NOTIFY_SOCKET, and the unit files."""
+
+import asyncio
+import os
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from handeyed.systemd import Notifier
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def notify_socket(tmp_path):
+    path = tmp_path / "notify.sock"
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(str(path))
+    sock.settimeout(2.0)
+    yield path, sock
+    sock.close()
+
+
+def test_no_socket_is_a_noop():
+    n = Notifier(environ={})
+    assert not n.enabled and n.ready() is False and n.notify("WATCHDOG=1") is False
+
+
+def test_messages_arrive_utf8(notify_socket):
+    path, sock = notify_socket
+    n = Notifier(environ={"NOTIFY_SOCKET": str(path)})
+    assert n.ready("glove ✓ connected")
+    assert sock.recv(4096).decode() == "READY=1\nSTATUS=glove ✓ connected"
+    n.reloading()
+    msg = sock.recv(4096).decode().split("\n")
+    assert msg[0] == "RELOADING=1" and msg[1].startswith("MONOTONIC_USEC=")
+    n.stopping()
+    assert sock.recv(4096) == b"STOPPING=1"
+    n.close()
+
+
+def test_abstract_namespace():
+    name = f"handeyed-test-{os.getpid()}"
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind("\0" + name)
+    sock.settimeout(2.0)
+    try:
+        n = Notifier(environ={"NOTIFY_SOCKET": "@" + name})
+        assert n.notify("READY=1")
+        assert sock.recv(100) == b"READY=1"
+        n.close()
+    finally:
+        sock.close()
+
+
+def test_send_failure_is_logged_not_raised(tmp_path, caplog):
+    n = Notifier(environ={"NOTIFY_SOCKET": str(tmp_path / "nobody-listens")})
+    assert n.notify("READY=1") is False
+    assert "notify failed" in caplog.text
+    n.close()
+
+
+def test_watchdog_only_while_healthy(notify_socket):
+    path, sock = notify_socket
+    env = {"NOTIFY_SOCKET": str(path), "WATCHDOG_USEC": "40000", "WATCHDOG_PID": str(os.getpid())}
+    n = Notifier(environ=env)
+    healthy = {"ok": True}
+
+    async def scenario():
+        stop = asyncio.Event()
+        task = asyncio.create_task(n.watchdog(lambda: healthy["ok"], stop))
+        await asyncio.sleep(0.15)
+        healthy["ok"] = False
+        sock.setblocking(False)
+        pings = 0
+        while True:
+            try:
+                assert sock.recv(100) == b"WATCHDOG=1"
+                pings += 1
+            except BlockingIOError:
+                break
+        await asyncio.sleep(0.15)
+        stop.set()
+        await task
+        return pings
+
+    pings = asyncio.run(scenario())
+    assert pings >= 2
+    with pytest.raises(BlockingIOError):
+        sock.recv(100)  # nothing sent while unhealthy
+    n.close()
+
+
+def test_watchdog_for_another_pid_is_off(notify_socket):
+    path, _ = notify_socket
+    n = Notifier(environ={"NOTIFY_SOCKET": str(path), "WATCHDOG_USEC": "1000", "WATCHDOG_PID": "1"})
+    assert n.watchdog_usec == 0
+
+
+@pytest.mark.parametrize("unit", ["handeyed.service", "handeyed@.service"])
+def test_unit_files_declare_notify_and_hardening(unit):
+    text = (REPO / "systemd" / unit).read_text()
+    for line in ("Type=notify", "ExecReload=/bin/kill -HUP $MAINPID", "WatchdogSec=", "NoNewPrivileges=yes",
+                 "ProtectSystem=strict", "SupplementaryGroups=dialout", "DeviceAllow="):
+        assert line in text, line
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
+@pytest.mark.parametrize(("unit", "instance"), [("handeyed.service", "handeyed.service"),
+                                                 ("handeyed@.service", "handeyed@right.service")])
+def test_systemd_analyze_verify(tmp_path, unit, instance):
+    # Point ExecStart at this environment's handeyed, as an install would.
+    exe = Path(sys.executable).parent / "handeyed"
+    if not exe.exists():
+        pytest.skip("handeyed console script not installed next to the interpreter")
+    text = (REPO / "systemd" / unit).read_text().replace("/opt/handeyed/venv/bin/handeyed", str(exe))
+    (tmp_path / unit).write_text(text)
+    result = subprocess.run(["systemd-analyze", "verify", str(tmp_path / instance)],
+                            capture_output=True, text=True, timeout=60)
+    problems = [l for l in result.stderr.splitlines() if unit.split("@")[0].split(".")[0] in l]
+    assert result.returncode == 0, result.stderr
+    assert not problems, problems
