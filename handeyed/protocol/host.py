@@ -62,6 +62,9 @@ _OK, _NEED, _BAD = 0, 1, 2
 _MAX_TEXT = 512
 #: At most this many ``e``+code pairs are read after a record's values.
 _MAX_ERROR_PAIRS = 4
+#: Junk is held while resynchronising (so a run is one event whatever the chunking) up to
+#: this many bytes; a longer run is reported in pieces of this size.
+_MAX_HELD = 1024
 
 # What the head of the reply queue expects.
 _RECORD8 = "record8"  # one 8-bit record (G poll)
@@ -187,6 +190,7 @@ class HostCodec:
         self._chunks: deque[tuple[int, int]] = deque()  # (absolute end offset, t_ns)
         self._pending: deque[_Pending] = deque()
         self._seq = 0
+        self._scan: int | None = None  # absolute offset where the resync scan resumes
         #: Records decoded.
         self.records = 0
         #: Bytes discarded while resynchronising.
@@ -247,6 +251,7 @@ class HostCodec:
         elif isinstance(cmd, StopStream16):
             raise ProtocolUsageError("StopStream16 (!!!) only stops a running 16-bit stream")
         self._pending.append(self._expectation(cmd))
+        self._scan = None  # a new expectation can make held junk a valid frame (a stop reply)
         return data
 
     def receive_data(self, data: bytes, t_ns: int) -> None:
@@ -265,15 +270,20 @@ class HostCodec:
                 return NEED_DATA
             if not self._pending:
                 return self._drop(end - self._pos, "unsolicited bytes", None)
-            status, length, event = self._match(self._pos, end)
-            if status == _OK:
-                self._consume(length)
-                if event is not None:
-                    return event
-                continue  # a silent step (the 1S echo already reported, a stop popped)
-            if status == _NEED:
+            if self._scan is None:
+                status, length, event = self._match(self._pos, end)
+                if status == _OK:
+                    self._consume(length)
+                    if event is not None:
+                        return event
+                    continue  # a silent step (a stream ended by its stop)
+                if status == _NEED:
+                    return NEED_DATA
+                self._scan = self._base + self._pos + 1
+            dropped = self._resync(end)
+            if dropped is None:
                 return NEED_DATA
-            return self._resync(end)
+            return dropped
 
     def abandon_oldest(self) -> Command | None:
         """Stop waiting for the oldest reply (the driver timed out); returns its command.
@@ -283,6 +293,7 @@ class HostCodec:
         if not self._pending:
             return None
         p = self._pending.popleft()
+        self._scan = None
         if p.kind in (_RECORD8, _ASCII_RECORD, _RECORD16):
             self._seq += 1
         return p.command
@@ -636,21 +647,42 @@ class HostCodec:
 
     # --- resynchronisation and buffer bookkeeping ---------------------------------------------
 
-    def _resync(self, end: int) -> FrameDropped:
-        """The frame at the read position is bad: drop up to the next plausible frame start."""
+    def _resync(self, end: int) -> FrameDropped | None:
+        """The frame at the read position is bad: find the next plausible frame start.
+
+        Positions found bad stay bad as bytes arrive, so the scan resumes where it stopped.
+        The junk is held (not yet dropped) while the scan waits on a candidate that may still
+        become valid, so a run is reported once, the same however the bytes were chunked; runs
+        longer than ``_MAX_HELD`` are reported in pieces.
+        """
+        start = self._pos
+        assert self._scan is not None
+        s = self._scan - self._base
+        while s < end:
+            status, _, _ = self._probe(s, end)
+            if status == _OK:
+                break
+            if status == _NEED and s - start < _MAX_HELD:
+                self._scan = self._base + s
+                return None
+            s += 1
+        else:
+            if end - start < _MAX_HELD:
+                self._scan = self._base + end
+                return None
+        self._scan = None
+        return self._drop_run(s - start)
+
+    def _drop_run(self, n: int) -> FrameDropped:
+        """Drop ``n`` bytes of a bad run at the read position, accounting ``seq``."""
         start = self._pos
         head = self._pending[0]
         first = head.prefix[:1]
-        s = start + 1
-        while s < end:
-            status, _, _ = self._probe(s, end)
-            if status != _BAD:
-                break
-            s += 1
-        n = s - start
         lost: Command | None = None
         if head.kind in (_STREAM8, _STREAM16):
             length = RECORD16_LENGTH if head.kind == _STREAM16 else self._settings.layout().length
+            # round(n / length) with halves rounding down, so junk shorter than half a record
+            # shows no gap
             self._seq += (2 * n + length - 1) // (2 * length)
             reason = "bad 16-bit record" if head.kind == _STREAM16 else "bad S record"
         elif first and self._buf[start : start + 1] == first:
