@@ -230,7 +230,7 @@ def test_dead_sensors_are_detected_and_never_used():
 
 def test_dead_sensor_on_a_rail_at_one_is_detected():
     data, _ = synthetic_fit_data(60, seed=10, dead={"palm_arch": 1})
-    assert ("palm_arch" in dict(fit_profile(data, models=("linear",)).dead_sensors))
+    assert "palm_arch" in dict(fit_profile(data, models=("linear",)).dead_sensors)
 
 
 def test_nan_labels_are_skipped_per_joint():
@@ -259,9 +259,10 @@ def test_confidence_weights_are_honoured():
     assert np.degrees(np.sqrt(np.mean((pred - truth.angles[:, j]) ** 2))) < 1.5
     # weight 0 means "not measured"
     weights[:100, j] = 0.0
-    assert fit_profile(FitData(data.sensors, data.counts, angles, weights)).fit_of(
-        "middle_pip"
-    ).n == 100
+    assert (
+        fit_profile(FitData(data.sensors, data.counts, angles, weights)).fit_of("middle_pip").n
+        == 100
+    )
 
 
 def test_18_sensor_dip_ratio_is_fitted_from_labels():
@@ -358,3 +359,34 @@ def test_bad_fit_data_is_refused_with_the_reason():
     empty = FitData(data.sensors, data.counts, np.full_like(data.angles, np.nan))
     with pytest.raises(CalibrationError, match="no joint could be fitted"):
         fit_profile(empty)
+
+
+# --- the report ----------------------------------------------------------------------------------
+
+
+def test_report_text_names_joints_models_exclusions_and_dead_sensors():
+    from handeyed.calibration.report import format_report
+
+    data, truth = synthetic_fit_data(120, seed=17, coupling=1.0, outliers=3, dead={"wrist_yaw": 90})
+    result = fit_profile(data)
+    text = format_report(result)
+    for joint, model in result.chosen.items():
+        assert any(line.startswith(joint) and model in line for line in text.splitlines()), joint
+    for capture, _ in truth.outliers:
+        assert f"#{capture}:" in text
+    assert "wrist_yaw: did not move" in text
+    assert "ridge over the live sensors" in text
+
+
+def test_plot_report_writes_a_readable_png(tmp_path, curved_fit):
+    cv2 = pytest.importorskip("cv2")
+    from handeyed.calibration.report import plot_report
+
+    data, _, result = curved_fit
+    path = tmp_path / "fit.png"
+    plot_report(result, data, path)
+    img = cv2.imread(str(path))
+    assert img is not None and img.shape[0] > 1000 and img.shape[1] > 1500
+    assert img.std() > 20  # drawn, not blank
+    with pytest.raises(CalibrationError, match="cannot write"):
+        plot_report(result, data, tmp_path / "missing-dir" / "fit.png")

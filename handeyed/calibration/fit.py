@@ -239,7 +239,9 @@ class FitResult:
     that stands for the paper's map (``linear``/``linear2`` per Table 2, or the fallback when its
     sensors are dead); ``excluded_captures`` ``[(capture index, reason)]``; ``dead_sensors``
     ``[(sensor, reason)]``; ``dip_ratio`` per long finger; ``unfitted`` ``[(joint, reason)]``
-    for joints left out of the profile; ``notes`` ``{joint: text}`` for fallbacks.
+    for joints left out of the profile; ``notes`` ``{joint: text}`` for fallbacks;
+    ``excluded_labels`` every ``(capture, joint)`` label left out as gross; ``n_captures`` and
+    ``folds`` what the fit saw.
     """
 
     profile: dict[str, Any]
@@ -251,6 +253,9 @@ class FitResult:
     dip_ratio: dict[str, float]
     unfitted: list[tuple[str, str]] = field(default_factory=list)
     notes: dict[str, str] = field(default_factory=dict)
+    excluded_labels: list[tuple[int, str]] = field(default_factory=list)
+    n_captures: int = 0
+    folds: int = 0
 
     def fit_of(self, joint: str, model: str | None = None) -> JointFit:
         """The fit of ``joint`` under ``model`` (default: the chosen one)."""
@@ -428,11 +433,12 @@ def _choose(cands: list[tuple[JointFit, np.ndarray]], w: np.ndarray) -> int:
 
 def _exclude_gross(
     data: FitData, labels: np.ndarray, w: np.ndarray, live: set[str]
-) -> list[tuple[int, str]]:
-    """Flag gross labels (set to NaN in ``labels``) and report them per capture."""
+) -> tuple[list[tuple[int, str]], list[tuple[int, str]]]:
+    """Flag gross labels (set to NaN in ``labels``); ``(per-capture reasons, (capture, joint))``."""
     col = {s: i for i, s in enumerate(data.sensors)}
     all_live = np.array([col[s] for s in data.sensors if s in live], dtype=np.intp)
     hits: dict[int, list[str]] = {}
+    cells: list[tuple[int, str]] = []
     for j, joint in enumerate(JOINT_NAMES):
         rows = np.flatnonzero(np.isfinite(labels[:, j]))
         if len(rows) == 0:
@@ -448,6 +454,7 @@ def _exclude_gross(
         flagged, resid = gross_labels(Standardiser.of(phi).apply(phi), labels[rows, j], w[rows, j])
         for r, e in zip(rows[flagged], resid[flagged], strict=True):
             hits.setdefault(int(r), []).append(f"{joint} {np.degrees(e):+.1f}°")
+            cells.append((int(r), joint))
         labels[rows[flagged], j] = np.nan
     excluded: list[tuple[int, str]] = []
     labelled = np.isfinite(labels).sum(axis=1)
@@ -455,12 +462,13 @@ def _exclude_gross(
         bad = len(hits[r])
         total = bad + int(labelled[r])
         if bad >= 3 and bad >= WHOLE_CAPTURE_FRACTION * total:
+            cells.extend((r, JOINT_NAMES[j]) for j in np.flatnonzero(np.isfinite(labels[r])))
             labels[r, :] = np.nan
             why = f"whole capture: {bad} of {total} labels gross ({', '.join(hits[r])})"
             excluded.append((r, why))
         else:
             excluded.append((r, "gross label residual: " + ", ".join(hits[r])))
-    return excluded
+    return excluded, sorted(cells)
 
 
 def _fit_ratio(
@@ -561,7 +569,7 @@ def fit_profile(
     labels = np.array(data.angles, dtype=float)
     w_all = np.ones_like(labels) if data.weights is None else np.array(data.weights, dtype=float)
     labels[~(w_all > 0)] = np.nan  # confidence 0 = not measured
-    excluded = _exclude_gross(data, labels, w_all, live)
+    excluded, excluded_labels = _exclude_gross(data, labels, w_all, live)
     fold_rank = _fold_ids(data.n, seed)
     col = {s: i for i, s in enumerate(data.sensors)}
 
@@ -627,7 +635,10 @@ def fit_profile(
         )
     joints = {name: per_model[model][name] for name, model in chosen.items()}
     profile = _profile_dict(data, joints, dip_ratio, _ident(data, models, seed, folds))
-    return FitResult(profile, per_model, chosen, paper, excluded, dead, dip_ratio, unfitted, notes)
+    return FitResult(
+        profile, per_model, chosen, paper, excluded, dead, dip_ratio, unfitted, notes,
+        excluded_labels, data.n, folds,
+    )  # fmt: skip
 
 
 def profile_for_model(result: FitResult, model: str) -> dict[str, Any]:
