@@ -86,7 +86,7 @@ def make(setup: str) -> HostCodec:
 
 DU_REC = encode_record8("G", V22, ticks=0x01_00_FF_00, status=0x05)
 # By hand: flag byte 0x80 | bit0 (byte0 = 0) | bit2 (byte2 = 0); stand-ins 0x01; status 0x85.
-assert DU_REC == b"G" + bytes(V22) + b"\x85\x01\xff\x01\x01\x85\x00"
+assert b"G" + bytes(V22) + b"\x85\x01\xff\x01\x01\x85\x00" == DU_REC
 
 # (id, setup, commands sent, glove bytes, expected events)
 VECTORS = [
