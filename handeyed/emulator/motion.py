@@ -93,11 +93,11 @@ def random_poses(
     deg = math.radians
     out = np.zeros((n, _N))
     closure = rng.beta(1.1, 1.1, n)  # the common grasp closure, 0 open .. 1 fist
-    per_finger = np.clip(closure[:, None] + rng.normal(0.0, 0.18, (n, 4)), 0.0, 1.0)
+    per_finger = np.clip(closure[:, None] + rng.normal(0.0, 0.08, (n, 4)), 0.0, 1.0)
     # now and then one finger does its own thing (pointing, a lifted pinky …)
-    odd = rng.random((n, 4)) < 0.12
+    odd = rng.random((n, 4)) < 0.06
     per_finger = np.where(odd, rng.uniform(0.0, 1.0, (n, 4)), per_finger)
-    pip_share = np.clip(per_finger + rng.normal(0.0, 0.12, (n, 4)), 0.0, 1.0)
+    pip_share = np.clip(per_finger + rng.normal(0.0, 0.08, (n, 4)), 0.0, 1.0)
     for k, f in enumerate(LONG_FINGERS):
         out[:, _J[f"{f}_mcp"]] = (
             deg(-12.0) + deg(102.0) * per_finger[:, k] + rng.normal(0.0, deg(4.0), n)

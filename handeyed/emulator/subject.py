@@ -123,6 +123,12 @@ COUPLING_SPREADS: Mapping[str, Mapping[str, tuple[float, float]]] = MappingProxy
     }
 )
 
+#: The spread between two neighbouring fingers that a real hand reaches, radians (−8°..25°): the
+#: range the abduction (finger-gap) sensors are fitted into. The joint limits' corners (one finger
+#: fully radial, its neighbour fully ulnar) are not a posture anyone holds.
+SPREAD_RANGE = (math.radians(-8.0), math.radians(25.0))
+_GAP_SENSORS = ("index_middle_abd", "middle_ring_abd", "ring_pinky_abd")
+
 #: How far past 1..255 a full range of motion may reach before a random subject's offset (then
 #: gain) is pulled in, counts: mild clipping at the extremes, as on real gloves.
 CLIP_MARGIN = 10.0
@@ -443,10 +449,12 @@ def _as_angles(angles: np.ndarray) -> np.ndarray:
 
 
 def _primary_range() -> tuple[np.ndarray, np.ndarray]:
-    """Lowest and highest primary value of each of the 22 sensors over the range of motion."""
+    """Lowest and highest primary value of each of the 22 sensors over the range of motion, rad."""
     p = sensor_primary_matrix(SENSORS_22)
     lo = np.where(p > 0, p * JOINT_LOWER, p * JOINT_UPPER).sum(axis=1)
     hi = np.where(p > 0, p * JOINT_UPPER, p * JOINT_LOWER).sum(axis=1)
+    for s in _GAP_SENSORS:
+        lo[SENSORS_22.index(s)], hi[SENSORS_22.index(s)] = SPREAD_RANGE
     return lo, hi
 
 
