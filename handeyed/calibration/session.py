@@ -1,0 +1,347 @@
+"""Calibration session storage: an append-only directory, durable capture by capture.
+
+Layout (DESIGN §4.5)::
+
+    SESSION_DIR/
+      session.json                       subject, glove, camera, pose list
+      captures/
+        0001-flat-side_radial/
+          capture.json                   glove samples of the hold, time stamps, vision result
+          image.png                      the camera frame (when one was taken)
+
+A capture is written into a hidden ``captures/.partial-*`` directory, every file fsynced, then
+the directory is renamed to its final name and the parent fsynced. Only then is it
+acknowledged, so a crash (even ``kill -9``) loses nothing already acknowledged; a partial
+directory left by a crash is ignored (and removed when the session is reopened for writing).
+:func:`handeyed fit <handeyed.commands.fit>` reads only this directory.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import os
+import re
+import shutil
+import tempfile
+import uuid
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from handeyed.errors import SessionError
+from handeyed.hand import JOINT_INDEX, JOINT_NAMES
+
+FORMAT = "handeyed.session"
+VERSION = 1
+_CAPTURE_DIR = re.compile(r"^(\d{4,})-[A-Za-z0-9_.-]+$")
+
+
+@dataclass(frozen=True, slots=True)
+class CapturePose:
+    """One prompted pose: its name, the camera view it needs and the target angles (radians)."""
+
+    name: str
+    view: str
+    target: Mapping[str, float]
+    prompt: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        return {"name": self.name, "view": self.view, "prompt": self.prompt,
+                "target": dict(self.target)}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> CapturePose:
+        return cls(str(data["name"]), str(data["view"]), dict(data.get("target", {})),
+                   str(data.get("prompt", "")))
+
+
+@dataclass(frozen=True, slots=True)
+class Capture:
+    """One stored capture: the glove samples of the hold and the vision labels.
+
+    ``sensors`` is (n_samples, n_sensors) counts; ``t_ns``/``seq`` per sample. ``angles`` and
+    ``confidence`` are the vision result by joint (radians, 0..1); joints the view could not
+    measure are absent and listed with a reason in ``unmeasured``. ``truth`` is set only for
+    synthetic captures (the angles the synthetic hand really had), for scoring.
+    """
+
+    index: int
+    pose: str
+    view: str
+    t_ns: tuple[int, ...]
+    seq: tuple[int, ...]
+    sensors: np.ndarray
+    frame_t_ns: int | None
+    angles: Mapping[str, float]
+    confidence: Mapping[str, float]
+    unmeasured: Mapping[str, str] = field(default_factory=dict)
+    vision: Mapping[str, Any] = field(default_factory=dict)
+    truth: Mapping[str, float] | None = None
+    image: Path | None = None
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Mean counts over the hold window, one per sensor."""
+        return self.sensors.mean(axis=0)
+
+
+def _utc_now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _write_durable(path: Path, data: bytes) -> None:
+    with open(path, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _write_json_atomic(path: Path, obj: Any) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write((json.dumps(obj, indent=1) + "\n").encode())
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(path.parent)
+
+
+class Session:
+    """A calibration session directory, for reading or appending.
+
+    ``Session.create(dir, …)`` starts one; ``Session.open(dir)`` opens an existing one (to read
+    it, or to resume and append more captures).
+    """
+
+    def __init__(self, directory: Path, meta: dict[str, Any]) -> None:
+        self.directory = directory
+        self.meta = meta
+
+    # --- creating and opening ----------------------------------------------------------------
+
+    @classmethod
+    def create(
+        cls,
+        directory: str | os.PathLike[str],
+        *,
+        subject: str,
+        glove: Mapping[str, Any],
+        camera: Mapping[str, Any],
+        poses: Sequence[CapturePose],
+    ) -> Session:
+        path = Path(directory)
+        if (path / "session.json").exists():
+            raise SessionError(f"{path}: a session already exists here (open it to resume)")
+        (path / "captures").mkdir(parents=True, exist_ok=True)
+        meta = {
+            "format": FORMAT,
+            "version": VERSION,
+            "id": uuid.uuid4().hex[:12],
+            "created": _utc_now(),
+            "subject": subject,
+            "glove": dict(glove),
+            "camera": dict(camera),
+            "poses": [p.to_json() for p in poses],
+        }
+        _write_json_atomic(path / "session.json", meta)
+        return cls(path, meta)
+
+    @classmethod
+    def open(cls, directory: str | os.PathLike[str], *, for_writing: bool = False) -> Session:
+        path = Path(directory)
+        meta_path = path / "session.json"
+        try:
+            meta = json.loads(meta_path.read_text())
+        except FileNotFoundError:
+            raise SessionError(f"{meta_path}: no such file (not a calibration session)") from None
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise SessionError(f"{meta_path}: unreadable: {err}") from err
+        if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+            raise SessionError(f"{meta_path}: format: expected {FORMAT!r}")
+        if meta.get("version") != VERSION:
+            raise SessionError(f"{meta_path}: version: expected {VERSION}, got {meta.get('version')!r}")
+        for key in ("glove", "poses"):
+            if key not in meta:
+                raise SessionError(f"{meta_path}: {key}: missing")
+        session = cls(path, meta)
+        if for_writing:
+            session.remove_partials()
+        return session
+
+    # --- properties --------------------------------------------------------------------------
+
+    @property
+    def poses(self) -> list[CapturePose]:
+        return [CapturePose.from_json(p) for p in self.meta["poses"]]
+
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        return tuple(self.meta["glove"]["sensors"])
+
+    @property
+    def captures_dir(self) -> Path:
+        return self.directory / "captures"
+
+    def capture_dirs(self) -> list[Path]:
+        if not self.captures_dir.is_dir():
+            return []
+        found = [p for p in self.captures_dir.iterdir() if p.is_dir() and _CAPTURE_DIR.match(p.name)]
+        return sorted(found, key=lambda p: int(_CAPTURE_DIR.match(p.name).group(1)))  # type: ignore[union-attr]
+
+    def remove_partials(self) -> list[Path]:
+        """Remove what a crash left mid-write (never acknowledged); return what was removed."""
+        removed = []
+        if self.captures_dir.is_dir():
+            for p in self.captures_dir.iterdir():
+                if p.name.startswith(".partial-"):
+                    shutil.rmtree(p, ignore_errors=True)
+                    removed.append(p)
+        return removed
+
+    def next_index(self) -> int:
+        dirs = self.capture_dirs()
+        return 1 + max((int(_CAPTURE_DIR.match(p.name).group(1)) for p in dirs), default=0)  # type: ignore[union-attr]
+
+    def captured_poses(self) -> set[str]:
+        """Names of the poses that have at least one capture (for resuming)."""
+        return {c.pose for c in self.captures()}
+
+    # --- writing -----------------------------------------------------------------------------
+
+    def add_capture(
+        self,
+        *,
+        pose: str,
+        view: str,
+        t_ns: Sequence[int],
+        seq: Sequence[int],
+        sensors: np.ndarray,
+        frame_t_ns: int | None,
+        vision: Mapping[str, Any],
+        png: bytes | None = None,
+        truth: Mapping[str, float] | None = None,
+    ) -> Path:
+        """Store one capture durably and return its directory. Returns only once it is on disk.
+
+        ``vision`` is the vision result as JSON (``angles``, ``confidence``, ``unmeasured`` …).
+        """
+        sensors = np.asarray(sensors)
+        if sensors.ndim != 2 or sensors.shape[1] != len(self.sensors) or len(sensors) == 0:
+            raise SessionError(
+                f"capture sensors must be (n, {len(self.sensors)}), got shape {sensors.shape}"
+            )
+        if not (len(t_ns) == len(seq) == len(sensors)):
+            raise SessionError("capture t_ns, seq and sensors must have the same length")
+        index = self.next_index()
+        name = f"{index:04d}-{re.sub(r'[^A-Za-z0-9_.-]', '_', pose)}-{re.sub(r'[^A-Za-z0-9_.-]', '_', view)}"
+        partial = Path(tempfile.mkdtemp(dir=self.captures_dir, prefix=".partial-"))
+        try:
+            record = {
+                "index": index,
+                "pose": pose,
+                "view": view,
+                "frame_t_ns": frame_t_ns,
+                "samples": {
+                    "t_ns": [int(t) for t in t_ns],
+                    "seq": [int(s) for s in seq],
+                    "sensors": sensors.astype(int).tolist(),
+                },
+                "vision": dict(vision),
+                "image": "image.png" if png is not None else None,
+            }
+            if truth is not None:
+                record["truth"] = {k: float(v) for k, v in truth.items()}
+            if png is not None:
+                _write_durable(partial / "image.png", png)
+            _write_durable(partial / "capture.json", (json.dumps(record) + "\n").encode())
+            _fsync_dir(partial)
+            final = self.captures_dir / name
+            os.rename(partial, final)
+        except BaseException:
+            shutil.rmtree(partial, ignore_errors=True)
+            raise
+        _fsync_dir(self.captures_dir)
+        return final
+
+    # --- reading -----------------------------------------------------------------------------
+
+    def captures(self) -> list[Capture]:
+        return list(self.iter_captures())
+
+    def iter_captures(self) -> Iterator[Capture]:
+        for d in self.capture_dirs():
+            yield self._read_capture(d)
+
+    def _read_capture(self, d: Path) -> Capture:
+        path = d / "capture.json"
+        try:
+            rec = json.loads(path.read_text())
+            samples = rec["samples"]
+            vision = rec.get("vision") or {}
+            sensors = np.asarray(samples["sensors"], dtype=float)
+            if sensors.ndim != 2 or sensors.shape[1] != len(self.sensors):
+                raise SessionError(f"{path}: samples.sensors: expected (n, {len(self.sensors)})")
+            angles = {k: float(v) for k, v in (vision.get("angles") or {}).items() if k in JOINT_INDEX}
+            confidence = {k: float(v) for k, v in (vision.get("confidence") or {}).items()}
+            truth = rec.get("truth")
+            return Capture(
+                index=int(rec["index"]),
+                pose=str(rec["pose"]),
+                view=str(rec["view"]),
+                t_ns=tuple(int(t) for t in samples["t_ns"]),
+                seq=tuple(int(s) for s in samples["seq"]),
+                sensors=sensors,
+                frame_t_ns=rec.get("frame_t_ns"),
+                angles=angles,
+                confidence=confidence,
+                unmeasured=dict(vision.get("unmeasured") or {}),
+                vision=vision,
+                truth={k: float(v) for k, v in truth.items()} if truth else None,
+                image=(d / rec["image"]) if rec.get("image") else None,
+            )
+        except SessionError:
+            raise
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise SessionError(f"{path}: unreadable capture: {err}") from err
+
+    def label_arrays(self, *, use_truth: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(counts (n, S), angles (n, 25), confidence (n, 25))`` over all captures.
+
+        Angles are the vision labels (or the synthetic truth with ``use_truth``, for the oracle);
+        NaN where a capture's view did not measure a joint.
+        """
+        caps = self.captures()
+        n = len(caps)
+        counts = np.zeros((n, len(self.sensors)))
+        angles = np.full((n, len(JOINT_NAMES)), np.nan)
+        conf = np.zeros((n, len(JOINT_NAMES)))
+        for i, cap in enumerate(caps):
+            counts[i] = cap.counts
+            source = cap.truth if use_truth else cap.angles
+            if source is None:
+                continue
+            for joint, value in source.items():
+                j = JOINT_INDEX.get(joint)
+                if j is None:
+                    continue
+                angles[i, j] = value
+                conf[i, j] = 1.0 if use_truth else cap.confidence.get(joint, 1.0)
+        return counts, angles, conf
