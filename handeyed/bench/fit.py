@@ -69,9 +69,8 @@ def lstsq_baseline(data: FitData, result: FitResult, folds: int = FOLDS, seed: i
         for joint, fit in fits.items():
             rows = np.flatnonzero(np.isfinite(labels[:, JOINT_INDEX[joint]]))
             y = labels[rows, JOINT_INDEX[joint]]
-            phi = feature_map(
-                data.counts[np.ix_(rows, [col[s] for s in fit.sensors])], fit.features
-            )
+            cols = np.array([col[s] for s in fit.sensors], dtype=np.intp)
+            phi = feature_map(data.counts[np.ix_(rows, cols)], fit.features)
             fold = np.argsort(np.argsort(rank[rows])) % folds
             ridge = model in ("ridge", "poly")
             sq = np.empty(len(y))
