@@ -372,7 +372,7 @@ def forward_kinematics(
             # carries it across the palm (about the rolled local x).
             rot = rot @ _rot_z(-q["thumb_tm_abd"] * 0.5) @ _rot_y(THUMB_ROLL)
             rot = rot @ _rot_x(-q["thumb_tm_flex"]) @ _rot_z(-q["thumb_tm_abd"] * 0.5)
-            flex = (q["thumb_mcp"], q["thumb_ip"])
+            flex: tuple[float, ...] = (q["thumb_mcp"], q["thumb_ip"])
         else:
             cmc = q.get(f"{finger}_cmc", 0.0)
             rot = rot @ _rot_x(-cmc)
