@@ -72,7 +72,12 @@ def test_the_documented_example_loads_with_defaults_for_the_rest():
     assert s.noise_counts == 0.8
 
 
-@pytest.mark.parametrize("seed", [0, 1, 8, 10, 68, 128])  # 8, 10, 68, 128: dead or stuck sensors
+#: The first random subjects with a dead sensor, and with a stuck one (found, not hard-coded).
+DEAD_SEEDS = [k for k in range(400) if Subject.random(k).dead and not Subject.random(k).stuck][:2]
+STUCK_SEEDS = [k for k in range(400) if Subject.random(k).stuck][:2]
+
+
+@pytest.mark.parametrize("seed", [0, 1, *DEAD_SEEDS, *STUCK_SEEDS])
 def test_random_subjects_round_trip_through_toml(seed):
     s = Subject.random(seed)
     again = Subject.from_toml(s.to_toml())
@@ -80,11 +85,8 @@ def test_random_subjects_round_trip_through_toml(seed):
     assert again.to_toml() == s.to_toml()
 
 
-def test_the_listed_seeds_cover_dead_and_stuck_sensors():
-    subjects = [Subject.random(seed) for seed in (8, 10, 68, 128)]
-    assert all(s.dead for s in subjects)
-    assert any(s.stuck for s in subjects)
-    assert any(not s.stuck for s in subjects)
+def test_random_subjects_include_dead_and_stuck_sensors():
+    assert len(DEAD_SEEDS) == 2 and len(STUCK_SEEDS) == 2
 
 
 @settings(max_examples=25, deadline=None)
@@ -211,8 +213,12 @@ def test_counts_are_quantised_and_clipped_8_bit_and_12_bit():
         r = s.sensor_response(poses, model, high_res=high_res)
         inside = (r > 5) & (r < top - 5)
         # inside the range, a count is the rounded response plus noise of a few counts
-        std = s.noise_counts_high_res if high_res else s.noise_counts
-        assert np.abs(c - r)[inside].max() < 0.5 + 6 * std * 2.5
+        params = [s.sensors[n] for n in model.sensors]
+        if high_res:
+            std = max(p.noise_high_res or s.noise_counts_high_res for p in params)
+        else:
+            std = s.noise_counts * max(p.noise_scale for p in params)
+        assert np.abs(c - r)[inside].max() < 0.5 + 6 * std
 
 
 def test_18_sensor_glove_reads_the_same_sensors_without_the_dips():
@@ -402,3 +408,14 @@ def test_subject_show_reports_the_error_with_exit_2(capsys, tmp_path):
     err = capsys.readouterr().err
     assert f"{path}: sensors.index_mcp.gain: must be a number" in err
     assert cli_main(["subject", "show", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_a_channel_can_have_its_own_12_bit_noise():
+    s = Subject.from_toml(MINIMAL + "noise_high_res = 2.0\n")  # appended to [sensors.index_mcp]
+    assert Subject.from_toml(s.to_toml()) == s
+    c = s.sensor_counts(np.tile(named_pose("flat"), (4000, 1)), CG3, np.random.default_rng(1),
+                        high_res=True)  # fmt: skip
+    i = CG3.sensors.index("index_mcp")
+    assert np.std(c[:, i]) == pytest.approx(2.0, rel=0.08)
+    quiet = [k for k in range(CG3.n_sensors) if k != i]
+    assert np.std(c[:, quiet], axis=0).max() < 0.6 * 2.0

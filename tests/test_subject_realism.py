@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import ast
 import math
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from handeyed.emulator.motion import random_pose
 from handeyed.emulator.subject import Subject
+from handeyed.hand import glove_model
 
 pytestmark = pytest.mark.dataset
 
@@ -136,3 +139,45 @@ def test_abduction_and_thumb_roll_gains_match(datasets, synthetic):
             # of one user whose glove would clip in a full spread (offset 161)
             assert synth.min() / 1.25 <= v <= synth.max() * 1.25, (name, v)
         assert np.median(synth) == pytest.approx(np.median(values), rel=0.35), name
+
+
+#: One CG III stream record (ltaquet-cg3 README): ASCII glove time, 'S', 22 big-endian uint16.
+_RECORD = re.compile(rb"(\d\d:\d\d:\d\d:\d\d:\d)S(.{44})\r\n", re.S)
+
+
+def _static_captures(datasets: Path) -> list[np.ndarray]:
+    folder = datasets / "ltaquet-cg3" / "serial_stream" / "Leon_T"
+    out = []
+    for path in sorted(folder.glob("Leon_T_*")):
+        records = [np.frombuffer(m.group(2), ">u2") for m in _RECORD.finditer(path.read_bytes())]
+        if len(records) > 100:
+            out.append(np.array(records, dtype=float))
+    if not out:
+        pytest.skip(f"no static CG III captures in {folder}")
+    return out
+
+
+def _still_and_noise(captures: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Per capture: channels perfectly still, and the largest std(first difference)/√2."""
+    still = np.array([np.count_nonzero(np.ptp(c, axis=0) == 0) for c in captures])
+    noise = np.array([(np.diff(c, axis=0).std(axis=0) / math.sqrt(2)).max() for c in captures])
+    return still, noise
+
+
+def test_12_bit_noise_is_like_a_real_static_cg3_capture(datasets):
+    real = _static_captures(datasets)
+    model = glove_model("cg3")
+    synth = []
+    for seed in range(30):
+        s = Subject.random(seed)
+        pose = random_pose(np.random.default_rng(seed), subject=s)
+        rng = np.random.default_rng(seed)
+        synth.append(s.sensor_counts(np.tile(pose, (370, 1)), model, rng, high_res=True))
+    real_still, real_noise = _still_and_noise(real)
+    synth_still, synth_noise = _still_and_noise([c.astype(float) for c in synth])
+    # most channels perfectly still, as in the real captures (median within 2 channels of 22)
+    assert abs(np.median(synth_still) - np.median(real_still)) <= 2
+    assert synth_still.min() >= real_still.min() - 6
+    # and the noisy ones no noisier than the real ones
+    assert synth_noise.max() <= 1.25 * real_noise.max()
+    assert np.median(synth_noise) > 0.25 * real_noise.max()

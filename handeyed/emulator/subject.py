@@ -23,7 +23,7 @@ import json
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -92,11 +92,15 @@ OFFSET_USER_SPREAD = 20.0
 CURVATURE_FRACTION = (-0.12, 0.03)
 #: Noise of the 8-bit stream, std in counts (DESIGN §2 / brief: 0.3–1.0 counts).
 NOISE_COUNTS = (0.3, 1.0)
-#: Noise of the 12-bit stream, std in 12-bit counts. A real static CG III capture (ltaquet-cg3
-#: Leon_T) has 18 of 22 channels perfectly still and the rest ≤ 1.5 counts.
-NOISE_COUNTS_HIGH_RES = (0.15, 0.5)
-#: Per-sensor noise multiplier (log-uniform), so that some channels are still and some not.
-NOISE_SCALE = (0.3, 2.5)
+#: Per-sensor multiplier of the 8-bit noise (log-uniform): channels are not all alike.
+NOISE_SCALE = (0.6, 1.6)
+#: Noise of the 12-bit stream, std in 12-bit counts. Real static CG III captures (ltaquet-cg3
+#: Leon_T, 30 of 4 s) have 19–22 of 22 channels perfectly still and the others ≤ 2.1 counts (std
+#: of first differences / √2). So every channel gets a quiet floor (uniform), and a few channels
+#: (how many: uniform integer) a noise of their own (std uniform).
+NOISE_COUNTS_HIGH_RES = (0.0, 0.015)
+NOISY_CHANNELS_HIGH_RES = (0, 3)
+NOISY_STD_HIGH_RES = (0.3, 1.5)
 #: Probability that a random subject has one dead or stuck sensor (≤ 10 %).
 DEAD_SENSOR_PROBABILITY = 0.08
 #: A DIP/PIP ratio per finger, uniform (calibration-literature §3: 0.70 in cadaver FDP loading;
@@ -144,6 +148,7 @@ _LIMITS = {
     "curvature": (-500.0, 500.0),
     "coupling": (-500.0, 500.0),
     "noise_scale": (0.0, 20.0),
+    "noise_high_res": (0.0, 200.0),
     "stuck": (0.0, 255.0),
 }
 
@@ -154,7 +159,9 @@ class SensorParams:
 
     ``offset`` counts at 0 rad; ``gain`` counts per rad of the sensor's primary (the weighted joint
     sum in :data:`handeyed.hand.SENSOR_PRIMARY`); ``curvature`` counts per rad²; ``coupling`` counts
-    per rad of other joints, by joint name; ``noise_scale`` multiplies the subject's noise std.
+    per rad of other joints, by joint name; ``noise_scale`` multiplies the subject's 8-bit noise
+    std; ``noise_high_res`` is this channel's own 12-bit noise std (counts), None for the
+    subject's ``noise_counts_high_res``.
     """
 
     offset: float
@@ -162,6 +169,7 @@ class SensorParams:
     curvature: float = 0.0
     coupling: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     noise_scale: float = 1.0
+    noise_high_res: float | None = None
 
 
 @dataclass(frozen=True)
@@ -173,7 +181,8 @@ class _Tables:
     offset: np.ndarray  # (n,)
     gain: np.ndarray
     curvature: np.ndarray
-    noise_scale: np.ndarray
+    noise_scale: np.ndarray  # multiplier of the 8-bit std
+    noise_high_res: np.ndarray  # 12-bit std, counts
     dead: np.ndarray  # bool (n,)
     dead_value: np.ndarray  # 8-bit counts, (n,)
 
@@ -279,6 +288,10 @@ class Subject:
                 coupling=MappingProxyType(coupling),
                 noise_scale=round(float(np.exp(rng.uniform(*np.log(NOISE_SCALE)))), 2),
             )
+        n_noisy = int(rng.integers(NOISY_CHANNELS_HIGH_RES[0], NOISY_CHANNELS_HIGH_RES[1] + 1))
+        for s in rng.choice(SENSORS_22, n_noisy, replace=False):
+            std = round(float(rng.uniform(*NOISY_STD_HIGH_RES)), 3)
+            sensors[str(s)] = replace(sensors[str(s)], noise_high_res=std)
         dead: tuple[str, ...] = ()
         stuck: dict[str, float] = {}
         if rng.random() < DEAD_SENSOR_PROBABILITY:
@@ -335,8 +348,8 @@ class Subject:
         t = self._tables(model.sensors)
         counts = self.sensor_response(angles, model, high_res=high_res)
         if rng is not None:
-            std = self.noise_counts_high_res if high_res else self.noise_counts
-            noise = rng.standard_normal(counts.shape) * (std * t.noise_scale)
+            std = t.noise_high_res if high_res else self.noise_counts * t.noise_scale
+            noise = rng.standard_normal(counts.shape) * std
             counts = counts + np.where(t.dead, 0.0, noise)
         top = 4094 if high_res else 255
         return np.clip(np.rint(counts), 1, top).astype(np.int64)
@@ -373,6 +386,12 @@ class Subject:
             gain=np.array([p.gain for p in params]),
             curvature=np.array([p.curvature for p in params]),
             noise_scale=np.array([p.noise_scale for p in params]),
+            noise_high_res=np.array(
+                [
+                    self.noise_counts_high_res if p.noise_high_res is None else p.noise_high_res
+                    for p in params
+                ]
+            ),
             dead=dead,
             dead_value=dead_value,
         )
@@ -413,6 +432,8 @@ class Subject:
             ]
             if p.noise_scale != 1.0:
                 lines.append(f"noise_scale = {_num(p.noise_scale)}")
+            if p.noise_high_res is not None:
+                lines.append(f"noise_high_res = {_num(p.noise_high_res)}")
         return "\n".join(lines) + "\n"
 
     def summary(self) -> str:
@@ -511,7 +532,7 @@ _TOP_KEYS = {"subject", "anatomy", "sensors"}
 _SUBJECT_KEYS = {"name", "hand", "seed", "hand_length_mm"}
 _ANATOMY_KEYS = {"dip_ratio"}
 _SENSORS_KEYS = {"noise_counts", "noise_counts_high_res", "dead", "stuck"}
-_SENSOR_KEYS = {"offset", "gain", "curvature", "coupling", "noise_scale"}
+_SENSOR_KEYS = {"offset", "gain", "curvature", "coupling", "noise_scale", "noise_high_res"}
 
 
 class _Reader:
@@ -626,6 +647,8 @@ def _parse(doc: dict[str, Any], source: str) -> Subject:
             coupling=MappingProxyType(coupling),
             noise_scale=r.number(table.get("noise_scale", 1.0), f"{key}.noise_scale",
                                  _LIMITS["noise_scale"]),
+            noise_high_res=None if "noise_high_res" not in table else r.number(
+                table["noise_high_res"], f"{key}.noise_high_res", _LIMITS["noise_high_res"]),
         )  # fmt: skip
     return Subject(
         name=name,
