@@ -67,6 +67,15 @@ def build_zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
     return conf
 
 
+def client_config(endpoints: list[str] | tuple[str, ...]) -> zenoh.Config:
+    """A client-mode config that connects to ``endpoints`` only (no scouting)."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps(list(endpoints)))
+    return conf
+
+
 def _secured(conf: zenoh.Config) -> bool:
     """True when the Zenoh config turns on access control or authentication."""
     try:

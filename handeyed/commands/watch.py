@@ -62,12 +62,10 @@ def main(args: argparse.Namespace) -> int:
     import zenoh
 
     from handeyed.errors import DeviceTimeout
+    from handeyed.transport import client_config
 
     endpoints = args.connect or ["tcp/127.0.0.1:7447"]
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/endpoints", json.dumps(endpoints))
+    conf = client_config(endpoints)
     key = f"{args.namespace}/{args.glove}/{'raw' if args.raw else 'joints'}"
     inbox: queue.Queue[bytes] = queue.Queue(maxsize=64)
 

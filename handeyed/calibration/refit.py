@@ -1,0 +1,76 @@
+"""Fit a profile from a stored calibration session: shared by ``handeyed fit`` and the daemon.
+
+Pure and CPU-bound: the daemon calls :func:`fit_session` through ``asyncio.to_thread``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from handeyed.calibration.fit import FitData, FitResult, fit_profile
+from handeyed.calibration.profile import Profile, save_profile
+from handeyed.calibration.session import Session
+from handeyed.errors import CalibrationError
+
+DEFAULT_MODELS = ("linear", "linear2", "ridge", "poly")
+
+
+@dataclass(frozen=True)
+class SessionFit:
+    """A fit of one session: the data it saw, the result, and the profile built from it."""
+
+    data: FitData
+    result: FitResult
+    profile: Profile
+
+
+def session_fit_data(session: Session, *, use_truth: bool = False) -> FitData:
+    """The fitter's input from a session: mean counts of each hold and the vision labels.
+
+    ``use_truth`` takes the synthetic truth instead of the vision labels (the ``oracle``).
+    """
+    counts, angles, conf = session.label_arrays(use_truth=use_truth)
+    if len(counts) == 0:
+        raise CalibrationError(f"{session.directory}: the session has no captures to fit")
+    glove = session.meta["glove"]
+    return FitData(
+        sensors=session.sensors,
+        counts=counts,
+        angles=angles,
+        weights=conf,
+        glove_model=str(glove.get("model", "cg2-22")),
+        hand=str(glove.get("hand", "right")),
+        subject=str(session.meta.get("subject", "")),
+    )
+
+
+def fit_session(
+    session: Session,
+    *,
+    models: Sequence[str] = DEFAULT_MODELS,
+    profile_id: str | None = None,
+    use_truth: bool = False,
+    progress: Callable[[int, int, str], None] | None = None,
+) -> SessionFit:
+    """Fit every joint of ``session``; the profile is validated before it is returned."""
+    data = session_fit_data(session, use_truth=use_truth)
+    result = fit_profile(data, models=tuple(models), progress=progress)
+    profile_dict: dict[str, Any] = dict(result.profile)
+    if profile_id:
+        profile_dict["id"] = profile_id
+    elif not profile_dict.get("id"):
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+        profile_dict["id"] = f"{data.subject or 'profile'}-{stamp}"
+    profile = Profile.from_dict(profile_dict, source=f"fit of {session.directory}")
+    return SessionFit(data, result, profile)
+
+
+def write_profile(fit: SessionFit, path: str | Path) -> Path:
+    """Save the fitted profile atomically; returns the path."""
+    path = Path(path)
+    save_profile(fit.profile, path)
+    return path

@@ -1,0 +1,84 @@
+"""``handeyed record -o FILE``: the daemon's raw (and joint) stream to a file."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import signal
+import sys
+import threading
+import time
+
+
+def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "record",
+        help="record the live stream to a file",
+        description=(
+            "Subscribe to a running daemon's raw and joints streams and write every message, "
+            "with its arrival time, to a JSON Lines recording (see handeyed/recording.py). "
+            "Stops on Ctrl-C, after --duration seconds or --count messages. Replay it with "
+            "'handeyed replay'."
+        ),
+    )
+    p.add_argument("-o", "--output", required=True, metavar="FILE", help="recording to write")
+    p.add_argument("--glove", default="right", help="glove key segment (default right)")
+    p.add_argument("--namespace", default="handeyed")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="Zenoh endpoint of the daemon (default tcp/127.0.0.1:7447)")
+    p.add_argument("--streams", default="raw,joints", help="comma-separated: raw, joints")
+    p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds")
+    p.add_argument("--count", type=int, default=0, metavar="N", help="stop after N messages")
+    return p
+
+
+def main(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from handeyed.errors import ConfigError
+    from handeyed.recording import STREAMS, RecordingWriter
+    from handeyed.transport import client_config
+
+    streams = [s.strip() for s in args.streams.split(",") if s.strip()]
+    bad = [s for s in streams if s not in STREAMS]
+    if bad or not streams:
+        raise ConfigError(f"unknown stream(s) {bad}; choose from {', '.join(STREAMS)}", key="--streams")
+    endpoints = args.connect or ["tcp/127.0.0.1:7447"]
+    inbox: queue.Queue[tuple[str, int, bytes]] = queue.Queue()
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+
+    def subscriber(stream: str):
+        def on_sample(sample: zenoh.Sample) -> None:  # zenoh's thread: copy and hand over
+            inbox.put((stream, time.time_ns(), sample.payload.to_bytes()))
+
+        return on_sample
+
+    keys = [f"{args.namespace}/{args.glove}/{s}" for s in streams]
+    started = time.monotonic()
+    last_report = started
+    with zenoh.open(client_config(endpoints)) as session, RecordingWriter(
+        args.output, source=",".join(endpoints), keys=keys
+    ) as writer:
+        for stream, key in zip(streams, keys, strict=True):
+            session.declare_subscriber(key, subscriber(stream))
+        print(f"recording {', '.join(keys)} to {args.output} (Ctrl-C to stop)", file=sys.stderr)
+        while not stop.is_set():
+            if args.duration and time.monotonic() - started >= args.duration:
+                break
+            if args.count and writer.count >= args.count:
+                break
+            try:
+                stream, rx_ns, payload = inbox.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            writer.write(stream, json.loads(payload), rx_ns)
+            now = time.monotonic()
+            if now - last_report >= 1.0:
+                print(f"  {writer.count} messages", file=sys.stderr, flush=True)
+                last_report = now
+        count = writer.count
+    print(f"wrote {count} messages to {args.output}", file=sys.stderr)
+    return 0

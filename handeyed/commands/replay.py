@@ -1,0 +1,109 @@
+"""``handeyed replay FILE``: a recording back onto Zenoh, at recorded timing."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+
+
+def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "replay",
+        help="replay a recording onto Zenoh at recorded timing",
+        description=(
+            "Publish a recording made by 'handeyed record' on the same keys, keeping the "
+            "recorded spacing (scaled by --speed). With --profile the joint angles are "
+            "recomputed from the raw stream with that calibration profile, to compare "
+            "calibrations on the same motion."
+        ),
+    )
+    p.add_argument("recording", metavar="FILE")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help="Zenoh endpoint to serve on (default tcp/127.0.0.1:7447)")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="connect to a router or peer instead of listening")
+    p.add_argument("--glove", default=None, help="glove key segment (default: as recorded)")
+    p.add_argument("--namespace", default="handeyed")
+    p.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast)")
+    p.add_argument("--loop", action="store_true", help="start again at the end")
+    p.add_argument("--profile", metavar="PROFILE.json",
+                   help="recompute joints from raw with this calibration profile")
+    return p
+
+
+def main(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from handeyed.errors import ConfigError
+    from handeyed.recording import RecordingReader
+
+    if not args.speed > 0:
+        raise ConfigError(f"must be > 0, got {args.speed}", key="--speed")
+    reader = RecordingReader(args.recording)
+    messages = list(reader)
+    if reader.torn:
+        print(f"{args.recording}: last line torn (recorder stopped mid-write), skipped",
+              file=sys.stderr)
+    if not messages:
+        raise ConfigError("the recording holds no messages", source=args.recording)
+    remap = None
+    if args.profile:
+        from handeyed.calibration.mapping import Mapper
+        from handeyed.calibration.profile import Profile
+        from handeyed.hand import JOINT_NAMES
+
+        profile = Profile.load(args.profile)
+        mapper = Mapper.from_profile(profile, profile.sensors)
+        messages = [m for m in messages if m.stream == "raw"]
+
+        def remap(msg: dict) -> dict:
+            angles = mapper.map(msg["sensors"])
+            return {"seq": msg["seq"], "t_ns": msg["t_ns"], "glove": msg.get("glove"),
+                    "calibration": mapper.profile_id, "filtered": False,
+                    "angles": dict(zip(JOINT_NAMES, angles.tolist(), strict=True))}
+
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if args.connect:
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("connect/endpoints", json.dumps(args.connect))
+    else:
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("listen/endpoints", json.dumps(args.listen or ["tcp/127.0.0.1:7447"]))
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    sent = 0
+    with zenoh.open(conf) as session:
+        pubs: dict[str, zenoh.Publisher] = {}
+
+        def publisher(stream: str, glove: str) -> zenoh.Publisher:
+            key = f"{args.namespace}/{glove}/{stream}"
+            if key not in pubs:
+                pubs[key] = session.declare_publisher(
+                    key, encoding=zenoh.Encoding.APPLICATION_JSON,
+                    congestion_control=zenoh.CongestionControl.DROP, express=True)
+            return pubs[key]
+
+        print(f"replaying {len(messages)} messages from {args.recording}", file=sys.stderr)
+        while not stop.is_set():
+            t0_rec = messages[0].rx_ns
+            t0 = time.monotonic_ns()
+            for m in messages:
+                due = t0 + (m.rx_ns - t0_rec) / args.speed
+                delay = (due - time.monotonic_ns()) / 1e9
+                if delay > 0 and stop.wait(delay):
+                    break
+                glove = args.glove or m.msg.get("glove") or "right"
+                if remap is not None:
+                    publisher("joints", glove).put(json.dumps(remap(m.msg)).encode())
+                publisher(m.stream, glove).put(json.dumps(m.msg).encode())
+                sent += 1
+            if not args.loop:
+                break
+    print(f"replayed {sent} messages", file=sys.stderr)
+    return 0
