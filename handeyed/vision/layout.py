@@ -10,11 +10,11 @@ colour says its *joint level* and its finger comes from where it is in the view:
 ====================  ========  ==========================================================
 marker                colour    where
 ====================  ========  ==========================================================
-``F_meta``            yellow    back of the hand, middle of each long finger's metacarpal
+``F_meta``            yellow    back of the hand, each long finger's metacarpal, 60% of the way to the knuckle
 ``F_mcp``             red       dorsal knuckle of each MCP joint (thumb too)
 ``F_pip``             green     dorsal knuckle of each PIP joint (thumb: the IP joint)
 ``F_dip``             blue      dorsal knuckle of each DIP joint
-``thumb_meta``        blue      back of the thumb metacarpal (the thumb has no DIP)
+``thumb_meta``        blue      back of the thumb metacarpal, 60% along (the thumb has no DIP)
 ====================  ========  ==========================================================
 
 Every marker sits on the dorsal surface, over the joint, along the bisector of the two links
@@ -69,6 +69,9 @@ FINGER_MARKERS: Mapping[str, tuple[str, ...]] = MappingProxyType(
     }
 )
 
+#: Where along the metacarpal (base 0, knuckle 1) the yellow/thumb marker sits: distal enough
+#: that neighbouring metacarpals' markers do not touch.
+META_AT = 0.6
 #: Marker disc radius, fraction of hand length (≈ 3.5 mm stickers on a 185 mm hand).
 MARKER_RADIUS = 0.019
 #: Metacarpals are drawn fatter than the finger so that they merge into a palm.
@@ -164,7 +167,7 @@ def hand_geometry(
         normals = [meta_dorsal if f != "thumb" else _unit(np.cross(axis, dirs[0]))]
         normals += [_unit(np.cross(axis, d)) for d in dirs[1:]]
         names = FINGER_MARKERS[f]
-        mid = 0.5 * (chain[0] + chain[1])
+        mid = chain[0] + META_AT * (chain[1] - chain[0])
         marker[names[0]] = (mid + r_m * normals[0], normals[0])
         for k, name in enumerate(names[1:], start=1):
             b = _unit(normals[k - 1] + normals[k])

@@ -13,7 +13,7 @@ yellow     min(R, G) − B ≥ ``margin``, min(R, G) ≥ ``level``, |R − G| �
 =========  =====================================================================
 
 Margins rather than absolute levels keep the rule working under dim, shaded lighting. Each mask
-is opened (3×3) against noise, split into connected blobs, and blobs are kept when their area
+is split into connected blobs (specks below ``min_area`` are noise), and blobs are kept when their area
 and shape fit a marker (size between ``min_area`` and ``max_area`` pixels, filling at least
 ``min_fill`` of their bounding box, elongation at most ``max_aspect``).
 """
@@ -86,35 +86,65 @@ def colour_masks(
     }
 
 
+def _split_pair(mask: np.ndarray, x: int, y: int) -> list[tuple[float, float, float]] | None:
+    """Two touching markers in one blob → two (cx, cy, area), split across its long axis."""
+    ys, xs = np.nonzero(mask)
+    pts = np.column_stack([xs, ys]).astype(float)
+    mean = pts.mean(0)
+    evals, evecs = np.linalg.eigh(np.cov((pts - mean).T))
+    if evals[1] < 1.8 * max(evals[0], 1e-9):
+        return None  # round: one big marker, not two
+    side = (pts - mean) @ evecs[:, 1] > 0
+    out = []
+    for part in (pts[side], pts[~side]):
+        c = part.mean(0)
+        out.append((x + float(c[0]), y + float(c[1]), float(len(part))))
+    return out
+
+
 def find_markers(
-    image: np.ndarray, thresholds: ColourThresholds = DEFAULT_THRESHOLDS
+    image: np.ndarray,
+    thresholds: ColourThresholds = DEFAULT_THRESHOLDS,
+    *,
+    marker_area: float | None = None,
 ) -> tuple[list[Marker], list[str]]:
     """Marker blobs in ``image`` (BGR uint8): the blobs that pass, and why others were dropped.
 
-    Centroids are the mean pixel position of each blob (paper §6.2), sub-pixel.
+    Centroids are the mean pixel position of each blob (paper §6.2), sub-pixel. When the
+    expected ``marker_area`` (pixels) is known, an elongated blob of about twice that area is
+    taken as two touching markers and split across its long axis.
     """
     import cv2
 
     scale = image.shape[0] * image.shape[1] / (640.0 * 480.0)
     lo, hi = thresholds.min_area * scale, thresholds.max_area * scale
-    kernel = np.ones((3, 3), np.uint8)
     found: list[Marker] = []
     rejected: list[str] = []
     for colour, mask in colour_masks(image, thresholds).items():
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
-        n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        for i in range(1, n):
-            x, y, w, h, area = (int(v) for v in stats[i])
-            cx, cy = float(centroids[i][0]), float(centroids[i][1])
-            if area < lo:
+        # Outer contours find the blobs (fast on a sparse mask); the pixel moments of each
+        # blob's box give its exact area and centroid.
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        for contour in contours:
+            x, y, w, h = cv2.boundingRect(contour)
+            if w * h < lo:
                 continue  # specks: noise, not worth a note
+            mom = cv2.moments(mask[y : y + h, x : x + w], binaryImage=True)
+            area = float(mom["m00"])
+            if area < lo:
+                continue
+            cx, cy = x + mom["m10"] / area, y + mom["m01"] / area
             if area > hi:
-                rejected.append(f"{colour} blob at ({cx:.0f}, {cy:.0f}) too large ({area} px)")
+                rejected.append(f"{colour} blob at ({cx:.0f}, {cy:.0f}) too large ({area:.0f} px)")
                 continue
             fill = area / float(w * h)
             aspect = max(w, h) / max(1.0, min(w, h))
             if fill < thresholds.min_fill or aspect > thresholds.max_aspect:
                 rejected.append(f"{colour} blob at ({cx:.0f}, {cy:.0f}) not marker-shaped")
                 continue
-            found.append(Marker(colour, cx, cy, float(area)))
+            if marker_area and 1.6 * marker_area < area < 3.5 * marker_area:
+                pair = _split_pair(mask[y : y + h, x : x + w], x, y)
+                if pair is not None:
+                    found.extend(Marker(colour, px, py, a) for px, py, a in pair)
+                    continue
+            found.append(Marker(colour, float(cx), float(cy), area))
     return found, rejected

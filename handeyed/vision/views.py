@@ -37,23 +37,34 @@ class View:
     description: str
 
 
-def _thumb_view_direction() -> tuple[float, float, float]:
-    """Along the thumb's MCP/IP flexion axis at rest, tilted 55° toward the thumb's back.
+def _oblique(axis: np.ndarray, dorsal: np.ndarray, distal: np.ndarray) -> tuple[float, float, float]:
+    """A direction 45° off a flexion ``axis``, toward the back of the finger and its tip.
 
-    Straight along the axis the dorsal markers would be seen edge-on; the tilt shows them, and
-    the features rectify the foreshortening away.
+    Straight along the axis the dorsal markers would be seen edge-on, and as a finger curls its
+    markers turn distally; leaning toward both keeps them in sight, and the features rectify
+    the foreshortening away.
     """
+    lean = np.radians(45.0)
+    toward = np.cos(np.radians(35.0)) * dorsal + np.sin(np.radians(35.0)) * distal
+    d = np.cos(lean) * axis + np.sin(lean) * toward / np.linalg.norm(toward)
+    return tuple(float(x) for x in d / np.linalg.norm(d))  # type: ignore[return-value]
+
+
+def _thumb_view_direction() -> tuple[float, float, float]:
     from handeyed.vision.layout import finger_axes
 
     axis, dorsal = finger_axes(np.zeros(len(hand.JOINT_NAMES)))["thumb"]
     if axis[2] < 0:  # of the axis' two ends, look from the back-of-hand side
         axis = -axis
-    tilt = np.radians(55.0)
-    d = np.cos(tilt) * axis + np.sin(tilt) * dorsal
-    return tuple(float(x) for x in d / np.linalg.norm(d))  # type: ignore[return-value]
+    distal = np.cross(dorsal, axis)
+    if distal @ np.asarray(hand.REST_DIRECTION["thumb"]) < 0:
+        distal = -distal
+    return _oblique(axis, dorsal, distal)
 
 
-_ELEVATION = np.radians(40.0)  # side views look down on the back a little so all fingers show
+_Y, _Z = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+_RADIAL = _oblique(np.array([1.0, 0.0, 0.0]), _Z, _Y)
+_ULNAR = _oblique(np.array([-1.0, 0.0, 0.0]), _Z, _Y)
 
 VIEWS: Mapping[str, View] = MappingProxyType(
     {
@@ -63,19 +74,19 @@ VIEWS: Mapping[str, View] = MappingProxyType(
             "dorsal view, fingers up: abduction lies in the image plane",
         ),
         "side_radial": View(
-            "side_radial", (float(np.cos(_ELEVATION)), 0.0, float(np.sin(_ELEVATION))),
+            "side_radial", _RADIAL,
             (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX,
-            "from the thumb side, 40° above the palm plane: flexion of the long fingers",
+            "from the thumb side, 45° toward the back and tips: flexion of the long fingers",
         ),
         "side_ulnar": View(
-            "side_ulnar", (-float(np.cos(_ELEVATION)), 0.0, float(np.sin(_ELEVATION))),
+            "side_ulnar", _ULNAR,
             (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX,
-            "from the little-finger side, 40° above the palm plane: flexion of the long fingers",
+            "from the little-finger side, 45° toward the back and tips: flexion of the long fingers",
         ),
         "thumb": View(
             "thumb", _thumb_view_direction(), (0.0, 1.0, 0.0), 1.5, (0.17, 0.36, -0.06),
             ("thumb_tm_flex", "thumb_mcp", "thumb_ip"),
-            "along the thumb's MCP/IP axis: thumb flexion in the image plane",
+            "45° off the thumb's MCP/IP axis: thumb flexion",
         ),
     }
 )  # fmt: skip

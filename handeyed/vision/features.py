@@ -1,0 +1,400 @@
+"""Feature extraction (paper §6.4): joint angles, fingertips and relative link lengths.
+
+Angles are measured in 2-D from the marker lines, on the plane the joint moves in: each
+identified marker is back-projected from the view's camera onto that plane (the finger's
+flexion plane in side and thumb views; in the back view a plane facing the camera at the
+marker's predicted depth), which undoes the foreshortening of an oblique view. The markers sit
+on the dorsal surface, a link radius away from the joint centre along the bisector of the two
+links (see :mod:`~handeyed.vision.layout`); a few fixed-point passes move them back onto the
+joint centres before the angles between consecutive links are taken. The fingertip is found by
+casting rays from the distal joint outward, in a fan about the middle phalanx' direction, to
+the LoG edge map: the longest ray to an edge ends at the tip's edge (paper §6.4, "extrapolate
+distally until the end edge of the finger is intersected").
+
+What each view measures: ``side_radial``/``side_ulnar`` the MCP, PIP and DIP flexion of every
+long finger whose markers show; ``back`` the abduction of each long finger (phalanx line
+against its own metacarpal line) and the thumb's TM abduction; ``thumb`` the thumb's MCP and
+IP flexion and TM flexion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from handeyed import hand as hand_model
+from handeyed.vision.edges import edge_map
+from handeyed.vision.identify import ExpectedLayout, Identification
+from handeyed.vision.layout import FINGER_MARKERS, MARKER_NAMES, finger_axes, metacarpal_radius
+
+_MIRROR = np.array([-1.0, 1.0, 1.0])
+#: Fingertip search: fan half-width (rad) and number of rays.
+TIP_FAN = np.radians(40.0)
+TIP_RAYS = 33
+#: Fixed-point passes moving marker positions onto joint centres.
+OFFSET_PASSES = 3
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def flex_angle(u_prev: np.ndarray, u_next: np.ndarray, axis: np.ndarray) -> float:
+    """Flexion (radians, positive toward the palm) from link ``u_prev`` to ``u_next``.
+
+    The FK flexes by a rotation of ``-θ`` about the joint's ``+x`` axis, hence the sign.
+    """
+    s = float(np.cross(u_prev, u_next) @ axis)
+    return -float(np.arctan2(s, float(u_prev @ u_next)))
+
+
+@dataclass
+class _Measured:
+    angles: dict[str, float]
+    confidence: dict[str, float]
+    unmeasured: dict[str, str]
+    link_lengths: dict[str, float]
+    fingertip: dict[str, tuple[float, float]]
+
+
+class FeatureExtractor:
+    """Measures the joints of one view from identified markers (and the image, for tips)."""
+
+    def __init__(self, image: np.ndarray, layout: ExpectedLayout, ident: Identification) -> None:
+        self.image = image
+        self.layout = layout
+        self.ident = ident
+        self.cam = layout.camera
+        self.mirror = layout.hand == "left"
+        self.length = layout.hand_length
+        self.axes = finger_axes(layout.prompt)  # right-hand frame
+        self.out = _Measured({}, {}, {}, {}, {})
+
+    # --- geometry helpers ------------------------------------------------------------------
+
+    def _to_right(self, pts: np.ndarray) -> np.ndarray:
+        return pts * _MIRROR if self.mirror else pts
+
+    def _from_right(self, pts: np.ndarray) -> np.ndarray:
+        return pts * _MIRROR if self.mirror else pts
+
+    def _uv(self, names: tuple[str, ...]) -> np.ndarray:
+        return np.array([[self.ident.points[n].x_px, self.ident.points[n].y_px] for n in names])
+
+    def _on_plane(self, uv: np.ndarray, normal_right: np.ndarray, through: np.ndarray) -> np.ndarray:
+        """Right-hand-frame 3-D points where pixels ``uv`` meet a plane (given right-hand)."""
+        n = self._from_right(normal_right)
+        pts = self.cam.backproject_to_plane(uv, n, through)
+        return self._to_right(pts)
+
+    def _project(self, pts_right: np.ndarray) -> np.ndarray:
+        uv, _ = self.cam.project(self._from_right(np.atleast_2d(pts_right)))
+        return uv
+
+    def _marker_expected(self, name: str) -> np.ndarray:
+        return self.layout.geometry.marker_pos[MARKER_NAMES.index(name)]
+
+    def _metacarpal_axis(self, finger: str) -> np.ndarray:
+        """The axis normal to the metacarpal's flexion plane (right frame, before abduction)."""
+        pts = self.layout.geometry.points
+        chain = hand_model.CHAIN_POINTS[finger]
+        meta_dir = _unit(self._to_right(pts[chain[1]] - pts[chain[0]]))
+        return _unit(np.cross(meta_dir, self.axes[finger][1]))
+
+    def _quality(self, names: tuple[str, ...]) -> float:
+        return float(np.prod([self.ident.quality[n] for n in names]))
+
+    def _missing_reason(self, names: tuple[str, ...]) -> str | None:
+        gone = [n for n in names if n not in self.ident.points]
+        if not gone:
+            return None
+        return "; ".join(self.ident.missing.get(n, f"marker {n} not found") for n in gone)
+
+    def _set(self, joint: str, value: float, conf: float) -> None:
+        self.out.angles[joint] = float(value)
+        self.out.confidence[joint] = float(np.clip(conf, 0.0, 1.0))
+
+    def _skip(self, joint: str, reason: str) -> None:
+        self.out.unmeasured[joint] = reason
+
+    # --- joint centres from dorsal markers --------------------------------------------------
+
+    def _joints_from_markers(
+        self, finger: str, m: list[np.ndarray | None], tip: np.ndarray | None, axis: np.ndarray
+    ) -> list[np.ndarray | None]:
+        """Joint centres (right frame) from markers ``m`` (meta, mcp, pip[, dip]) and a tip edge.
+
+        Returns [metacarpal point, MCP, PIP, DIP?, tip?] positions (None where unknown); the
+        metacarpal point is on the bone under the yellow/thumb marker.
+        """
+        r_m = metacarpal_radius(finger) * self.length
+        r_f = hand_model.LINK_RADIUS[finger] * self.length
+        radii = [r_m, r_m] + [r_f] * (len(m) - 2)
+        joints: list[np.ndarray | None] = list(m) + [tip]
+        for _ in range(OFFSET_PASSES):
+            dirs: list[np.ndarray | None] = []
+            for k in range(len(joints) - 1):
+                a, b = joints[k], joints[k + 1]
+                dirs.append(None if a is None or b is None else _unit(b - a))
+            normals = [None if d is None else _unit(np.cross(axis, d)) for d in dirs]
+            new: list[np.ndarray | None] = []
+            for k, mk in enumerate(m):
+                if mk is None:
+                    new.append(None)
+                    continue
+                n_in = normals[k - 1] if k > 0 else None
+                n_out = normals[k] if k < len(normals) else None
+                if k == 0:
+                    b = n_out  # the metacarpal marker sits straight above its bone
+                elif n_in is not None and n_out is not None:
+                    b = _unit(n_in + n_out)
+                else:
+                    b = n_in if n_in is not None else n_out
+                new.append(mk if b is None else mk - radii[k] * b)
+            if tip is not None and dirs[-1] is not None:
+                new.append(tip - r_f * dirs[-1])  # the edge is the tip's rounded end
+            else:
+                new.append(tip)
+            joints = new
+        return joints
+
+    # --- fingertip from the edge map --------------------------------------------------------
+
+    def fingertip(self, start_uv: np.ndarray, direction_uv: np.ndarray, reach_px: float,
+                  skip: list[tuple[np.ndarray, float]]) -> np.ndarray | None:  # fmt: skip
+        """The tip's edge point (pixels) from the distal joint ``start_uv``, or None.
+
+        Rays fan ±TIP_FAN about ``direction_uv``; each stops at its first edge pixel (ignoring
+        discs ``skip`` = [(centre, radius)], the markers' own rims). The longest rays end on
+        the tip; the mean of the best three is returned.
+        """
+        h, w = self.image.shape[:2]
+        x0 = int(max(0, start_uv[0] - reach_px - 8))
+        x1 = int(min(w, start_uv[0] + reach_px + 9))
+        y0 = int(max(0, start_uv[1] - reach_px - 8))
+        y1 = int(min(h, start_uv[1] + reach_px + 9))
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return None
+        edges = edge_map(self.image[y0:y1, x0:x1]).edges
+        base = float(np.arctan2(direction_uv[1], direction_uv[0]))
+        ang = base + np.linspace(-TIP_FAN, TIP_FAN, TIP_RAYS)
+        steps = np.arange(2.0, reach_px, 0.7)
+        xs = start_uv[0] + np.cos(ang)[:, None] * steps[None, :]
+        ys = start_uv[1] + np.sin(ang)[:, None] * steps[None, :]
+        ix = np.clip(np.round(xs).astype(int) - x0, 0, x1 - x0 - 1)
+        iy = np.clip(np.round(ys).astype(int) - y0, 0, y1 - y0 - 1)
+        hit = edges[iy, ix]
+        for centre, radius in skip:
+            hit &= np.hypot(xs - centre[0], ys - centre[1]) > radius
+        any_hit = hit.any(axis=1)
+        if not any_hit.any():
+            return None
+        dist = np.where(any_hit, hit.argmax(axis=1), 0)
+        # A ray slipping through a gap in the tip's edge runs on to something farther: a
+        # 3-ray median ignores such lone spikes before taking the longest.
+        padded = np.concatenate([dist[:1], dist, dist[-1:]])
+        smooth = np.median(np.stack([padded[:-2], padded[1:-1], padded[2:]]), axis=0)
+        best = int(np.argmax(smooth))
+        # The tip's round end gives a flat-topped run of near-longest rays: its middle ray
+        # points along the finger's axis.
+        near = any_hit & (dist >= smooth[best] - 2.5)
+        lo = best
+        while lo > 0 and near[lo - 1]:
+            lo -= 1
+        hi = best
+        while hi < len(dist) - 1 and near[hi + 1]:
+            hi += 1
+        if not near[best] and not near[lo:hi + 1].any():
+            return None
+        mid = (lo + hi) // 2
+        r = np.array([k for k in (mid - 1, mid, mid + 1) if lo <= k <= hi and near[k]])
+        if len(r) == 0:
+            return None
+        return np.array([xs[r, dist[r]].mean(), ys[r, dist[r]].mean()])
+
+    def _find_tip(self, finger: str, pip: np.ndarray, dip: np.ndarray,
+                  axis: np.ndarray, plane_point: np.ndarray) -> np.ndarray | None:  # fmt: skip
+        """The fingertip edge as a right-frame point on the finger plane, or None."""
+        uv = self._project(np.vstack([pip, dip]))
+        direction = uv[1] - uv[0]
+        span = float(np.linalg.norm(direction))
+        if span < 3.0:
+            return None
+        links = hand_model.LINK_LENGTHS[finger]
+        r_f = hand_model.LINK_RADIUS[finger]
+        ratio = (links[-1] + r_f) / links[-2]
+        skip = [(self._uv((n,))[0], self.layout.marker_px + 3.0)
+                for n in FINGER_MARKERS[finger] if n in self.ident.points]  # fmt: skip
+        tip_uv = self.fingertip(uv[1], direction, 1.5 * ratio * span, skip)
+        if tip_uv is None:
+            return None
+        self.out.fingertip[finger] = (float(tip_uv[0]), float(tip_uv[1]))
+        return self._on_plane(tip_uv[None, :], axis, plane_point)[0]
+
+    # --- views ------------------------------------------------------------------------------
+
+    def chain(self, finger: str) -> None:
+        """Flexion of one finger's chain from its markers on its flexion plane."""
+        names = FINGER_MARKERS[finger]
+        axis = self.axes[finger][0]
+        if finger == "thumb":
+            joints = ("thumb_mcp", "thumb_ip")
+        else:
+            joints = (f"{finger}_mcp", f"{finger}_pip", f"{finger}_dip")
+        through = self._marker_expected(names[1])
+        m: list[np.ndarray | None] = []
+        for k, n in enumerate(names):
+            if n not in self.ident.points:
+                m.append(None)
+                continue
+            # An abducted finger's plane is turned from its metacarpal's: the metacarpal
+            # marker goes onto the metacarpal's own plane (both share the MCP knuckle).
+            plane = self._metacarpal_axis(finger) if k == 0 and finger != "thumb" else axis
+            m.append(self._on_plane(self._uv((n,)), plane, through)[0])
+        # Joint centres first: the tip search starts inside the finger, at the distal joint.
+        j = self._joints_from_markers(finger, m, None, axis)
+        tip = None
+        if j[len(m) - 1] is not None and j[len(m) - 2] is not None:
+            tip = self._find_tip(finger, j[len(m) - 2], j[len(m) - 1], axis, through)  # type: ignore[arg-type]
+        if tip is not None:
+            j = self._joints_from_markers(finger, m, tip, axis)
+        pts = j  # meta point, mcp, pip, (dip), tip
+        view_factor = abs(float(self._from_right(axis) @ self.cam.axis))
+        for k, joint in enumerate(joints):
+            a, b, c = pts[k], pts[k + 1], pts[k + 2]
+            needed = names[k : k + 3] if k + 2 < len(names) else names[k:]
+            if a is None or b is None or c is None:
+                why = self._missing_reason(tuple(needed))
+                if why is None:
+                    why = "fingertip edge not found beyond the distal marker"
+                self._skip(joint, why)
+                continue
+            theta = flex_angle(_unit(b - a), _unit(c - b), axis)
+            conf = self._quality(tuple(n for n in needed if n in self.ident.points)) * view_factor
+            if k + 2 == len(pts) - 1:
+                conf *= self._tip_plausibility(finger, b, c)
+            self._set(joint, theta, conf)
+        if all(p is not None for p in pts[1:]):
+            seg = [float(np.linalg.norm(pts[i + 1] - pts[i])) for i in range(1, len(pts) - 1)]  # type: ignore[operator]
+            total = sum(seg)
+            labels = ("proximal", "distal") if finger == "thumb" else ("proximal", "middle", "distal")
+            for lab, s in zip(labels, seg, strict=True):
+                self.out.link_lengths[f"{finger}_{lab}"] = s / total
+
+    def _tip_plausibility(self, finger: str, dip: np.ndarray, tip: np.ndarray) -> float:
+        """1 when the distal link found is as long as the hand model says, less otherwise."""
+        expected = hand_model.LINK_LENGTHS[finger][-1] * self.length
+        ratio = float(np.linalg.norm(tip - dip)) / expected
+        return float(np.clip(1.0 - abs(np.log(ratio)) * 1.5, 0.1, 1.0))
+
+    def side(self) -> None:
+        for finger in hand_model.LONG_FINGERS:
+            self.chain(finger)
+
+    def thumb(self) -> None:
+        self.chain("thumb")
+        # TM flexion: the metacarpal's turn about the TM flexion axis (the FK's rotated x).
+        names = FINGER_MARKERS["thumb"][:2]
+        reason = self._missing_reason(names)
+        if reason:
+            self._skip("thumb_tm_flex", reason)
+            return
+        axis = self.axes["thumb"][0]
+        p = self._on_plane(self._uv(names), axis, self._marker_expected(names[1]))
+        u = _unit(p[1] - p[0])
+        pre, post = _thumb_tm_frames(float(self.layout.prompt[hand_model.JOINT_INDEX["thumb_tm_abd"]]))
+        v = pre.T @ u
+        w = post @ np.array([0.0, 1.0, 0.0])
+        flex = -(np.arctan2(v[2], v[1]) - np.arctan2(w[2], w[1]))
+        self._set("thumb_tm_flex", float(flex), self._quality(names) * 0.8)
+
+    def back(self) -> None:
+        normal = self.cam.axis  # planes facing the camera, one per marker at its predicted depth
+        pts: dict[str, np.ndarray] = {}
+        for name in self.ident.points:
+            through = self._marker_expected(name)
+            pts[name] = self._on_plane(self._uv((name,)), self._to_right(normal), through)[0]
+        for finger in hand_model.LONG_FINGERS:
+            joint = f"{finger}_abd"
+            meta, mcp = f"{finger}_meta", f"{finger}_mcp"
+            reason = self._missing_reason((meta, mcp))
+            distal = [n for n in (f"{finger}_pip", f"{finger}_dip") if n in pts]
+            if reason is None and not distal:
+                reason = self._missing_reason((f"{finger}_pip", f"{finger}_dip"))
+            if reason:
+                self._skip(joint, reason)
+                continue
+            u0 = _unit((pts[mcp] - pts[meta])[:2])
+            line = np.array([pts[n][:2] for n in (mcp, *distal)])
+            centred = line - line.mean(0)
+            direction = np.linalg.svd(centred)[2][0]
+            if direction @ u0 < 0:
+                direction = -direction
+            phi = float(np.arctan2(u0[0] * direction[1] - u0[1] * direction[0], u0 @ direction))
+            conf = self._quality((meta, mcp, *distal)) * (1.0 if len(distal) == 2 else 0.7)
+            self._set(joint, -phi, conf)
+        self._thumb_abduction(pts)
+
+    def _thumb_abduction(self, pts: dict[str, np.ndarray]) -> None:
+        names = ("thumb_meta", "thumb_mcp", "index_meta", "index_mcp")
+        reason = self._missing_reason(names)
+        if reason:
+            self._skip("thumb_tm_abd", reason)
+            return
+        thumb = (pts["thumb_mcp"] - pts["thumb_meta"])[:2]
+        index = (pts["index_mcp"] - pts["index_meta"])[:2]
+        measured = np.arctan2(thumb[1], thumb[0]) - np.arctan2(index[1], index[0])
+        flex = float(self.layout.prompt[hand_model.JOINT_INDEX["thumb_tm_flex"]])
+        grid, predicted = _thumb_abd_table(round(flex, 4))
+        order = np.argsort(predicted)
+        value = float(np.interp(measured, predicted[order], grid[order]))
+        inside = predicted.min() - 0.05 <= measured <= predicted.max() + 0.05
+        self._set("thumb_tm_abd", value, self._quality(names) * (0.7 if inside else 0.2))
+
+
+def _thumb_tm_frames(tm_abd: float) -> tuple[np.ndarray, np.ndarray]:
+    """The fixed rotations before and after the TM flexion in the FK's thumb chain."""
+    from handeyed.hand import _frame_along, _rot_y, _rot_z
+
+    pre = _frame_along(hand_model.REST_DIRECTION["thumb"]) @ _rot_z(-tm_abd * 0.5)
+    pre = pre @ _rot_y(hand_model.THUMB_ROLL)
+    return pre, _rot_z(-tm_abd * 0.5)
+
+
+_ABD_TABLE: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _thumb_abd_table(tm_flex: float) -> tuple[np.ndarray, np.ndarray]:
+    """TM abduction grid (rad) and the back-view angle of the thumb metacarpal it gives,
+    relative to the index metacarpal (rad), at TM flexion ``tm_flex``."""
+    if tm_flex in _ABD_TABLE:
+        return _ABD_TABLE[tm_flex]
+    from handeyed.hand import _rot_x
+
+    j = hand_model.JOINT_BY_NAME["thumb_tm_abd"]
+    grid = np.linspace(j.lower - 0.3, j.upper + 0.3, 49)
+    index_dir = np.asarray(hand_model.REST_DIRECTION["index"], float)
+    ref = np.arctan2(index_dir[1], index_dir[0])
+    pred = np.empty_like(grid)
+    for i, a in enumerate(grid):
+        pre, post = _thumb_tm_frames(float(a))
+        u = pre @ _rot_x(-tm_flex) @ post @ np.array([0.0, 1.0, 0.0])
+        pred[i] = np.arctan2(u[1], u[0]) - ref
+    if len(_ABD_TABLE) > 256:
+        _ABD_TABLE.clear()
+    _ABD_TABLE[tm_flex] = (grid, pred)
+    return grid, pred
+
+
+def extract(image: np.ndarray, layout: ExpectedLayout, ident: Identification) -> _Measured:
+    """Measure every joint ``layout.view`` can measure (see the module docstring)."""
+    fx = FeatureExtractor(image, layout, ident)
+    if layout.view in ("side_radial", "side_ulnar"):
+        fx.side()
+    elif layout.view == "thumb":
+        fx.thumb()
+    elif layout.view == "back":
+        fx.back()
+    return fx.out
