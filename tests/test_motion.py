@@ -185,3 +185,14 @@ def test_random_poses_are_plausible_and_varied():
     assert np.all(inner[:, own] >= JOINT_LOWER[own] + 0.05 - 1e-12)
     assert np.all(inner[:, own] <= JOINT_UPPER[own] - 0.05 + 1e-12)
     assert _in_range(inner)
+
+
+def test_memory_stays_flat_and_old_times_are_still_exact():
+    gen = MotionGenerator(Subject.random(2), seed=6)
+    early = gen.pose_at(3.0)
+    for t in np.arange(0.0, 3000.0, 0.5):  # about 2,500 segments
+        gen.pose_at(float(t))
+    assert len(gen._keys) <= 2 * 128 + 1  # pruned, not one per segment ever made
+    late = gen.pose_at(2999.0)
+    np.testing.assert_array_equal(gen.pose_at(3.0), early)  # regenerated identically
+    np.testing.assert_array_equal(gen.pose_at(2999.0), late)

@@ -52,6 +52,8 @@ TREMOR_RAD = math.radians(0.05)  # per sinusoid; two of them give this RMS
 #: Postures of the free motion keep this far inside the range of motion (radians), so that the
 #: drift never has to be clipped.
 _MARGIN = 2 * DRIFT_RAD + math.radians(0.5)
+#: Segments kept behind the latest one asked for (older ones are regenerated on demand).
+_KEEP_SEGMENTS = 128
 
 
 def _min_jerk(tau: np.ndarray | float) -> np.ndarray | float:
@@ -194,9 +196,7 @@ class MotionGenerator:
         self.subject = subject if subject is not None else Subject.default()
         self.seed = int(self.subject.seed if seed is None else seed)
         self._ratios = _dip_ratios(self.subject)
-        self._starts: list[float] = [0.0]  # start time of each segment, s
-        self._moves: list[float] = []  # transition duration of each segment, s
-        self._keys: list[np.ndarray] = [named_pose("flat", subject=self.subject)]
+        self._restart()
         rng = np.random.default_rng([self.seed, 0xD81F7])
         self._drift_f = rng.uniform(*DRIFT_HZ, (2, _N)) * 2 * math.pi
         self._drift_p = rng.uniform(0.0, 2 * math.pi, (2, _N))
@@ -212,6 +212,13 @@ class MotionGenerator:
 
     # --- the free motion ---------------------------------------------------------------------
 
+    def _restart(self) -> None:
+        """Forget the segments: they are regenerated (identically) from time 0."""
+        self._base = 0  # index of the first segment kept
+        self._starts: list[float] = [0.0]  # start time of each kept segment (and the next), s
+        self._moves: list[float] = []  # transition duration of each kept segment, s
+        self._keys: list[np.ndarray] = [named_pose("flat", subject=self.subject)]
+
     def _segment(self, k: int) -> None:
         """Append segment ``k`` (its target posture and timing), drawn from its own stream."""
         rng = np.random.default_rng([self.seed, 0x5E6, k])
@@ -224,8 +231,15 @@ class MotionGenerator:
     def free_pose_at(self, t_s: float) -> np.ndarray:
         """The free motion at ``t_s`` seconds (ignores :meth:`hold`), (25,) radians."""
         t = max(float(t_s), 0.0)
+        if t < self._starts[0]:
+            self._restart()  # an old time: only after pruning, so rare
         while self._starts[-1] <= t:
-            self._segment(len(self._moves))
+            self._segment(self._base + len(self._moves))
+        if len(self._moves) > 2 * _KEEP_SEGMENTS:
+            # a daemon emulates for days: keep memory flat by dropping segments long past
+            drop = len(self._moves) - _KEEP_SEGMENTS
+            del self._starts[:drop], self._moves[:drop], self._keys[:drop]
+            self._base += drop
         k = bisect.bisect_right(self._starts, t) - 1
         tau = min((t - self._starts[k]) / self._moves[k], 1.0)
         a, b = self._keys[k], self._keys[k + 1]
