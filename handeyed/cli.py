@@ -9,6 +9,7 @@ exit codes: 0 ok, 2 bad usage/config/input, 1 anything else.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
 import sys
@@ -90,6 +91,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args._module.main(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `handeyed watch | head`: the reader left, not an error
+        with contextlib.suppress(OSError):
+            sys.stdout.close()
+        return 0
     except BAD_INPUT as err:
         if args.debug:
             raise

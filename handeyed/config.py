@@ -25,7 +25,7 @@ from typing import Any
 from handeyed.errors import ConfigError
 
 GLOVE_MODELS = ("auto", "cg2-18", "cg2-22", "cg3")
-GLOVE_MODES = ("poll", "stream")
+GLOVE_MODES = ("poll", "stream", "stream16")
 ZENOH_MODES = ("peer", "client", "router")
 BAUD_RATES = (9600, 19200, 38400, 57600, 115200)
 _PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")

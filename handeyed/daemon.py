@@ -105,6 +105,7 @@ class Daemon:
         self.glove_info: Any = None
         self.glove_name = config.zenoh.glove
         self.link_state: LinkState = LinkState.CONNECTING
+        self.bits = 8
 
     # --- lifecycle ---------------------------------------------------------------------------
 
@@ -216,9 +217,10 @@ class Daemon:
         self.glove_name = cfg.zenoh.glove or info.hand
         log.info("glove: %s, %d sensors, %s hand", info.model, info.n_sensors, info.hand)
 
-        self._store = ProfileStore(cfg.calibration.profile_dir or None, info.model)
+        self.bits = 12 if cfg.glove.mode == "stream16" else 8
+        self._store = ProfileStore(cfg.calibration.profile_dir or None, info.model, self.bits)
         profile, path = self._store.load(self.active_name)  # fatal at startup: nothing to keep
-        mapper = Mapper.from_profile(profile, tuple(info.sensors))
+        mapper = Mapper.from_profile(profile, tuple(info.sensors), bits=self.bits)
         self._set_calibration(profile, path)
         kalman = None
         if cfg.filter.enabled:
@@ -349,7 +351,7 @@ class Daemon:
             self.notifier.reloading()
             try:
                 profile, path = self._store.load(target)
-                mapper = Mapper.from_profile(profile, tuple(self.glove_info.sensors))
+                mapper = Mapper.from_profile(profile, tuple(self.glove_info.sensors), bits=self.bits)
             except CalibrationError as err:
                 self._refuse(str(err))
                 self.notifier.ready()

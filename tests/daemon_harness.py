@@ -110,8 +110,16 @@ def wait_status(session: zenoh.Session, key: str, predicate, timeout: float = 20
     raise AssertionError(f"status never satisfied the condition; last: {last}")
 
 
-def client(endpoint: str) -> zenoh.Session:
-    return zenoh.open(zenoh_client_config(endpoint))
+def client(endpoint: str, timeout: float = 30.0) -> zenoh.Session:
+    """A client session to the daemon, retrying while the daemon starts up."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return zenoh.open(zenoh_client_config(endpoint))
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
 
 
 def copy_profile(src: Path, dst: Path, **changes: object) -> dict:
