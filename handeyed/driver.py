@@ -682,7 +682,6 @@ class GloveDriver:
         else:
             # Resume the same schedule after a reconnect: the slots spent away are gaps.
             k = math.floor((loop.time() - self._poll_t0) / period) + 1
-        silent_since = loop.time()
         while not link.lost.done():
             deadline = self._poll_t0 + k * period
             delay = deadline - loop.time()
@@ -694,22 +693,20 @@ class GloveDriver:
             waiter: asyncio.Future[RawRecord | None] = loop.create_future()
             self._poll_waiter = waiter
             self._send(c.Poll())
-            # Give a poll until the slot after next; a lost reply then costs one slot, not the
-            # whole reply timeout.
-            wait = min(self.reply_timeout_s, max(2 * period, 0.05))
+            # One poll outstanding at a time (the glove answers in order): a slow answer makes
+            # the following slots missed, a damaged one is reported by the codec at once
+            # (FrameDropped), and only silence for reply_timeout_s gives the poll up.
             both: list[asyncio.Future[Any]] = [waiter, link.lost]
-            await asyncio.wait(both, timeout=wait, return_when=asyncio.FIRST_COMPLETED)
+            await asyncio.wait(
+                both, timeout=self.reply_timeout_s, return_when=asyncio.FIRST_COMPLETED
+            )
             self._poll_waiter = None
-            if waiter.done() and waiter.result() is not None:
-                silent_since = loop.time()
-            else:
-                if not waiter.done():
-                    waiter.cancel()
-                    self._abandon(c.Poll())
+            if not waiter.done():
+                waiter.cancel()
                 if not link.lost.done():
+                    self._abandon(c.Poll())
                     self._n.timeouts += 1
-                    if loop.time() - silent_since >= self.reply_timeout_s:
-                        self._set_state(LinkState.STALLED)
+                    self._set_state(LinkState.STALLED)
             # The next slot is the one whose window [deadline, deadline + period) we are in or
             # before: a poll that is a little late still serves its slot; a slot whose whole
             # window has passed is skipped and counted, never made up with a burst.

@@ -337,8 +337,9 @@ def test_cg3_stream_looks_like_the_real_captures(subject: Subject, datasets: Pat
         assert TIMECODE_RE.match(data[61:75])
     # Same clock: 30 fps frames 00..29 and sub-frames 0..2 at the default 90 Hz.
     for records in (real_records, our_records):
-        assert {int(r.timecode[9:11]) for r in records} <= set(range(30))
-        assert {int(r.timecode[12]) for r in records} <= {0, 1, 2}
+        codes = [r.timecode or "" for r in records]
+        assert {int(tc[9:11]) for tc in codes} <= set(range(30))
+        assert {int(tc[12]) for tc in codes} <= {0, 1, 2}
     # Same value scale: 12-bit counts in the same few-hundred-to-a-few-thousand band.
     real_v = np.array([r.sensors for r in real_records])
     our_v = np.array([r.sensors for r in our_records])

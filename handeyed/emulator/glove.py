@@ -367,6 +367,10 @@ class EmulatedGlove:
     def _tick(self, now: int) -> None:
         if self._stalled(now):
             return
+        if self._stall_until:
+            # A stall just ended: the glove sent nothing meanwhile; resume at the next slot.
+            self._stall_until = 0
+            self._skip_to(now)
         if self._restart_due and now >= self._restart_due:
             self._restart_due = 0
             self._send(encode_control_reply(c.RESTART_BYTE, crlf=True), now)
@@ -449,6 +453,21 @@ class EmulatedGlove:
         period = s.period_ns()
         return self.paced and 0 < period < s.min_period_ns()
 
+    def _skip_to(self, now: int) -> None:
+        """Move a running stream's schedule to its first slot at or after ``now``."""
+        if self._streaming is None or self._next_due >= now:
+            return
+        period = (
+            self._settings.stream16_period_ns()
+            if self._streaming == "16"
+            else (self._settings.period_ns())
+        )
+        if period <= 0:
+            self._next_due = now
+            return
+        self._stream_k = -(-(now - self._stream_t0) // period)
+        self._next_due = self._stream_t0 + self._stream_k * period
+
     def _stream_record(self, now: int) -> None:
         s = self._settings
         # Sample at the record's scheduled time, not when this thread woke up, so the wire
@@ -469,10 +488,13 @@ class EmulatedGlove:
             self._next_due = self._pacer.busy_until(now) if self.paced else now
             return
         due = self._stream_t0 + self._stream_k * period
-        if due < now - period:
-            # Absolute deadlines; after a stall or an unachievable period, skip the missed slots
-            # instead of bursting to catch up.
-            self._stream_k = (now - self._stream_t0) // period + 1
+        free = self._pacer.busy_until(due) if self.paced else due
+        if free > due + period:
+            # Absolute deadlines. A period shorter than the glove can keep leaves the line busy
+            # past the next slot: skip the slots it covers (the glove samples when it can).
+            # Being late because this thread was descheduled is not such a case: the record is
+            # still sampled at its slot and the wire timeline stays ideal.
+            self._stream_k = -(-(free - self._stream_t0) // period)
             due = self._stream_t0 + self._stream_k * period
         self._next_due = due
 
