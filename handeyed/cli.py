@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="log level on stderr (default INFO)",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, module_name in COMMANDS.items():
+    for module_name in COMMANDS.values():
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as err:

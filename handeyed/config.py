@@ -35,7 +35,7 @@ _NAMESPACE = re.compile(r"^[A-Za-z0-9_-]+(/[A-Za-z0-9_-]+)*$")
 
 @dataclass(frozen=True, slots=True)
 class GloveConfig:
-    """``[glove]``: the serial link. ``rate_hz`` is records per second (poll rate or stream period)."""
+    """``[glove]``: the serial link. ``rate_hz`` is records per second (poll or stream rate)."""
 
     port: str = "/dev/ttyUSB0"
     model: str = "auto"
@@ -223,7 +223,9 @@ def validate(config: Config, *, source: str) -> Config:
     return config
 
 
-def load(path: str | os.PathLike[str] | None, *, environ: Mapping[str, str] | None = None) -> Config:
+def load(
+    path: str | os.PathLike[str] | None, *, environ: Mapping[str, str] | None = None
+) -> Config:
     """Defaults, then the TOML file at ``path`` (if any), then ``HANDEYED_*`` variables.
 
     The result is not yet range-checked: apply command-line overrides, then :func:`validate`.
@@ -305,10 +307,7 @@ def is_loopback_endpoint(endpoint: str) -> bool:
     if proto.startswith("unixsock"):
         return True
     host = rest.split("#", 1)[0]
-    if host.startswith("["):
-        host = host[1 : host.find("]")]
-    else:
-        host = host.rsplit(":", 1)[0]
+    host = host[1 : host.find("]")] if host.startswith("[") else host.rsplit(":", 1)[0]
     if host == "localhost":
         return True
     try:

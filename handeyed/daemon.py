@@ -166,7 +166,6 @@ class Daemon:
 
     async def startup(self) -> None:
         from handeyed.driver import GloveDriver  # the serial stack is only needed to run
-
         from handeyed.transport import build_zenoh_config, check_exposure
 
         cfg = self.config
@@ -205,7 +204,9 @@ class Daemon:
                 await self._driver.start()
                 break
             except DeviceError as err:
-                log.warning("glove on %s not answering (%s); retrying in %.2f s", port, err, backoff)
+                log.warning(
+                    "glove on %s not answering (%s); retrying in %.2f s", port, err, backoff
+                )
                 self.notifier.status(f"waiting for the glove on {port}: {err}")
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(self.should_exit.wait(), backoff)
@@ -317,7 +318,9 @@ class Daemon:
         while True:
             await asyncio.sleep(0.05)
             if self._transport.alive and not self._frames_flowing():
-                log.warning("no frames for %.2f s: dropping liveliness", self.config.glove.reply_timeout_s)
+                log.warning(
+                    "no frames for %.2f s: dropping liveliness", self.config.glove.reply_timeout_s
+                )
                 self._transport.set_alive(False)
 
     def _on_link_state(self, state: LinkState) -> None:
@@ -338,7 +341,9 @@ class Daemon:
         if self.calibration is not None:
             self.calibration.last_error = reason
             self.calibration.last_error_at_ns = time.time_ns()
-        log.error("calibration refused, keeping %s: %s", self.calibration and self.calibration.id, reason)
+        log.error(
+            "calibration refused, keeping %s: %s", self.calibration and self.calibration.id, reason
+        )
 
     async def reload(self, *, reason: str, name: str | None = None) -> dict[str, Any]:
         """Load ``name`` (default: the active profile), validate it, swap it in.
@@ -351,7 +356,9 @@ class Daemon:
             self.notifier.reloading()
             try:
                 profile, path = self._store.load(target)
-                mapper = Mapper.from_profile(profile, tuple(self.glove_info.sensors), bits=self.bits)
+                mapper = Mapper.from_profile(
+                    profile, tuple(self.glove_info.sensors), bits=self.bits
+                )
             except CalibrationError as err:
                 self._refuse(str(err))
                 self.notifier.ready()

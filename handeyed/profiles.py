@@ -51,7 +51,9 @@ class ProfileStore:
             )
         path = self.directory / f"{name}.json"
         if name == "generic" and not path.exists():
-            shipped = shipped_dir() / GENERIC_FILES.get((self.glove_model, self.bits), "generic.json")
+            shipped = shipped_dir() / GENERIC_FILES.get(
+                (self.glove_model, self.bits), "generic.json"
+            )
             if shipped.exists():
                 return shipped
         return path

@@ -104,7 +104,9 @@ class RecordingReader:
         if not isinstance(header, dict) or header.get("format") != FORMAT:
             raise RecordingError(f"{self.path}:1: not a handeyed recording (format {FORMAT!r})")
         if header.get("version") != VERSION:
-            raise RecordingError(f"{self.path}:1: version: expected {VERSION}, got {header.get('version')!r}")
+            raise RecordingError(
+                f"{self.path}:1: version: expected {VERSION}, got {header.get('version')!r}"
+            )
         self.header = header
 
     def __iter__(self) -> Iterator[RecordedMessage]:

@@ -8,6 +8,7 @@ systemd (no ``NOTIFY_SOCKET``) every call is a cheap no-op.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import os
 import socket
@@ -83,7 +84,5 @@ class Notifier:
         while not stop.is_set():
             if healthy():
                 self.notify("WATCHDOG=1")
-            try:
+            with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), interval_s)
-            except TimeoutError:
-                pass

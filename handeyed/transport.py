@@ -13,6 +13,7 @@ Keys (DESIGN §4.2), under ``<namespace>/<glove>/``: ``joints`` and ``raw`` (pub
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import json
 import logging
@@ -148,15 +149,19 @@ class ZenohTransport:
             self._session = zenoh.open(conf)
         except Exception as err:
             raise TransportError(f"cannot open the Zenoh session: {err}") from err
-        opts = {
-            "encoding": JSON,
-            "congestion_control": zenoh.CongestionControl.DROP,
-            "priority": zenoh.Priority.REAL_TIME,
-            "express": True,
-        }
-        self._pub_joints = self._session.declare_publisher(self.key("joints"), **opts)
-        self._pub_raw = self._session.declare_publisher(self.key("raw"), **opts)
+        self._pub_joints = self._declare_stream_publisher(self.key("joints"))
+        self._pub_raw = self._declare_stream_publisher(self.key("raw"))
         log.info("zenoh %s session open, publishing under %s/", self.cfg.mode, self.prefix)
+
+    def _declare_stream_publisher(self, key: str) -> zenoh.Publisher:
+        """Latest wins: DROP under congestion (never stalls the loop), express, real-time."""
+        return self.session.declare_publisher(
+            key,
+            encoding=JSON,
+            congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
 
     @property
     def session(self) -> zenoh.Session:
@@ -219,10 +224,9 @@ class ZenohTransport:
         except Exception as err:  # a handler bug must not kill the daemon; say so to the caller
             self.query_errors += 1
             log.exception("query on %s failed", key)
-            try:
-                query.reply_err(json.dumps({"error": f"internal error: {err}"}).encode(), encoding=JSON)
-            except Exception:  # pragma: no cover - session closing
-                pass
+            with contextlib.suppress(Exception):  # the session may be closing
+                body = json.dumps({"error": f"internal error: {err}"}).encode()
+                query.reply_err(body, encoding=JSON)
         finally:
             query.drop()
 

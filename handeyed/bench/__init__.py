@@ -80,7 +80,9 @@ def run_sections(names: Sequence[str], report: Report) -> dict[str, dict[str, Fi
     chosen = list(names) or list(SECTIONS)
     unknown = [n for n in chosen if n not in SECTIONS]
     if unknown:
-        raise KeyError(f"unknown bench section(s): {', '.join(unknown)} (known: {', '.join(SECTIONS)})")
+        raise KeyError(
+            f"unknown bench section(s): {', '.join(unknown)} (known: {', '.join(SECTIONS)})"
+        )
     results: dict[str, dict[str, Figure]] = {}
     for name in chosen:
         try:

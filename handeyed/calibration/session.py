@@ -51,13 +51,21 @@ class CapturePose:
     prompt: str = ""
 
     def to_json(self) -> dict[str, Any]:
-        return {"name": self.name, "view": self.view, "prompt": self.prompt,
-                "target": dict(self.target)}
+        return {
+            "name": self.name,
+            "view": self.view,
+            "prompt": self.prompt,
+            "target": dict(self.target),
+        }
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> CapturePose:
-        return cls(str(data["name"]), str(data["view"]), dict(data.get("target", {})),
-                   str(data.get("prompt", "")))
+        return cls(
+            str(data["name"]),
+            str(data["view"]),
+            dict(data.get("target", {})),
+            str(data.get("prompt", "")),
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,6 +96,11 @@ class Capture:
     def counts(self) -> np.ndarray:
         """Mean counts over the hold window, one per sensor."""
         return self.sensors.mean(axis=0)
+
+
+def _safe(text: str) -> str:
+    """``text`` usable in a directory name."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", text)
 
 
 def _utc_now() -> str:
@@ -177,7 +190,9 @@ class Session:
         if not isinstance(meta, dict) or meta.get("format") != FORMAT:
             raise SessionError(f"{meta_path}: format: expected {FORMAT!r}")
         if meta.get("version") != VERSION:
-            raise SessionError(f"{meta_path}: version: expected {VERSION}, got {meta.get('version')!r}")
+            raise SessionError(
+                f"{meta_path}: version: expected {VERSION}, got {meta.get('version')!r}"
+            )
         for key in ("glove", "poses"):
             if key not in meta:
                 raise SessionError(f"{meta_path}: {key}: missing")
@@ -203,7 +218,9 @@ class Session:
     def capture_dirs(self) -> list[Path]:
         if not self.captures_dir.is_dir():
             return []
-        found = [p for p in self.captures_dir.iterdir() if p.is_dir() and _CAPTURE_DIR.match(p.name)]
+        found = [
+            p for p in self.captures_dir.iterdir() if p.is_dir() and _CAPTURE_DIR.match(p.name)
+        ]
         return sorted(found, key=lambda p: int(_CAPTURE_DIR.match(p.name).group(1)))  # type: ignore[union-attr]
 
     def remove_partials(self) -> list[Path]:
@@ -251,7 +268,7 @@ class Session:
         if not (len(t_ns) == len(seq) == len(sensors)):
             raise SessionError("capture t_ns, seq and sensors must have the same length")
         index = self.next_index()
-        name = f"{index:04d}-{re.sub(r'[^A-Za-z0-9_.-]', '_', pose)}-{re.sub(r'[^A-Za-z0-9_.-]', '_', view)}"
+        name = f"{index:04d}-{_safe(pose)}-{_safe(view)}"
         partial = Path(tempfile.mkdtemp(dir=self.captures_dir, prefix=".partial-"))
         try:
             record = {
@@ -299,7 +316,9 @@ class Session:
             sensors = np.asarray(samples["sensors"], dtype=float)
             if sensors.ndim != 2 or sensors.shape[1] != len(self.sensors):
                 raise SessionError(f"{path}: samples.sensors: expected (n, {len(self.sensors)})")
-            angles = {k: float(v) for k, v in (vision.get("angles") or {}).items() if k in JOINT_INDEX}
+            angles = {
+                k: float(v) for k, v in (vision.get("angles") or {}).items() if k in JOINT_INDEX
+            }
             confidence = {k: float(v) for k, v in (vision.get("confidence") or {}).items()}
             truth = rec.get("truth")
             return Capture(

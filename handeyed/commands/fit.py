@@ -20,12 +20,19 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("session", metavar="SESSION_DIR")
     p.add_argument("-o", "--output", required=True, metavar="PROFILE.json", help="profile to write")
-    p.add_argument("--model", action="append", choices=["linear", "linear2", "ridge", "poly"],
-                   help="models to consider (repeatable; default all four)")
+    p.add_argument(
+        "--model",
+        action="append",
+        choices=["linear", "linear2", "ridge", "poly"],
+        help="models to consider (repeatable; default all four)",
+    )
     p.add_argument("--id", help="profile id (default: subject and time)")
     p.add_argument("--plot", metavar="PNG", help="also write the fit plot (needs opencv)")
-    p.add_argument("--oracle", action="store_true",
-                   help="fit on the synthetic truth stored with synthetic captures, not the vision labels")
+    p.add_argument(
+        "--oracle",
+        action="store_true",
+        help="fit on the synthetic truth stored with synthetic captures, not the vision labels",
+    )
     return p
 
 
@@ -42,8 +49,13 @@ def main(args: argparse.Namespace) -> int:
     def progress(done: int, total: int, joint: str) -> None:
         print(f"\rfitting {done}/{total} {joint:16}", end="", file=sys.stderr, flush=True)
 
-    fit = fit_session(session, models=models, profile_id=args.id, use_truth=args.oracle,
-                      progress=progress if sys.stderr.isatty() else None)
+    fit = fit_session(
+        session,
+        models=models,
+        profile_id=args.id,
+        use_truth=args.oracle,
+        progress=progress if sys.stderr.isatty() else None,
+    )
     if sys.stderr.isatty():
         print(file=sys.stderr)
     print(format_report(fit.result))

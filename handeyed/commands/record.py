@@ -25,8 +25,12 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="FILE", help="recording to write")
     p.add_argument("--glove", default="right", help="glove key segment (default right)")
     p.add_argument("--namespace", default="handeyed")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help="Zenoh endpoint of the daemon (default tcp/127.0.0.1:7447)")
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="Zenoh endpoint of the daemon (default tcp/127.0.0.1:7447)",
+    )
     p.add_argument("--streams", default="raw,joints", help="comma-separated: raw, joints")
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds")
     p.add_argument("--count", type=int, default=0, metavar="N", help="stop after N messages")
@@ -43,7 +47,9 @@ def main(args: argparse.Namespace) -> int:
     streams = [s.strip() for s in args.streams.split(",") if s.strip()]
     bad = [s for s in streams if s not in STREAMS]
     if bad or not streams:
-        raise ConfigError(f"unknown stream(s) {bad}; choose from {', '.join(STREAMS)}", key="--streams")
+        raise ConfigError(
+            f"unknown stream(s) {bad}; choose from {', '.join(STREAMS)}", key="--streams"
+        )
     endpoints = args.connect or ["tcp/127.0.0.1:7447"]
     inbox: queue.Queue[tuple[str, int, bytes]] = queue.Queue()
     stop = threading.Event()
@@ -59,9 +65,10 @@ def main(args: argparse.Namespace) -> int:
     keys = [f"{args.namespace}/{args.glove}/{s}" for s in streams]
     started = time.monotonic()
     last_report = started
-    with zenoh.open(client_config(endpoints)) as session, RecordingWriter(
-        args.output, source=",".join(endpoints), keys=keys
-    ) as writer:
+    with (
+        zenoh.open(client_config(endpoints)) as session,
+        RecordingWriter(args.output, source=",".join(endpoints), keys=keys) as writer,
+    ):
         for stream, key in zip(streams, keys, strict=True):
             session.declare_subscriber(key, subscriber(stream))
         print(f"recording {', '.join(keys)} to {args.output} (Ctrl-C to stop)", file=sys.stderr)

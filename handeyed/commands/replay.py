@@ -22,16 +22,27 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("recording", metavar="FILE")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help="Zenoh endpoint to serve on (default tcp/127.0.0.1:7447)")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help="connect to a router or peer instead of listening")
+    p.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to serve on (default tcp/127.0.0.1:7447)",
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="connect to a router or peer instead of listening",
+    )
     p.add_argument("--glove", default=None, help="glove key segment (default: as recorded)")
     p.add_argument("--namespace", default="handeyed")
     p.add_argument("--speed", type=float, default=1.0, help="time scale (2 = twice as fast)")
     p.add_argument("--loop", action="store_true", help="start again at the end")
-    p.add_argument("--profile", metavar="PROFILE.json",
-                   help="recompute joints from raw with this calibration profile")
+    p.add_argument(
+        "--profile",
+        metavar="PROFILE.json",
+        help="recompute joints from raw with this calibration profile",
+    )
     return p
 
 
@@ -46,8 +57,10 @@ def main(args: argparse.Namespace) -> int:
     reader = RecordingReader(args.recording)
     messages = list(reader)
     if reader.torn:
-        print(f"{args.recording}: last line torn (recorder stopped mid-write), skipped",
-              file=sys.stderr)
+        print(
+            f"{args.recording}: last line torn (recorder stopped mid-write), skipped",
+            file=sys.stderr,
+        )
     if not messages:
         raise ConfigError("the recording holds no messages", source=args.recording)
     remap = None
@@ -62,9 +75,14 @@ def main(args: argparse.Namespace) -> int:
 
         def remap(msg: dict) -> dict:
             angles = mapper.map(msg["sensors"])
-            return {"seq": msg["seq"], "t_ns": msg["t_ns"], "glove": msg.get("glove"),
-                    "calibration": mapper.profile_id, "filtered": False,
-                    "angles": dict(zip(JOINT_NAMES, angles.tolist(), strict=True))}
+            return {
+                "seq": msg["seq"],
+                "t_ns": msg["t_ns"],
+                "glove": msg.get("glove"),
+                "calibration": mapper.profile_id,
+                "filtered": False,
+                "angles": dict(zip(JOINT_NAMES, angles.tolist(), strict=True)),
+            }
 
     conf = zenoh.Config()
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -85,8 +103,11 @@ def main(args: argparse.Namespace) -> int:
             key = f"{args.namespace}/{glove}/{stream}"
             if key not in pubs:
                 pubs[key] = session.declare_publisher(
-                    key, encoding=zenoh.Encoding.APPLICATION_JSON,
-                    congestion_control=zenoh.CongestionControl.DROP, express=True)
+                    key,
+                    encoding=zenoh.Encoding.APPLICATION_JSON,
+                    congestion_control=zenoh.CongestionControl.DROP,
+                    express=True,
+                )
             return pubs[key]
 
         print(f"replaying {len(messages)} messages from {args.recording}", file=sys.stderr)

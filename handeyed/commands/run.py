@@ -36,10 +36,16 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--port", help="serial port (overrides glove.port)")
     p.add_argument("--rate", type=float, metavar="HZ", help="records per second (glove.rate_hz)")
     p.add_argument("--mode", choices=["poll", "stream", "stream16"], help="glove.mode")
-    p.add_argument("--profile", metavar="NAME", help="active calibration profile (calibration.active)")
+    p.add_argument(
+        "--profile", metavar="NAME", help="active calibration profile (calibration.active)"
+    )
     p.add_argument("--profile-dir", metavar="DIR", help="calibration.profile_dir")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT", help="zenoh.listen (repeatable)")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh.connect (repeatable)")
+    p.add_argument(
+        "--listen", action="append", metavar="ENDPOINT", help="zenoh.listen (repeatable)"
+    )
+    p.add_argument(
+        "--connect", action="append", metavar="ENDPOINT", help="zenoh.connect (repeatable)"
+    )
     p.add_argument("--zenoh-mode", choices=["peer", "client", "router"], help="zenoh.mode")
     p.add_argument("--no-filter", action="store_true", help="publish unsmoothed angles")
     return p

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -29,16 +30,25 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument("--namespace", default="handeyed", help="key namespace (default handeyed)")
     p.add_argument("--count", type=int, default=0, metavar="N", help="exit after N samples")
-    p.add_argument("--timeout", type=float, default=0.0, metavar="S",
-                   help="exit with an error if nothing arrives for S seconds (0: wait forever)")
-    p.add_argument("--plain", action="store_true",
-                   help="print one JSON line per sample instead of the refreshed table")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="exit with an error if nothing arrives for S seconds (0: wait forever)",
+    )
+    p.add_argument(
+        "--plain",
+        action="store_true",
+        help="print one JSON line per sample instead of the refreshed table",
+    )
     return p
 
 
 def _table(msg: dict, raw: bool, rate_hz: float) -> str:
-    head = (f"seq {msg.get('seq')}  glove {msg.get('glove')}  {rate_hz:6.1f} Hz"
-            + ("" if raw else f"  calibration {msg.get('calibration')}  filtered {msg.get('filtered')}"))
+    head = f"seq {msg.get('seq')}  glove {msg.get('glove')}  {rate_hz:6.1f} Hz" + (
+        "" if raw else f"  calibration {msg.get('calibration')}  filtered {msg.get('filtered')}"
+    )
     lines = [head, ""]
     if raw:
         from handeyed.hand import SENSORS_18, SENSORS_22
@@ -70,10 +80,8 @@ def main(args: argparse.Namespace) -> int:
     inbox: queue.Queue[bytes] = queue.Queue(maxsize=64)
 
     def on_sample(sample: zenoh.Sample) -> None:  # zenoh's thread: copy and hand over
-        try:
+        with contextlib.suppress(queue.Full):
             inbox.put_nowait(sample.payload.to_bytes())
-        except queue.Full:
-            pass
 
     tty = sys.stdout.isatty() and not args.plain
     seen = 0

@@ -1,0 +1,629 @@
+"""Bench section ``daemon``: the streaming daemon's figures (DESIGN §7), each beside a baseline.
+
+* end-to-end latency: glove record (``t_ns``, last byte read) → subscriber callback in another
+  process, at 100 Hz, beside a raw TCP loopback socket carrying the same rate and size;
+* the per-record pipeline (parse + map + Kalman + encode) on one core, beside the same work done
+  the plain way (a per-joint Python loop and filterpy's ``KalmanFilter``);
+* the Kalman step and the mapper (from :mod:`handeyed.bench.filter_bench`);
+* daemon CPU at 100 Hz with filtering, beside a plain blocking pyserial poll loop on the same
+  emulated glove;
+* poll period jitter at 100 Hz, beside that pyserial loop's;
+* calibration reload latency (file replaced → first record with the new profile) and records
+  lost during reloads, beside watchfiles' own notification latency;
+* daemon memory (RSS) in steady state, and RSS growth over many records in-process.
+
+The emulated glove paces its bytes like a 115200-baud line with the glove's sampling time, so
+no figure here is one a real glove would not allow.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from handeyed.bench import Figure, Report, median, percentile
+
+RATE_HZ = 100.0
+LATENCY_S = float(os.environ.get("HANDEYED_BENCH_SECONDS", "8"))
+STRESS_RECORDS = int(os.environ.get("HANDEYED_BENCH_RECORDS", "200000"))
+_CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid``."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / _CLK_TCK
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def _client(endpoint: str, timeout: float = 30.0):  # -> zenoh.Session
+    import zenoh
+
+    from handeyed.transport import client_config
+
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return zenoh.open(client_config([endpoint]))
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
+
+
+def _status(session, prefix: str) -> dict | None:
+    for reply in session.get(f"{prefix}/status", timeout=2.0):
+        if reply.ok is not None:
+            return json.loads(reply.ok.payload.to_bytes())
+    return None
+
+
+def _wait_running(session, prefix: str, timeout: float = 30.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        st = _status(session, prefix)
+        if st and st.get("state") == "running" and st.get("frames", 0) > 10:
+            return st
+        time.sleep(0.1)
+    raise RuntimeError("the daemon did not start streaming")
+
+
+class _Joints:
+    """Subscriber callback: copy what is needed, nothing else (Zenoh's thread)."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[int, int, int, str]] = []  # rx_ns, t_ns, seq, calibration
+        self.lock = threading.Lock()
+
+    def __call__(self, sample) -> None:
+        rx = time.time_ns()
+        msg = json.loads(sample.payload.to_bytes())
+        with self.lock:
+            self.rows.append((rx, msg["t_ns"], msg["seq"], msg["calibration"]))
+
+    def snapshot(self) -> list[tuple[int, int, int, str]]:
+        with self.lock:
+            return list(self.rows)
+
+
+def _write_profile(src: dict, path: Path, profile_id: str) -> None:
+    data = dict(src, id=profile_id)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data))
+    os.replace(tmp, path)
+
+
+# --- end to end ----------------------------------------------------------------------------------
+
+
+def _daemon_run(report: Report) -> dict[str, Figure]:
+    from handeyed.profiles import shipped_dir
+
+    port = _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    prefix = "handeyed/right"
+    figures: dict[str, Figure] = {}
+    with tempfile.TemporaryDirectory(prefix="handeyed-bench-") as tmp:
+        profile_dir = Path(tmp)
+        generic = json.loads((shipped_dir() / "generic.json").read_text())
+        _write_profile(generic, profile_dir / "bench.json", "bench-0")
+        cmd = [
+            sys.executable,
+            "-m",
+            "handeyed",
+            "run",
+            "--emulate",
+            "--listen",
+            endpoint,
+            "--profile-dir",
+            str(profile_dir),
+            "--profile",
+            "bench",
+            "--rate",
+            str(RATE_HZ),
+        ]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            session = _client(endpoint)
+            try:
+                joints = _Joints()
+                _wait_running(session, prefix)
+                session.declare_subscriber(f"{prefix}/joints", joints)
+                time.sleep(1.0)  # warm-up, discarded
+                start = len(joints.snapshot())
+                report(f"  end-to-end latency at {RATE_HZ:.0f} Hz for {LATENCY_S:.0f} s …")
+                cpu0, t0 = _cpu_s(proc.pid), time.monotonic()
+                time.sleep(LATENCY_S)
+                cpu1, t1 = _cpu_s(proc.pid), time.monotonic()
+                rows = joints.snapshot()[start:]
+                rss = _rss_mb(proc.pid)
+                lat_ms = [(rx - t) / 1e6 for rx, t, _, _ in rows]
+                periods_ms = np.diff([t for _, t, _, _ in rows]) / 1e6
+                figures["latency_record_to_subscriber_p50"] = Figure(
+                    percentile(lat_ms, 50), "ms", target="<= 1 ms"
+                )
+                figures["latency_record_to_subscriber_p99"] = Figure(
+                    percentile(lat_ms, 99), "ms", target="<= 3 ms"
+                )
+                figures["received_rate"] = Figure(
+                    (len(rows) - 1) / max(1e-9, (rows[-1][1] - rows[0][1]) / 1e9),
+                    "Hz",
+                    note=f"{len(rows)} records",
+                )
+                jitter = np.abs(periods_ms - 1000.0 / RATE_HZ)
+                figures["poll_period_jitter_p99"] = Figure(
+                    float(np.percentile(jitter, 99)),
+                    "ms",
+                    target="<= 1 ms",
+                    note="|period - 10 ms| of t_ns at the subscriber; includes the emulator",
+                )
+                figures["daemon_cpu_with_emulator"] = Figure(
+                    100.0 * (cpu1 - cpu0) / (t1 - t0),
+                    "% core",
+                    note="the emulated glove runs inside this process; see daemon_cpu",
+                )
+                figures["daemon_rss"] = Figure(
+                    rss, "MB", target="<= 120 MB", note="with the emulated glove in-process"
+                )
+
+                # Reloads: replace the file, time until the first record with the new id.
+                report("  reload latency (10 profile replaces) …")
+                reload_ms = []
+                seq_before = joints.snapshot()[-1][2]
+                for i in range(1, 11):
+                    new_id = f"bench-{i}"
+                    n0 = len(joints.snapshot())
+                    t_write = time.time_ns()
+                    _write_profile(generic, profile_dir / "bench.json", new_id)
+                    deadline = time.monotonic() + 5.0
+                    seen = None
+                    while time.monotonic() < deadline and seen is None:
+                        time.sleep(0.002)
+                        for rx, _, _, cal in joints.snapshot()[n0:]:
+                            if cal == new_id:
+                                seen = rx
+                                break
+                    if seen is not None:
+                        reload_ms.append((seen - t_write) / 1e6)
+                    time.sleep(0.2)
+                rows = [r for r in joints.snapshot() if r[2] >= seq_before]
+                seqs = [r[2] for r in rows]
+                lost = sum(b - a - 1 for a, b in zip(seqs, seqs[1:], strict=False) if b > a + 1)
+                figures["reload_file_to_first_record_p50"] = Figure(
+                    percentile(reload_ms, 50),
+                    "ms",
+                    baseline=_watchfiles_latency_ms(),
+                    target="<= 100 ms",
+                    note=f"{len(reload_ms)}/10 seen; baseline: watchfiles' "
+                    "own notification latency (directory watch, 20 ms debounce)",
+                )
+                figures["reload_file_to_first_record_max"] = Figure(
+                    max(reload_ms) if reload_ms else float("nan"), "ms", target="<= 100 ms"
+                )
+                figures["records_lost_during_reloads"] = Figure(float(lost), "records", target="0")
+            finally:
+                session.close()
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+    figures["latency_record_to_subscriber_p50"] = _with_baseline(
+        figures["latency_record_to_subscriber_p50"], _tcp_baseline(report), 50
+    )
+    figures["latency_record_to_subscriber_p99"] = _with_baseline(
+        figures["latency_record_to_subscriber_p99"], _tcp_baseline(report), 99
+    )
+    return figures
+
+
+_TCP_CACHE: dict[str, list[float]] = {}
+
+
+def _with_baseline(fig: Figure, samples: list[float], q: float) -> Figure:
+    return Figure(
+        fig.value,
+        fig.unit,
+        baseline=percentile(samples, q),
+        target=fig.target,
+        note="baseline: a raw TCP loopback socket between two processes, same rate "
+        "and payload size",
+    )
+
+
+_TCP_SENDER = """
+import json, socket, sys, time
+s = socket.create_connection(("127.0.0.1", int(sys.argv[1])))
+s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+period, n = 1.0 / float(sys.argv[2]), int(sys.argv[3])
+t0 = time.monotonic()
+pad = "x" * 900
+for k in range(n):
+    while time.monotonic() < t0 + k * period:
+        time.sleep(max(0.0, t0 + k * period - time.monotonic()))
+    line = json.dumps({"t_ns": time.time_ns(), "pad": pad}) + "\\n"
+    s.sendall(line.encode())
+s.close()
+"""
+
+
+def _tcp_baseline(report: Report) -> list[float]:
+    """One-way latency (ms) of newline-delimited JSON over raw TCP loopback, two processes."""
+    if "tcp" in _TCP_CACHE:
+        return _TCP_CACHE["tcp"]
+    report("  baseline: raw TCP loopback at the same rate …")
+    n = int(LATENCY_S * RATE_HZ)
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen(1)
+        port = server.getsockname()[1]
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _TCP_SENDER, str(port), str(RATE_HZ), str(n)]
+        )
+        conn, _ = server.accept()
+        samples: list[float] = []
+        with conn, conn.makefile("rb") as f:
+            for line in f:
+                rx = time.time_ns()
+                samples.append((rx - json.loads(line)["t_ns"]) / 1e6)
+        proc.wait(timeout=30)
+    _TCP_CACHE["tcp"] = samples[int(RATE_HZ) :]  # drop the first second
+    return _TCP_CACHE["tcp"]
+
+
+def _watchfiles_latency_ms() -> float:
+    """Median time from ``os.replace`` to watchfiles' notification, same debounce as the daemon."""
+    import watchfiles
+
+    async def measure() -> list[float]:
+        out: list[float] = []
+        with tempfile.TemporaryDirectory() as tmp:
+            stop = asyncio.Event()
+            path = Path(tmp) / "p.json"
+            path.write_text("{}")
+            marks: list[int] = []
+
+            async def writer() -> None:
+                await asyncio.sleep(0.3)
+                for i in range(10):
+                    marks.append(time.time_ns())
+                    tmpfile = Path(tmp) / f".p{i}.tmp"
+                    tmpfile.write_text(json.dumps({"i": i}))
+                    os.replace(tmpfile, path)
+                    await asyncio.sleep(0.2)
+                stop.set()
+
+            task = asyncio.create_task(writer())
+            async for _ in watchfiles.awatch(
+                tmp, debounce=20, step=10, stop_event=stop, recursive=False
+            ):
+                if marks and len(out) < len(marks):
+                    out.append((time.time_ns() - marks[len(out)]) / 1e6)
+            await task
+        return out
+
+    samples = asyncio.run(measure())
+    return median(samples) if samples else float("nan")
+
+
+# --- CPU against a plain pyserial loop ------------------------------------------------------------
+
+
+_PYSERIAL_LOOP = """
+import serial, sys, time
+port, rate, seconds = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+s = serial.Serial(port, 115200, timeout=0.2)
+period = 1.0 / rate
+t0 = time.monotonic(); k = 0; stamps = []
+while time.monotonic() - t0 < seconds:
+    due = t0 + k * period
+    delay = due - time.monotonic()
+    if delay > 0:
+        time.sleep(delay)
+    s.write(b"G")
+    rec = s.read(24)
+    stamps.append(time.time_ns())
+    k += 1
+import json
+print(json.dumps(stamps))
+"""
+
+
+def _emulator(link: str) -> subprocess.Popen[str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "handeyed", "emulate", "--model", "cg2-22", "--link", link],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    assert proc.stdout is not None
+    proc.stdout.readline()  # the pty path: it is serving
+    return proc
+
+
+def _stop(proc: subprocess.Popen[str]) -> None:
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+
+
+def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
+    seconds = max(4.0, LATENCY_S)
+    with tempfile.TemporaryDirectory(prefix="handeyed-bench-") as tmp:
+        link = str(Path(tmp) / "glove")
+        report(f"  daemon CPU at {RATE_HZ:.0f} Hz, emulator in its own process ({seconds:.0f} s) …")
+        emu = _emulator(link)
+        try:
+            endpoint = f"tcp/127.0.0.1:{_free_port()}"
+            daemon = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "handeyed",
+                    "run",
+                    "--port",
+                    link,
+                    "--listen",
+                    endpoint,
+                    "--rate",
+                    str(RATE_HZ),
+                ],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+            try:
+                session = _client(endpoint)
+                try:
+                    _wait_running(session, "handeyed/right")
+                    time.sleep(1.0)
+                    cpu0, t0 = _cpu_s(daemon.pid), time.monotonic()
+                    time.sleep(seconds)
+                    cpu1, t1 = _cpu_s(daemon.pid), time.monotonic()
+                    rss = _rss_mb(daemon.pid)
+                finally:
+                    session.close()
+            finally:
+                daemon.send_signal(signal.SIGTERM)
+                daemon.wait(timeout=10)
+            daemon_cpu = 100.0 * (cpu1 - cpu0) / (t1 - t0)
+
+            report("  baseline: plain blocking pyserial poll loop on the same glove …")
+            loop = subprocess.Popen(
+                [sys.executable, "-c", _PYSERIAL_LOOP, link, str(RATE_HZ), str(seconds + 1.0)],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            time.sleep(1.0)
+            c0, s0 = _cpu_s(loop.pid), time.monotonic()
+            time.sleep(seconds - 0.5)
+            c1, s1 = _cpu_s(loop.pid), time.monotonic()
+            out, _ = loop.communicate(timeout=30)
+            loop_cpu = 100.0 * (c1 - c0) / (s1 - s0)
+            stamps = np.asarray(json.loads(out))
+            loop_jitter = np.abs(np.diff(stamps) / 1e6 - 1000.0 / RATE_HZ)
+        finally:
+            _stop(emu)
+    return {
+        "daemon_cpu": Figure(
+            daemon_cpu,
+            "% core",
+            baseline=loop_cpu,
+            target="<= 3 %",
+            note="daemon with Kalman and Zenoh publishing; baseline: a bare "
+            "pyserial G-poll loop that does nothing with the records",
+        ),
+        "daemon_rss_steady": Figure(rss, "MB", target="<= 120 MB"),
+        "pyserial_loop_period_jitter_p99": Figure(
+            float(np.percentile(loop_jitter, 99)),
+            "ms",
+            note="the baseline for poll_period_jitter_p99",
+        ),
+    }
+
+
+# --- in-process pipeline -------------------------------------------------------------------------
+
+
+def _records_bytes(n: int) -> tuple[bytes, np.ndarray]:
+    """An 8-bit ``S`` stream of ``n`` records (22 sensors) from the average subject's motion."""
+    from handeyed.emulator.motion import random_poses
+    from handeyed.emulator.subject import Subject
+    from handeyed.hand import GLOVE_MODELS
+    from handeyed.protocol.device import encode_record8
+
+    subject = Subject.default()
+    model = GLOVE_MODELS["cg2-22"]
+    rng = np.random.default_rng(0)
+    counts = subject.sensor_counts(random_poses(rng, n, subject=subject), model, rng)
+    return b"".join(encode_record8("S", row.tolist()) for row in counts), counts
+
+
+def _pipeline_figures(report: Report) -> dict[str, Figure]:
+    from handeyed.calibration.mapping import Mapper
+    from handeyed.filtering import JointKalman, reference_filter
+    from handeyed.hand import JOINT_NAMES, SENSORS_22
+    from handeyed.pipeline import Pipeline
+    from handeyed.profiles import ProfileStore
+    from handeyed.protocol.commands import StartStream
+    from handeyed.protocol.host import NEED_DATA, HostCodec
+    from handeyed.records import RawRecord
+
+    n = 20000
+    report(f"  pipeline: parse + map + Kalman + encode, {n} records …")
+    data, _ = _records_bytes(n)
+    profile, _ = ProfileStore(None, "cg2-22").load("generic")
+
+    def ours() -> float:
+        codec = HostCodec(n_sensors=22)
+        codec.send(StartStream())
+        mapper = Mapper.from_profile(profile, SENSORS_22)
+        pipe = Pipeline(mapper, JointKalman(len(JOINT_NAMES), 0.01, 50.0, 1e-4), "right")
+        t0 = time.perf_counter_ns()
+        codec.receive_data(data, 0)
+        done = 0
+        while True:
+            ev = codec.next_event()
+            if ev is NEED_DATA:
+                break
+            if isinstance(ev, RawRecord):
+                pipe.process(ev)
+                done += 1
+        return (time.perf_counter_ns() - t0) / 1e3 / done
+
+    def plain() -> float:
+        codec = HostCodec(n_sensors=22)
+        codec.send(StartStream())
+        kf = reference_filter(len(JOINT_NAMES), 0.01, 50.0, 1e-4)
+        joints = [(j, profile.joints.get(j)) for j in JOINT_NAMES]
+        index = {s: i for i, s in enumerate(SENSORS_22)}
+        from handeyed.calibration.profile import expand_features
+
+        t0 = time.perf_counter_ns()
+        codec.receive_data(data, 0)
+        done = 0
+        while True:
+            ev = codec.next_event()
+            if ev is NEED_DATA:
+                break
+            if not isinstance(ev, RawRecord):
+                continue
+            angles = []
+            for _, jm in joints:
+                if jm is None or not jm.sensors:  # the 22-sensor generic profile maps every joint
+                    angles.append(0.0)
+                    continue
+                x = np.array([ev.sensors[index[s]] for s in jm.sensors], float)
+                phi = expand_features(jm.features, x)
+                angles.append(jm.gain * (jm.intercept + float(np.dot(jm.coef, phi))))
+            kf.predict()
+            kf.update(np.array(angles))
+            json.dumps(
+                {
+                    "seq": ev.seq,
+                    "t_ns": ev.t_ns,
+                    "angles": dict(zip(JOINT_NAMES, kf.x[::2, 0].tolist(), strict=True)),
+                }
+            )
+            json.dumps({"seq": ev.seq, "sensors": list(ev.sensors)})
+            done += 1
+            if done >= 4000:
+                break
+        return (time.perf_counter_ns() - t0) / 1e3 / done
+
+    ours_us = min(ours() for _ in range(3))
+    plain_us = min(plain() for _ in range(2))
+    return {
+        "pipeline_per_record": Figure(
+            ours_us,
+            "µs",
+            baseline=plain_us,
+            target="<= 50 µs",
+            note="baseline: per-joint Python loop + filterpy KalmanFilter",
+        ),
+        "pipeline_records_per_s": Figure(
+            1e6 / ours_us, "records/s", baseline=1e6 / plain_us, target=">= 20000"
+        ),
+    }
+
+
+def _memory_growth(report: Report) -> dict[str, Figure]:
+    """RSS growth over many records through the pipeline and a real Zenoh publisher."""
+    from handeyed.calibration.mapping import Mapper
+    from handeyed.config import ZenohConfig
+    from handeyed.filtering import JointKalman
+    from handeyed.hand import JOINT_NAMES, SENSORS_22
+    from handeyed.pipeline import Pipeline
+    from handeyed.profiles import ProfileStore
+    from handeyed.records import RawRecord
+    from handeyed.transport import ZenohTransport
+
+    _, counts = _records_bytes(2000)
+    profile, _ = ProfileStore(None, "cg2-22").load("generic")
+    pipe = Pipeline(
+        Mapper.from_profile(profile, SENSORS_22),
+        JointKalman(len(JOINT_NAMES), 0.01, 50.0, 1e-4),
+        "right",
+    )
+    rows = [tuple(int(v) for v in row) for row in counts]
+    report(f"  memory: {STRESS_RECORDS} records through pipeline + Zenoh publisher …")
+
+    async def run() -> tuple[float, float]:
+        transport = ZenohTransport(ZenohConfig(listen=(f"tcp/127.0.0.1:{_free_port()}",)), "bench")
+        transport.open()
+        try:
+            rss0 = 0.0
+            warm = min(20000, STRESS_RECORDS // 5)
+            for k in range(STRESS_RECORDS + warm):
+                if k == warm:
+                    rss0 = _rss_mb(os.getpid())
+                rec = RawRecord(seq=k, t_ns=k, sensors=rows[k % len(rows)])
+                joints, raw = pipe.process(rec)
+                transport.publish_joints(joints)
+                transport.publish_raw(raw)
+                if k % 5000 == 0:
+                    await asyncio.sleep(0)
+            return rss0, _rss_mb(os.getpid())
+        finally:
+            await transport.close()
+
+    rss0, rss1 = asyncio.run(run())
+    return {
+        "rss_growth": Figure(
+            rss1 - rss0,
+            "MB",
+            target="no growth",
+            note=f"over {STRESS_RECORDS} records after warm-up "
+            "(HANDEYED_BENCH_RECORDS=1000000 for the full 10^6)",
+        ),
+    }
+
+
+def run(report: Report) -> dict[str, Figure]:
+    from handeyed.bench.filter_bench import measure_filter, measure_mapper
+
+    figures: dict[str, Figure] = {}
+    steps: list[Callable[[Report], dict[str, Figure]]] = [
+        _pipeline_figures,
+        measure_filter,
+        measure_mapper,
+        _daemon_run,
+        _cpu_against_pyserial,
+        _memory_growth,
+    ]
+    for step in steps:
+        figures.update(step(report))
+    return figures
+
+
+if __name__ == "__main__":  # pragma: no cover - manual use
+    for name, fig in run(lambda s: print(s, file=sys.stderr)).items():
+        print(name, fig)
