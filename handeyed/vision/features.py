@@ -122,20 +122,22 @@ class FeatureExtractor:
     # --- joint centres from dorsal markers --------------------------------------------------
 
     def _joints_from_markers(
-        self, finger: str, m: list[np.ndarray | None], tip: np.ndarray | None, axis: np.ndarray
+        self, finger: str, m: list[np.ndarray | None], axis: np.ndarray
     ) -> list[np.ndarray | None]:
-        """Joint centres (right frame) from markers ``m`` (meta, mcp, pip[, dip]) and a tip edge.
+        """Points on the bones (right frame) under markers ``m`` (meta, knuckles…, nail).
 
-        Returns [metacarpal point, MCP, PIP, DIP?, tip?] positions (None where unknown); the
-        metacarpal point is on the bone under the yellow/thumb marker.
+        Returns [metacarpal point, MCP, (PIP, DIP | IP), distal-phalanx point]: the meta and
+        nail markers sit straight above their bone, knuckle markers along the bisector of the
+        two links; the links' directions come from the previous pass.
         """
         r_m = metacarpal_radius(finger) * self.length
         r_f = hand_model.LINK_RADIUS[finger] * self.length
         radii = [r_m, r_m] + [r_f] * (len(m) - 2)
-        joints: list[np.ndarray | None] = list(m) + [tip]
+        joints: list[np.ndarray | None] = list(m)
+        last = len(m) - 1
         for _ in range(OFFSET_PASSES):
             dirs: list[np.ndarray | None] = []
-            for k in range(len(joints) - 1):
+            for k in range(last):
                 a, b = joints[k], joints[k + 1]
                 dirs.append(None if a is None or b is None else _unit(b - a))
             normals = [None if d is None else _unit(np.cross(axis, d)) for d in dirs]
@@ -144,19 +146,17 @@ class FeatureExtractor:
                 if mk is None:
                     new.append(None)
                     continue
-                n_in = normals[k - 1] if k > 0 else None
-                n_out = normals[k] if k < len(normals) else None
                 if k == 0:
-                    b = n_out  # the metacarpal marker sits straight above its bone
-                elif n_in is not None and n_out is not None:
-                    b = _unit(n_in + n_out)
+                    b = normals[0]
+                elif k == last:
+                    b = normals[last - 1]
                 else:
-                    b = n_in if n_in is not None else n_out
+                    n_in, n_out = normals[k - 1], normals[k]
+                    if n_in is not None and n_out is not None:
+                        b = _unit(n_in + n_out)
+                    else:
+                        b = n_in if n_in is not None else n_out
                 new.append(mk if b is None else mk - radii[k] * b)
-            if tip is not None and dirs[-1] is not None:
-                new.append(tip - r_f * dirs[-1])  # the edge is the tip's rounded end
-            else:
-                new.append(tip)
             joints = new
         return joints
 
@@ -214,20 +214,24 @@ class FeatureExtractor:
             return None
         return np.array([xs[r, dist[r]].mean(), ys[r, dist[r]].mean()])
 
-    def _find_tip(self, finger: str, pip: np.ndarray, dip: np.ndarray,
+    def _find_tip(self, finger: str, joint: np.ndarray, toward: np.ndarray,
                   axis: np.ndarray, plane_point: np.ndarray) -> np.ndarray | None:  # fmt: skip
-        """The fingertip edge as a right-frame point on the finger plane, or None."""
-        uv = self._project(np.vstack([pip, dip]))
+        """The fingertip edge as a right-frame point on the finger plane, or None.
+
+        The search starts at the last joint centre ``joint`` and fans about the direction to
+        ``toward`` (a point further along the distal phalanx, or the previous joint mirrored).
+        """
+        uv = self._project(np.vstack([joint, toward]))
         direction = uv[1] - uv[0]
         span = float(np.linalg.norm(direction))
-        if span < 3.0:
+        if span < 2.0:
             return None
+        expected = float(np.linalg.norm(toward - joint))
         links = hand_model.LINK_LENGTHS[finger]
-        r_f = hand_model.LINK_RADIUS[finger]
-        ratio = (links[-1] + r_f) / links[-2]
+        reach = (links[-1] + hand_model.LINK_RADIUS[finger]) * self.length / expected * span
         skip = [(self._uv((n,))[0], self.layout.marker_px + 3.0)
                 for n in FINGER_MARKERS[finger] if n in self.ident.points]  # fmt: skip
-        tip_uv = self.fingertip(uv[1], direction, 1.5 * ratio * span, skip)
+        tip_uv = self.fingertip(uv[0], direction, 1.5 * reach, skip)
         if tip_uv is None:
             return None
         self.out.fingertip[finger] = (float(tip_uv[0]), float(tip_uv[1]))
@@ -244,50 +248,57 @@ class FeatureExtractor:
         else:
             joints = (f"{finger}_mcp", f"{finger}_pip", f"{finger}_dip")
         through = self._marker_expected(names[1])
-        m: list[np.ndarray | None] = []
-        for k, n in enumerate(names):
-            if n not in self.ident.points:
-                m.append(None)
-                continue
-            # An abducted finger's plane is turned from its metacarpal's: the metacarpal
-            # marker goes onto the metacarpal's own plane (both share the MCP knuckle).
-            plane = self._metacarpal_axis(finger) if k == 0 and finger != "thumb" else axis
-            m.append(self._on_plane(self._uv((n,)), plane, through)[0])
-        # Joint centres first: the tip search starts inside the finger, at the distal joint.
-        j = self._joints_from_markers(finger, m, None, axis)
+        m: list[np.ndarray | None] = [
+            self._on_plane(self._uv((n,)), axis, through)[0] if n in self.ident.points else None
+            for n in names
+        ]
+        if finger != "thumb" and m[0] is not None:
+            # An abducted finger's plane is turned from its metacarpal's: the metacarpal marker
+            # goes onto the metacarpal's own plane, through the MCP knuckle as measured (so
+            # both planes scale together when the hand is nearer or farther than predicted).
+            knuckle = m[1] if m[1] is not None else through
+            m[0] = self._on_plane(self._uv((names[0],)), self._metacarpal_axis(finger), knuckle)[0]
+        pts = self._joints_from_markers(finger, m, axis)
+        # The fingertip (edge map), from the last joint along the distal phalanx.
+        last_joint, nail = pts[-2], pts[-1]
         tip = None
-        if j[len(m) - 1] is not None and j[len(m) - 2] is not None:
-            tip = self._find_tip(finger, j[len(m) - 2], j[len(m) - 1], axis, through)  # type: ignore[arg-type]
-        if tip is not None:
-            j = self._joints_from_markers(finger, m, tip, axis)
-        pts = j  # meta point, mcp, pip, (dip), tip
+        if last_joint is not None and (nail is not None or pts[-3] is not None):
+            toward = nail if nail is not None else 2 * last_joint - pts[-3]  # type: ignore[operator]
+            tip = self._find_tip(finger, last_joint, toward, axis, through)
+        used_tip = False
+        if nail is None and tip is not None:
+            pts[-1] = tip  # no nail marker: the tip's edge stands in for it, less surely
+            used_tip = True
         view_factor = abs(float(self._from_right(axis) @ self.cam.axis))
         for k, joint in enumerate(joints):
             a, b, c = pts[k], pts[k + 1], pts[k + 2]
-            needed = names[k : k + 3] if k + 2 < len(names) else names[k:]
+            needed = names[k : k + 3]
             if a is None or b is None or c is None:
-                why = self._missing_reason(tuple(needed))
-                if why is None:
-                    why = "fingertip edge not found beyond the distal marker"
+                why = self._missing_reason(tuple(needed)) or "markers not found"
                 self._skip(joint, why)
                 continue
             theta = flex_angle(_unit(b - a), _unit(c - b), axis)
             conf = self._quality(tuple(n for n in needed if n in self.ident.points)) * view_factor
-            if k + 2 == len(pts) - 1:
-                conf *= self._tip_plausibility(finger, b, c)
+            if used_tip and k == len(joints) - 1:
+                conf *= 0.4
             self._set(joint, theta, conf)
-        if all(p is not None for p in pts[1:]):
-            seg = [float(np.linalg.norm(pts[i + 1] - pts[i])) for i in range(1, len(pts) - 1)]  # type: ignore[operator]
-            total = sum(seg)
-            labels = ("proximal", "distal") if finger == "thumb" else ("proximal", "middle", "distal")
-            for lab, s in zip(labels, seg, strict=True):
-                self.out.link_lengths[f"{finger}_{lab}"] = s / total
+        self._link_lengths(finger, pts, tip)
 
-    def _tip_plausibility(self, finger: str, dip: np.ndarray, tip: np.ndarray) -> float:
-        """1 when the distal link found is as long as the hand model says, less otherwise."""
-        expected = hand_model.LINK_LENGTHS[finger][-1] * self.length
-        ratio = float(np.linalg.norm(tip - dip)) / expected
-        return float(np.clip(1.0 - abs(np.log(ratio)) * 1.5, 0.1, 1.0))
+    def _link_lengths(self, finger: str, pts: list[np.ndarray | None],
+                      tip: np.ndarray | None) -> None:  # fmt: skip
+        """Phalanx lengths as fractions of the finger's phalanges, when all are found."""
+        joints = pts[1:-1]
+        if tip is None or any(p is None for p in joints):
+            return
+        r_f = hand_model.LINK_RADIUS[finger] * self.length
+        last = joints[-1]
+        end = tip - r_f * _unit(tip - last)  # type: ignore[operator]
+        chain = [*joints, end]
+        seg = [float(np.linalg.norm(chain[i + 1] - chain[i])) for i in range(len(chain) - 1)]  # type: ignore[operator]
+        labels = ("proximal", "distal") if finger == "thumb" else ("proximal", "middle", "distal")
+        total = sum(seg)
+        for lab, length in zip(labels, seg, strict=True):
+            self.out.link_lengths[f"{finger}_{lab}"] = length / total
 
     def side(self) -> None:
         for finger in hand_model.LONG_FINGERS:
@@ -320,9 +331,10 @@ class FeatureExtractor:
             joint = f"{finger}_abd"
             meta, mcp = f"{finger}_meta", f"{finger}_mcp"
             reason = self._missing_reason((meta, mcp))
-            distal = [n for n in (f"{finger}_pip", f"{finger}_dip") if n in pts]
+            chain = (f"{finger}_pip", f"{finger}_dip", f"{finger}_nail")
+            distal = [n for n in chain if n in pts]
             if reason is None and not distal:
-                reason = self._missing_reason((f"{finger}_pip", f"{finger}_dip"))
+                reason = self._missing_reason(chain)
             if reason:
                 self._skip(joint, reason)
                 continue
@@ -333,7 +345,7 @@ class FeatureExtractor:
             if direction @ u0 < 0:
                 direction = -direction
             phi = float(np.arctan2(u0[0] * direction[1] - u0[1] * direction[0], u0 @ direction))
-            conf = self._quality((meta, mcp, *distal)) * (1.0 if len(distal) == 2 else 0.7)
+            conf = self._quality((meta, mcp, *distal)) * (1.0 if len(distal) >= 2 else 0.7)
             self._set(joint, -phi, conf)
         self._thumb_abduction(pts)
 

@@ -5,22 +5,27 @@ One place turns joint angles (radians) into the geometry everyone shares: the ca
 stuck on the glove (paper §6.1).
 
 Marker layout. Only four colours exist (the paper's red, green, blue, yellow), so a marker's
-colour says its *joint level* and its finger comes from where it is in the view:
+colour says its *joint level* and its finger comes from where it sits in the view:
 
-====================  ========  ==========================================================
-marker                colour    where
-====================  ========  ==========================================================
-``F_meta``            yellow    back of the hand, each long finger's metacarpal, 60% of the way to the knuckle
-``F_mcp``             red       dorsal knuckle of each MCP joint (thumb too)
-``F_pip``             green     dorsal knuckle of each PIP joint (thumb: the IP joint)
-``F_dip``             blue      dorsal knuckle of each DIP joint
-``thumb_meta``        blue      back of the thumb metacarpal, 60% along (the thumb has no DIP)
-====================  ========  ==========================================================
+==============  ======  =================================================================
+marker          colour  where
+==============  ======  =================================================================
+``F_meta``      yellow  back of the hand over each long finger's metacarpal, 60% of the
+                        way from its base to the knuckle (the middle one is the palm
+                        reference)
+``F_mcp``       red     dorsal knuckle of each MCP joint (thumb too)
+``F_pip``       green   dorsal knuckle of each PIP joint (thumb: the IP joint, ``thumb_ip``)
+``F_dip``       blue    dorsal knuckle of each DIP joint
+``thumb_meta``  blue    back of the thumb metacarpal, 60% along (the thumb has no DIP)
+``F_nail``      yellow  the nail: back of each distal phalanx, 55% of the way to the tip
+==============  ======  =================================================================
 
-Every marker sits on the dorsal surface, over the joint, along the bisector of the two links
-that meet there (where a sticker on a knuckle ends up when the joint bends), so it lies in the
-finger's flexion plane. The fingertip carries no marker (paper §6.4): it is found from the edge
-map. The middle finger's yellow marker is the palm reference.
+Knuckle markers sit on the dorsal surface over the joint, along the bisector of the two links
+that meet there (where a sticker on a knuckle ends up when the joint bends); ``meta`` and
+``nail`` markers sit straight above their bone. So every marker of a finger lies in that
+finger's flexion plane. Yellow is used twice (metacarpals, nails): the two are far apart in
+every view, so layout tells them apart. The fingertip itself carries no marker (paper §6.4: a
+marker there would hang off the finger); it is found from the edge map.
 """
 
 from __future__ import annotations
@@ -51,11 +56,12 @@ MARKERS: Mapping[str, str] = MappingProxyType(
         "thumb_meta": "blue",
         "thumb_mcp": "red",
         "thumb_ip": "green",
+        "thumb_nail": "yellow",
         **{
             f"{f}_{lvl}": colour
             for f in hand.LONG_FINGERS
             for lvl, colour in (("meta", "yellow"), ("mcp", "red"), ("pip", "green"),
-                                ("dip", "blue"))
+                                ("dip", "blue"), ("nail", "yellow"))
         },
     }
 )  # fmt: skip
@@ -64,14 +70,17 @@ MARKER_NAMES: tuple[str, ...] = tuple(MARKERS)
 #: The marker chain of each finger, proximal first; the chain's fingertip follows it.
 FINGER_MARKERS: Mapping[str, tuple[str, ...]] = MappingProxyType(
     {
-        "thumb": ("thumb_meta", "thumb_mcp", "thumb_ip"),
-        **{f: (f"{f}_meta", f"{f}_mcp", f"{f}_pip", f"{f}_dip") for f in hand.LONG_FINGERS},
+        "thumb": ("thumb_meta", "thumb_mcp", "thumb_ip", "thumb_nail"),
+        **{f: (f"{f}_meta", f"{f}_mcp", f"{f}_pip", f"{f}_dip", f"{f}_nail")
+           for f in hand.LONG_FINGERS},
     }
 )
 
 #: Where along the metacarpal (base 0, knuckle 1) the yellow/thumb marker sits: distal enough
 #: that neighbouring metacarpals' markers do not touch.
 META_AT = 0.6
+#: Where along the distal phalanx the nail marker sits.
+NAIL_AT = 0.55
 #: Marker disc radius, fraction of hand length (≈ 3.5 mm stickers on a 185 mm hand).
 MARKER_RADIUS = 0.019
 #: Metacarpals are drawn fatter than the finger so that they merge into a palm.
@@ -169,10 +178,12 @@ def hand_geometry(
         names = FINGER_MARKERS[f]
         mid = chain[0] + META_AT * (chain[1] - chain[0])
         marker[names[0]] = (mid + r_m * normals[0], normals[0])
-        for k, name in enumerate(names[1:], start=1):
+        for k, name in enumerate(names[1:-1], start=1):
             b = _unit(normals[k - 1] + normals[k])
             r = r_m if k == 1 else r_f  # the MCP knuckle is the metacarpal's head
             marker[name] = (chain[k] + r * b, b)
+        nail = chain[-2] + NAIL_AT * (chain[-1] - chain[-2])
+        marker[names[-1]] = (nail + r_f * normals[-1], normals[-1])
     # The cuff: the glove's wrist band over the forearm, behind the wrist.
     wrist = pts["wrist"]
     cap_a.append(wrist + np.array([0.0, 0.02, 0.0]))
