@@ -60,6 +60,10 @@ SAMPLE_S = 0.25e-3
 SAMPLE_S_FILTERED = 0.3756e-3
 #: CG III 16-bit stream base rate (frames per second).
 CG3_FPS = 30
+#: How early the poll timer is set before each deadline (half the selector's 1 ms granularity).
+TIMER_LEAD_S = 0.0005
+#: Poll send times kept for :attr:`GloveDriver.poll_lateness_s`.
+LATENESS_KEPT = 4096
 
 
 @dataclass(frozen=True, slots=True)
@@ -256,6 +260,7 @@ class GloveDriver:
         self._poll_slot = 0
         self._last_record_mono = 0.0
         self._codec_totals = (0, 0)  # resyncs, dropped bytes of closed connections
+        self._lateness: deque[float] = deque(maxlen=LATENESS_KEPT)
 
     # -- public surface --------------------------------------------------------------------------
 
@@ -276,6 +281,15 @@ class GloveDriver:
         if self.mode == "stream16":
             return self._divider / (CG3_FPS * self._multiplier)
         return 1.0 / self.rate_hz
+
+    @property
+    def poll_lateness_s(self) -> tuple[float, ...]:
+        """How late each recent ``G`` left after its absolute deadline, s (poll mode only).
+
+        The loop's period jitter: 0 means the poll went out exactly on its slot; negative values
+        (at most :data:`TIMER_LEAD_S`) are polls sent just before it.
+        """
+        return tuple(self._lateness)
 
     @property
     def stats(self) -> LinkStats:
@@ -684,7 +698,9 @@ class GloveDriver:
             k = math.floor((loop.time() - self._poll_t0) / period) + 1
         while not link.lost.done():
             deadline = self._poll_t0 + k * period
-            delay = deadline - loop.time()
+            # The selector rounds its timeout up to whole ms, so a timer fires 0..1 ms late;
+            # aiming half a ms early centres the send on the deadline (±0.5 ms).
+            delay = deadline - TIMER_LEAD_S - loop.time()
             if delay > 0:
                 await asyncio.wait([link.lost], timeout=delay)
                 if link.lost.done():
@@ -693,6 +709,7 @@ class GloveDriver:
             waiter: asyncio.Future[RawRecord | None] = loop.create_future()
             self._poll_waiter = waiter
             self._send(c.Poll())
+            self._lateness.append(loop.time() - deadline)
             # One poll outstanding at a time (the glove answers in order): a slow answer makes
             # the following slots missed, a damaged one is reported by the codec at once
             # (FrameDropped), and only silence for reply_timeout_s gives the poll up.
