@@ -419,14 +419,17 @@ class GloveDriver:
         return r, b
 
     async def _settle_stop(self) -> None:
-        """Send Ctrl-C and wait for its echo; then start from a clean codec.
+        """Send Ctrl-C and wait for its echo, on a fresh codec.
 
-        Bytes of a stream cut short by the stop are not the glove's fault, so the codec that
-        saw them is replaced without adding its resync counts.
+        What the current codec counted so far stands; the bytes of a stream cut short by the
+        stop are not the glove's fault, so the codec that sees them is replaced again after.
         """
+        self._save_codec_counts()
+        n_sensors = self._info.n_sensors if self._info else 22
+        self._codec = HostCodec(n_sensors=n_sensors)
         with contextlib.suppress(DeviceTimeout):
             await self._request(c.Stop(), timeout=min(self.reply_timeout_s, 0.3))
-        self._codec = HostCodec(n_sensors=self._info.n_sensors if self._info else 22)
+        self._codec = HostCodec(n_sensors=n_sensors)
 
     async def _probe(self) -> GloveInfo:
         status = (await self._request(c.Query("G"))).payload[0]

@@ -273,7 +273,7 @@ def test_emulate_command_serves_until_sigint(tmp_path: Path) -> None:
     try:
         assert proc.stdout is not None
         line = proc.stdout.readline().strip()
-        assert line == str(link) and link.is_symlink()
+        assert link.is_symlink() and os.path.realpath(link) == line
         info = asyncio.run(probe(line))
         assert info.model == "cg2-18"
     finally:

@@ -345,3 +345,15 @@ def test_cg3_stream_looks_like_the_real_captures(subject: Subject, datasets: Pat
     our_v = np.array([r.sensors for r in our_records])
     assert our_v.max() <= 4094 and our_v.min() >= 1
     assert 0.5 < np.median(our_v) / np.median(real_v) < 2.0
+
+
+def test_pacing_never_beats_the_line_or_the_sampler(cg2_22) -> None:
+    """A poll's reply leaves no sooner than sampling (§5) plus 24 bytes at 115200 baud allow."""
+    glove, ser = cg2_22
+    byte_ns = 10 * 1e9 / 115200
+    for flag, per_sensor_ns in ((b"\x01", 375_600), (b"\x00", 250_000)):
+        assert ask(ser, b"F" + flag, 2) == b"F\x00"
+        for _ in range(3):
+            assert len(ask(ser, b"G", 24)) == 24
+            e = glove.emitted()[-1]
+            assert e.sent_ns - e.sample_ns >= 22 * per_sensor_ns + 24 * byte_ns - 1e4

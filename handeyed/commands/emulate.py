@@ -54,10 +54,11 @@ def main(args: argparse.Namespace) -> int:
             paced=not args.no_pacing,
             seed=args.seed,
         ) as glove:
-            print(glove.link or glove.path, flush=True)
+            print(glove.path, flush=True)
+            link = f" (link {glove.link})" if glove.link else ""
             print(
                 f"emulated {args.model} ({subject.hand} hand, subject {subject.name}) on "
-                f"{glove.path}; Ctrl-C to stop",
+                f"{glove.path}{link}; Ctrl-C to stop",
                 file=sys.stderr,
                 flush=True,
             )

@@ -516,7 +516,10 @@ class EmulatedGlove:
         ready = start + (s.sample_ns() if self.paced else 0)
         counts, angles = self._sample(start)
         values = tuple(int(v) for v in np.clip(counts[s.value_indices()], 1, 255))
-        self._emit("g", start, angles, values, encode_ascii_record(values), ready)
+        data = encode_ascii_record(values)
+        if self._streaming == "s":
+            data = b"s" + data[1:]  # an ASCII stream record is headed by its command letter
+        self._emit("g", start, angles, values, data, ready)
 
     # -- commands --------------------------------------------------------------------------------
 
@@ -547,6 +550,7 @@ class EmulatedGlove:
             case c.Stop():
                 self._stop(now)
             case c.Restart():
+                self._streaming = None
                 self._settings = self._power_up()
                 self._restart_due = now + RESTART_NS
             case c.Reinit():
