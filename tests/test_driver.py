@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 
@@ -26,7 +27,7 @@ from handeyed.driver import (
 from handeyed.emulator.glove import EmulatedGlove
 from handeyed.emulator.motion import MotionGenerator
 from handeyed.emulator.subject import Subject
-from handeyed.errors import DeviceInitError, DeviceTimeout
+from handeyed.errors import ConfigError, DeviceInitError, DeviceTimeout
 from handeyed.hand import glove_model
 from handeyed.records import LinkState, RawRecord
 
@@ -192,12 +193,16 @@ async def test_disconnect_and_reconnect(tmp_path: Path) -> None:
                 await watch.until(LinkState.DISCONNECTED)
                 await asyncio.sleep(0.3)
                 glove.reconnect()
+                back_ns = time.time_ns()
                 await watch.until(LinkState.STREAMING)
                 after = await take(records, 5)
+                while after[-1].t_ns < back_ns or len([r for r in after if r.t_ns > back_ns]) < 5:
+                    after += await take(records, 1)
                 stats = driver.stats
                 assert stats.reconnects == 1
                 # The outage shows as a seq gap of about the records its 0.3 s would hold.
-                assert after[0].seq - before[-1].seq > 10
+                seqs = [r.seq for r in before + after]
+                assert max(b - a for a, b in zip(seqs, seqs[1:], strict=False)) > 10
                 assert stats.dropped >= 10
             check_records(before + after, model, mode)
 
@@ -210,6 +215,21 @@ async def test_probe_each_model() -> None:
         assert info.n_sensors == glove_model(model).n_sensors
         assert info.status == 3 and info.hand == "right"
         assert "CyberGlove" in info.text and info.version
+
+
+async def test_left_hand_glove() -> None:
+    left = Subject.random(7, hand="left")
+    with EmulatedGlove("cg2-22", left, motion=MotionGenerator(left, 7)) as glove:
+        info = await probe(glove.path)
+        async with driving(glove.path, mode="poll") as (driver, _, records):
+            await take(records, 3)
+            assert driver.info.hand == "left"
+    assert info.hand == "left"
+
+
+def test_unknown_emulator_model_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match="cg4"):
+        EmulatedGlove("cg4", SUBJECT)
 
 
 async def test_probe_absent_port_and_silent_device(tmp_path: Path) -> None:

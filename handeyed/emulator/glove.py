@@ -33,7 +33,7 @@ from handeyed.emulator.motion import MotionGenerator
 from handeyed.emulator.pty import LinePacer, PtyPort
 from handeyed.emulator.settings import BAUD, CG3_BASE_FPS, GloveSettings
 from handeyed.emulator.subject import Subject
-from handeyed.errors import ProtocolUsageError
+from handeyed.errors import ConfigError, ProtocolUsageError
 from handeyed.hand import glove_model
 from handeyed.protocol import commands as c
 from handeyed.protocol.device import (
@@ -106,7 +106,7 @@ class EmulatedGlove:
         try:
             self.model = glove_model(model)
         except KeyError as err:
-            raise ProtocolUsageError(str(err.args[0])) from None
+            raise ConfigError(str(err.args[0]), key="model") from None
         self.subject = subject if subject is not None else Subject.default()
         self.motion = motion if motion is not None else MotionGenerator(self.subject, seed)
         self.paced = paced
