@@ -19,6 +19,7 @@ IP flexion and TM flexion.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,19 +27,29 @@ import numpy as np
 from handeyed import hand as hand_model
 from handeyed.vision.edges import edge_map
 from handeyed.vision.identify import ExpectedLayout, Identification
-from handeyed.vision.layout import FINGER_MARKERS, MARKER_NAMES, finger_axes, metacarpal_radius
+from handeyed.vision.layout import FINGER_MARKERS, MARKER_NAMES, metacarpal_radius
 
 _MIRROR = np.array([-1.0, 1.0, 1.0])
 #: Fingertip search: fan half-width (rad) and number of rays.
-TIP_FAN = np.radians(40.0)
+TIP_FAN = float(np.radians(40.0))
+#: Narrower when the nail marker gives the distal phalanx' direction.
+TIP_FAN_NAIL = float(np.radians(25.0))
 TIP_RAYS = 33
 #: Fixed-point passes moving marker positions onto joint centres.
 OFFSET_PASSES = 3
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.where(n > 0, n, 1.0)
+    """``v`` (a 2- or 3-vector) scaled to unit length (unchanged if zero)."""
+    n = math.sqrt(float(v @ v))
+    return v / n if n > 0 else v
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # np.cross costs ~40 µs of argument handling per call; the chain needs dozens per frame.
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def flex_angle(u_prev: np.ndarray, u_next: np.ndarray, axis: np.ndarray) -> float:
@@ -46,7 +57,7 @@ def flex_angle(u_prev: np.ndarray, u_next: np.ndarray, axis: np.ndarray) -> floa
 
     The FK flexes by a rotation of ``-θ`` about the joint's ``+x`` axis, hence the sign.
     """
-    s = float(np.cross(u_prev, u_next) @ axis)
+    s = float(_cross(u_prev, u_next) @ axis)
     return -float(np.arctan2(s, float(u_prev @ u_next)))
 
 
@@ -69,7 +80,7 @@ class FeatureExtractor:
         self.cam = layout.camera
         self.mirror = layout.hand == "left"
         self.length = layout.hand_length
-        self.axes = finger_axes(layout.prompt)  # right-hand frame
+        self.axes = layout.axes  # right-hand frame
         self.out = _Measured({}, {}, {}, {}, {})
 
     # --- geometry helpers ------------------------------------------------------------------
@@ -81,7 +92,8 @@ class FeatureExtractor:
         return pts * _MIRROR if self.mirror else pts
 
     def _uv(self, names: tuple[str, ...]) -> np.ndarray:
-        return np.array([[self.ident.points[n].x_px, self.ident.points[n].y_px] for n in names])
+        xy = [[self.ident.points[n].x_px, self.ident.points[n].y_px] for n in names]
+        return np.array(xy, float).reshape(-1, 2)
 
     def _on_plane(self, uv: np.ndarray, normal_right: np.ndarray, through: np.ndarray) -> np.ndarray:
         """Right-hand-frame 3-D points where pixels ``uv`` meet a plane (given right-hand)."""
@@ -101,7 +113,7 @@ class FeatureExtractor:
         pts = self.layout.geometry.points
         chain = hand_model.CHAIN_POINTS[finger]
         meta_dir = _unit(self._to_right(pts[chain[1]] - pts[chain[0]]))
-        return _unit(np.cross(meta_dir, self.axes[finger][1]))
+        return _unit(_cross(meta_dir, self.axes[finger][1]))
 
     def _quality(self, names: tuple[str, ...]) -> float:
         return float(np.prod([self.ident.quality[n] for n in names]))
@@ -140,7 +152,7 @@ class FeatureExtractor:
             for k in range(last):
                 a, b = joints[k], joints[k + 1]
                 dirs.append(None if a is None or b is None else _unit(b - a))
-            normals = [None if d is None else _unit(np.cross(axis, d)) for d in dirs]
+            normals = [None if d is None else _unit(_cross(axis, d)) for d in dirs]
             new: list[np.ndarray | None] = []
             for k, mk in enumerate(m):
                 if mk is None:
@@ -163,26 +175,25 @@ class FeatureExtractor:
     # --- fingertip from the edge map --------------------------------------------------------
 
     def fingertip(self, start_uv: np.ndarray, direction_uv: np.ndarray, reach_px: float,
-                  skip: list[tuple[np.ndarray, float]]) -> np.ndarray | None:  # fmt: skip
+                  skip: list[tuple[np.ndarray, float]], fan: float = TIP_FAN,
+                  ) -> np.ndarray | None:  # fmt: skip
         """The tip's edge point (pixels) from the distal joint ``start_uv``, or None.
 
-        Rays fan ±TIP_FAN about ``direction_uv``; each stops at its first edge pixel (ignoring
+        Rays fan ±``fan`` (radians) about ``direction_uv``; each stops at its first edge pixel (ignoring
         discs ``skip`` = [(centre, radius)], the markers' own rims). The longest rays end on
         the tip; the mean of the best three is returned.
         """
         h, w = self.image.shape[:2]
-        x0 = int(max(0, start_uv[0] - reach_px - 8))
-        x1 = int(min(w, start_uv[0] + reach_px + 9))
-        y0 = int(max(0, start_uv[1] - reach_px - 8))
-        y1 = int(min(h, start_uv[1] + reach_px + 9))
-        if x1 - x0 < 16 or y1 - y0 < 16:
-            return None
-        edges = edge_map(self.image[y0:y1, x0:x1]).edges
-        base = float(np.arctan2(direction_uv[1], direction_uv[0]))
-        ang = base + np.linspace(-TIP_FAN, TIP_FAN, TIP_RAYS)
+        ang = float(np.arctan2(direction_uv[1], direction_uv[0])) + np.linspace(-fan, fan, TIP_RAYS)
         steps = np.arange(2.0, reach_px, 0.7)
         xs = start_uv[0] + np.cos(ang)[:, None] * steps[None, :]
         ys = start_uv[1] + np.sin(ang)[:, None] * steps[None, :]
+        # Edges only where the rays go (plus the kernel's reach), not the whole frame.
+        x0, x1 = int(max(0, xs.min() - 6)), int(min(w, xs.max() + 7))
+        y0, y1 = int(max(0, ys.min() - 6)), int(min(h, ys.max() + 7))
+        if x1 - x0 < 12 or y1 - y0 < 12:
+            return None
+        edges = edge_map(self.image[y0:y1, x0:x1]).edges
         ix = np.clip(np.round(xs).astype(int) - x0, 0, x1 - x0 - 1)
         iy = np.clip(np.round(ys).astype(int) - y0, 0, y1 - y0 - 1)
         hit = edges[iy, ix]
@@ -214,8 +225,8 @@ class FeatureExtractor:
             return None
         return np.array([xs[r, dist[r]].mean(), ys[r, dist[r]].mean()])
 
-    def _find_tip(self, finger: str, joint: np.ndarray, toward: np.ndarray,
-                  axis: np.ndarray, plane_point: np.ndarray) -> np.ndarray | None:  # fmt: skip
+    def _find_tip(self, finger: str, joint: np.ndarray, toward: np.ndarray, axis: np.ndarray,
+                  plane_point: np.ndarray, fan: float = TIP_FAN) -> np.ndarray | None:  # fmt: skip
         """The fingertip edge as a right-frame point on the finger plane, or None.
 
         The search starts at the last joint centre ``joint`` and fans about the direction to
@@ -231,7 +242,7 @@ class FeatureExtractor:
         reach = (links[-1] + hand_model.LINK_RADIUS[finger]) * self.length / expected * span
         skip = [(self._uv((n,))[0], self.layout.marker_px + 3.0)
                 for n in FINGER_MARKERS[finger] if n in self.ident.points]  # fmt: skip
-        tip_uv = self.fingertip(uv[0], direction, 1.5 * reach, skip)
+        tip_uv = self.fingertip(uv[0], direction, 1.4 * reach, skip, fan)
         if tip_uv is None:
             return None
         self.out.fingertip[finger] = (float(tip_uv[0]), float(tip_uv[1]))
@@ -248,10 +259,10 @@ class FeatureExtractor:
         else:
             joints = (f"{finger}_mcp", f"{finger}_pip", f"{finger}_dip")
         through = self._marker_expected(names[1])
-        m: list[np.ndarray | None] = [
-            self._on_plane(self._uv((n,)), axis, through)[0] if n in self.ident.points else None
-            for n in names
-        ]
+        seen = tuple(n for n in names if n in self.ident.points)
+        on_plane = (dict(zip(seen, self._on_plane(self._uv(seen), axis, through), strict=True))
+                    if seen else {})  # fmt: skip
+        m: list[np.ndarray | None] = [on_plane.get(n) for n in names]
         if finger != "thumb" and m[0] is not None:
             # An abducted finger's plane is turned from its metacarpal's: the metacarpal marker
             # goes onto the metacarpal's own plane, through the MCP knuckle as measured (so
@@ -263,12 +274,12 @@ class FeatureExtractor:
         last_joint, nail = pts[-2], pts[-1]
         tip = None
         if last_joint is not None and (nail is not None or pts[-3] is not None):
+            # Without the nail marker the distal phalanx is taken to continue the middle one
+            # (the tip then only serves the link lengths, never the DIP angle: measured
+            # that way the DIP came out up to 60° wrong when the tip's edge was crowded).
             toward = nail if nail is not None else 2 * last_joint - pts[-3]  # type: ignore[operator]
-            tip = self._find_tip(finger, last_joint, toward, axis, through)
-        used_tip = False
-        if nail is None and tip is not None:
-            pts[-1] = tip  # no nail marker: the tip's edge stands in for it, less surely
-            used_tip = True
+            fan = TIP_FAN_NAIL if nail is not None else TIP_FAN
+            tip = self._find_tip(finger, last_joint, toward, axis, through, fan)
         view_factor = abs(float(self._from_right(axis) @ self.cam.axis))
         for k, joint in enumerate(joints):
             a, b, c = pts[k], pts[k + 1], pts[k + 2]
@@ -279,8 +290,6 @@ class FeatureExtractor:
                 continue
             theta = flex_angle(_unit(b - a), _unit(c - b), axis)
             conf = self._quality(tuple(n for n in needed if n in self.ident.points)) * view_factor
-            if used_tip and k == len(joints) - 1:
-                conf *= 0.4
             self._set(joint, theta, conf)
         self._link_lengths(finger, pts, tip)
 
@@ -323,10 +332,14 @@ class FeatureExtractor:
 
     def back(self) -> None:
         normal = self.cam.axis  # planes facing the camera, one per marker at its predicted depth
-        pts: dict[str, np.ndarray] = {}
-        for name in self.ident.points:
-            through = self._marker_expected(name)
-            pts[name] = self._on_plane(self._uv((name,)), self._to_right(normal), through)[0]
+        names = tuple(self.ident.points)
+        through = np.array([self._marker_expected(n) for n in names])
+        # One plane per marker, all facing the camera: the ray meets it at the marker's
+        # predicted distance along the viewing axis.
+        rays = self.cam.rays(self._uv(names))
+        centre = self.cam.centre
+        s = ((through - centre) @ normal) / (rays @ normal)
+        pts = dict(zip(names, self._to_right(centre + rays * s[:, None]), strict=True))
         for finger in hand_model.LONG_FINGERS:
             joint = f"{finger}_abd"
             meta, mcp = f"{finger}_meta", f"{finger}_mcp"
@@ -348,6 +361,23 @@ class FeatureExtractor:
             conf = self._quality((meta, mcp, *distal)) * (1.0 if len(distal) >= 2 else 0.7)
             self._set(joint, -phi, conf)
         self._thumb_abduction(pts)
+        self._back_lengths(pts)
+
+    def _back_lengths(self, pts: dict[str, np.ndarray]) -> None:
+        """Fingertips and phalanx lengths of the long fingers seen from the back.
+
+        From the back the dorsal markers lie over their joints, so marker spacing is bone
+        length (for fingers held straight; flexed ones are foreshortened).
+        """
+        normal = self._to_right(self.cam.axis)
+        for finger in hand_model.LONG_FINGERS:
+            names = (f"{finger}_mcp", f"{finger}_pip", f"{finger}_dip", f"{finger}_nail")
+            if any(n not in pts for n in names):
+                continue
+            mcp, pip, dip, nail = (pts[n] for n in names)
+            tip = self._find_tip(finger, dip, nail, normal, self._marker_expected(names[-1]),
+                                 TIP_FAN_NAIL)  # fmt: skip
+            self._link_lengths(finger, [None, mcp, pip, dip, nail], tip)
 
     def _thumb_abduction(self, pts: dict[str, np.ndarray]) -> None:
         names = ("thumb_meta", "thumb_mcp", "index_meta", "index_mcp")

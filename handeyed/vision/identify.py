@@ -24,6 +24,7 @@ from handeyed.vision.layout import (
     MARKER_RADIUS,
     MARKERS,
     HandGeometry,
+    finger_axes,
     hand_geometry,
 )
 from handeyed.vision.result import Marker
@@ -50,6 +51,7 @@ class ExpectedLayout:
     uv: np.ndarray
     visible: np.ndarray
     marker_px: float  # expected marker radius, pixels
+    axes: dict[str, tuple[np.ndarray, np.ndarray]]  # finger_axes(prompt), right-hand frame
 
 
 def _occluded(geom: HandGeometry, cam: PinholeCamera) -> np.ndarray:
@@ -78,7 +80,8 @@ def _cached_layout(
     visible = ~_occluded(geom, cam)
     visible &= (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
     marker_px = float(cam.fx * MARKER_RADIUS * hand_length / np.median(z))
-    return ExpectedLayout(view, hand, prompt, hand_length, cam, geom, uv, visible, marker_px)
+    return ExpectedLayout(view, hand, prompt, hand_length, cam, geom, uv, visible, marker_px,
+                          finger_axes(prompt))  # fmt: skip
 
 
 def expected_layout(

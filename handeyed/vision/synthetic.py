@@ -65,7 +65,7 @@ class SyntheticCamera:
         *,
         hold_deg: float = 2.5,
         hold_mm: float = 4.0,
-        finger_deg: float = 2.0,
+        finger_deg: float = 3.0,
         noise: float = 2.5,
         blur: float = 0.7,
     ) -> None:
