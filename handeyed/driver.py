@@ -493,7 +493,9 @@ class GloveDriver:
                 self.port, self.rate_hz, top,
             )  # fmt: skip
         if self.mode == "stream":
-            w1, w2 = period_words(min(self.rate_hz, top))
+            # Clamped to what the glove can keep, a hair below so rounding never makes the
+            # period too short (the glove would flag every record "e s").
+            w1, w2 = period_words(min(self.rate_hz, top * 0.999))
             self._period_ticks = w1 * w2
             await self._request(c.SetPeriod(w1, w2))
             self._send(c.StartStream())

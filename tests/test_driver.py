@@ -6,6 +6,7 @@ import asyncio
 import contextlib
 import json
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -152,6 +153,23 @@ async def test_garbage_is_resynced_and_counted() -> None:
                 assert driver.stats.dropped_bytes >= 5
                 assert driver.state is LinkState.STREAMING
             check_records(after, "cg2-22", mode)
+
+
+async def test_random_junk_never_stops_the_flow() -> None:
+    rng = random.Random(5)
+    for model, mode in (("cg2-22", "stream"), ("cg3", "stream16"), ("cg2-18", "poll")):
+        with emulated(model) as glove:
+            async with driving(glove.path, mode=mode) as (driver, _, records):
+                await take(records, 3)
+                for _ in range(8):
+                    junk = bytes(rng.choice(b"\x00\r\nSG:0123456789e\xff") for _ in range(20))
+                    glove.inject(junk)
+                    glove.drop_next_bytes(rng.randrange(1, 30))
+                    await take(records, 2)
+                after = await take(records, 10)
+                assert driver.stats.resyncs >= 1
+                assert driver.state is LinkState.STREAMING
+            check_records(after, model, mode)
 
 
 async def test_stall_then_recovery() -> None:
