@@ -345,7 +345,7 @@ class GloveDriver:
         if task is not None:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
-                await asyncio.wait_for(task, 0.5)
+                await asyncio.wait_for(task, 0.4)
         link = self._link
         if link is not None and link.transport is not None and self.mode != "poll":
             with contextlib.suppress(Exception):
@@ -404,7 +404,7 @@ class GloveDriver:
         if link is not None and link.transport is not None:
             link.transport.close()
             with contextlib.suppress(asyncio.TimeoutError, asyncio.CancelledError):
-                await asyncio.wait_for(asyncio.shield(link.lost), 1.0)
+                await asyncio.wait_for(asyncio.shield(link.lost), 0.4)
 
     def _save_codec_counts(self) -> None:
         codec, self._codec = self._codec, None
