@@ -324,11 +324,29 @@ class FeatureExtractor:
         axis = self.axes["thumb"][0]
         p = self._on_plane(self._uv(names), axis, self._marker_expected(names[1]))
         u = _unit(p[1] - p[0])
-        pre, post = _thumb_tm_frames(float(self.layout.prompt[hand_model.JOINT_INDEX["thumb_tm_abd"]]))
-        v = pre.T @ u
+        tm_abd = float(self.layout.prompt[hand_model.JOINT_INDEX["thumb_tm_abd"]])
+        pre, post = _thumb_tm_frames(tm_abd)
+
+        def turn(d: np.ndarray) -> float:  # direction about the TM flexion axis (pre's x)
+            v = pre.T @ d
+            return float(np.arctan2(v[2], v[1]))
+
         w = post @ np.array([0.0, 1.0, 0.0])
-        flex = -(np.arctan2(v[2], v[1]) - np.arctan2(w[2], w[1]))
-        self._set("thumb_tm_flex", float(flex), self._quality(names) * 0.8)
+        raw = turn(u) - float(np.arctan2(w[2], w[1]))
+        # The whole hand turned in the user's grip turns the thumb with it: the index
+        # metacarpal, seen in the same view, measures that turn so it can be taken out.
+        ref = ("index_meta", "index_mcp")
+        conf = self._quality(names)
+        if self._missing_reason(ref) is None:
+            normal = pre[:, 0]
+            q = self._on_plane(self._uv(ref), normal, self._marker_expected(ref[1]))
+            k = [MARKER_NAMES.index(n) for n in ref]
+            q0 = self._on_plane(self.layout.uv[k], normal, self._marker_expected(ref[1]))
+            raw -= turn(_unit(q[1] - q[0])) - turn(_unit(q0[1] - q0[0]))
+            conf *= self._quality(ref)
+        else:
+            conf *= 0.5
+        self._set("thumb_tm_flex", -raw, conf * 0.9)
 
     def back(self) -> None:
         normal = self.cam.axis  # planes facing the camera, one per marker at its predicted depth
@@ -393,7 +411,7 @@ class FeatureExtractor:
         order = np.argsort(predicted)
         value = float(np.interp(measured, predicted[order], grid[order]))
         inside = predicted.min() - 0.05 <= measured <= predicted.max() + 0.05
-        self._set("thumb_tm_abd", value, self._quality(names) * (0.7 if inside else 0.2))
+        self._set("thumb_tm_abd", value, self._quality(names) * (0.9 if inside else 0.2))
 
 
 def _thumb_tm_frames(tm_abd: float) -> tuple[np.ndarray, np.ndarray]:

@@ -22,8 +22,8 @@ class Marker:
     def as_json(self) -> dict[str, object]:
         return {
             "colour": self.colour,
-            "x_px": round(self.x_px, 3),
-            "y_px": round(self.y_px, 3),
+            "x_px": self.x_px,
+            "y_px": self.y_px,
             "area_px": self.area_px,
             "point": self.point,
             "finger": self.finger,
