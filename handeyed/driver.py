@@ -17,7 +17,9 @@ missed slots are skipped and counted, never burst). ``"stream"`` sets the ``T`` 
 the level-one stream rate and sends ``1S`` (61-byte 12-bit records).
 
 ``seq`` is the link's own record index, continuous across reconnects: a gap means a record was
-lost (a poll slot missed or unanswered, a stream record dropped, time spent disconnected).
+lost (a poll left unanswered, a stream record dropped, the slots of time spent disconnected).
+A poll slot the host itself skipped because it was late is *not* a gap: the glove never made
+that record; such slots are counted in ``stats.missed_slots``.
 
 Faults. Bad bytes are resynchronised by the codec and counted (``stats.resyncs``). A glove that
 stops answering moves the link to ``STALLED`` after ``reply_timeout_s``; the driver keeps trying.
@@ -257,7 +259,8 @@ class GloveDriver:
         self._multiplier = 1
         self._divider = 1
         self._poll_t0 = 0.0
-        self._poll_slot = 0
+        self._poll_slot = 0  # seq of the poll in flight: one per poll sent, plus outage slots
+        self._last_poll_k: int | None = None
         self._last_record_mono = 0.0
         self._codec_totals = (0, 0)  # resyncs, dropped bytes of closed connections
         self._lateness: deque[float] = deque(maxlen=LATENESS_KEPT)
@@ -701,6 +704,8 @@ class GloveDriver:
         else:
             # Resume the same schedule after a reconnect: the slots spent away are gaps.
             k = math.floor((loop.time() - self._poll_t0) / period) + 1
+            if self._last_poll_k is not None:
+                self._poll_slot += max(0, k - self._last_poll_k - 1)
         while not link.lost.done():
             deadline = self._poll_t0 + k * period
             # The selector rounds its timeout up to whole ms, so a timer fires 0..1 ms late;
@@ -710,7 +715,9 @@ class GloveDriver:
                 await asyncio.wait([link.lost], timeout=delay)
                 if link.lost.done():
                     break
-            self._poll_slot = k
+            if self._last_poll_k is not None:
+                self._poll_slot += 1
+            self._last_poll_k = k
             waiter: asyncio.Future[RawRecord | None] = loop.create_future()
             self._poll_waiter = waiter
             self._send(c.Poll())
