@@ -23,7 +23,7 @@ def _grey(h: int = 480, w: int = 640, level: int = 150) -> np.ndarray:
 @pytest.mark.parametrize("colour", list(COLOURS))
 def test_each_colour_mask_holds_only_its_own_marker(colour):
     img = _grey()
-    for i, (name, bgr) in enumerate(COLOURS.items()):
+    for i, bgr in enumerate(COLOURS.values()):
         _disc(img, 40 + 70 * i, 60, 8, bgr)
         dim = tuple(int(c * 0.45) for c in bgr)  # the same sticker in shadow
         _disc(img, 40 + 70 * i, 160, 8, dim)  # type: ignore[arg-type]

@@ -53,10 +53,12 @@ def test_truth_is_what_the_hand_did_not_the_prompt():
 
 def test_fingers_overlapping_hide_markers():
     frame = SyntheticCamera(4).capture(named_pose("fist"), "side_ulnar")
-    visible = [n for k, n in enumerate(MARKER_NAMES) if (frame.render.ids == MARKER_ID0 + k).any()]
     flat = SyntheticCamera(4).capture(np.zeros(25), "back")
-    visible_flat = [k for k in range(len(MARKER_NAMES)) if (flat.render.ids == MARKER_ID0 + k).any()]
-    assert len(visible) < len(visible_flat)
+
+    def visible(f):  # marker indices with at least one pixel on screen
+        return [k for k in range(len(MARKER_NAMES)) if (f.render.ids == MARKER_ID0 + k).any()]
+
+    assert len(visible(frame)) < len(visible(flat))
 
 
 def test_unknown_view_names_the_known_ones():

@@ -11,6 +11,7 @@ not what the hand did).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -22,7 +23,7 @@ CONFIDENT = 0.3
 TIMING_REPEATS = 40
 
 
-def _time_ms(fn, repeats: int) -> float:  # type: ignore[no-untyped-def]
+def _time_ms(fn: Callable[[], object], repeats: int) -> float:
     fn()  # warm caches (layout prediction, kernels)
     samples = []
     for _ in range(repeats):
@@ -39,7 +40,7 @@ def run(report: Report) -> dict[str, Figure]:
     from handeyed.vision.edges import edge_map, log_kernel, log_response
     from handeyed.vision.pipeline import measure
     from handeyed.vision.poses import well_presented
-    from handeyed.vision.synthetic import SyntheticCamera
+    from handeyed.vision.synthetic import Frame, SyntheticCamera
     from handeyed.vision.views import VIEWS
 
     figures: dict[str, Figure] = {}
@@ -56,8 +57,11 @@ def run(report: Report) -> dict[str, Figure]:
     baseline = _time_ms(opencv_log, TIMING_REPEATS)
     per_view = []
     for f in frames:
-        per_view.append(_time_ms(lambda f=f: measure(f.image, f.view, prompt=f.prompt),
-                                 TIMING_REPEATS))  # fmt: skip
+
+        def measure_frame(f: Frame = f) -> object:
+            return measure(f.image, f.view, prompt=f.prompt)
+
+        per_view.append(_time_ms(measure_frame, TIMING_REPEATS))
     figures["markers_features_ms"] = Figure(
         max(per_view), "ms", baseline, "<= 5 ms",
         "slowest view; median per view " + ", ".join(
@@ -107,21 +111,21 @@ def run(report: Report) -> dict[str, Figure]:
                                        f"{n_captures} captures")  # fmt: skip
     figures["label_coverage_confident"] = Figure(confident / expected, "fraction", None, None,
                                                  f"… with confidence >= {CONFIDENT}")  # fmt: skip
-    figures["label_rms_deg.all_labels"] = Figure(rms(all_errors), "deg", None, None,
-                                                 "every measured angle, any confidence")  # fmt: skip
+    figures["label_rms_deg.all_labels"] = Figure(
+        rms(all_errors), "deg", None, None, "every measured angle, any confidence"
+    )
     groups = {
-        "flexion": [j for j in errors if j.endswith(("_mcp", "_pip")) and not j.startswith("thumb")],
+        "flexion": [j for j in errors if j.split("_")[1] in ("mcp", "pip") and j[:5] != "thumb"],
         "dip": [j for j in errors if j.endswith("_dip")],
-        "abduction": [j for j in errors if j.endswith("_abd") and not j.startswith("thumb")],
+        "abduction": [j for j in errors if j.endswith("_abd") and j[:5] != "thumb"],
         "thumb": [j for j in errors if j.startswith("thumb")],
     }
     for group, joints in groups.items():
         e = [x for j in joints for x in errors[j]]
         p = [x for j in joints for x in prompt_errors[j]]
         if e:
-            figures[f"label_rms_deg.{group}"] = Figure(rms(e), "deg", rms(p), None,
-                                                       f"confidence >= {CONFIDENT}; baseline: the prompt as the label",
-                                                       )  # fmt: skip
+            note = f"confidence >= {CONFIDENT}; baseline: the prompt as the label"
+            figures[f"label_rms_deg.{group}"] = Figure(rms(e), "deg", rms(p), None, note)
     for joint in hand.JOINT_NAMES:
         if joint in errors:
             figures[f"label_rms_deg.{joint}"] = Figure(

@@ -12,8 +12,12 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from handeyed.errors import ConfigError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -26,8 +30,11 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         ),
     )
     kinds = p.add_subparsers(dest="kind", metavar="KIND", required=True)
-    for kind, text in (("prompt", "the target posture a user should form"),
-                       ("capture", "what the synthetic camera sees of a user holding it")):  # fmt: skip
+    kinds_help = (
+        ("prompt", "the target posture a user should form"),
+        ("capture", "what the synthetic camera sees of a user holding it"),
+    )
+    for kind, text in kinds_help:
         k = kinds.add_parser(kind, help=text, description=f"Render {text}.")
         k.add_argument("--pose", required=True, help="named pose (flat, fist, spread, …)")
         k.add_argument("--view", required=True,
@@ -38,8 +45,11 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         if kind == "capture":
             k.add_argument("--seed", type=int, default=0, help="random seed of the capture")
             k.add_argument("--hand-length", type=float, default=185.0, metavar="MM")
-            k.add_argument("--measure", action="store_true",
-                           help="run the vision pipeline and print measured vs true angles")  # fmt: skip
+            k.add_argument(
+                "--measure",
+                action="store_true",
+                help="run the vision pipeline and print measured vs true angles",
+            )
             k.add_argument("--json", action="store_true", help="with --measure: print JSON")
     return p
 
@@ -54,7 +64,7 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _pose(name: str):  # type: ignore[no-untyped-def]
+def _pose(name: str) -> np.ndarray:
     from handeyed.emulator.motion import named_pose
 
     try:

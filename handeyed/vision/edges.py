@@ -133,7 +133,9 @@ def edge_map(
     return EdgeMap(hysteresis(strength, low, high), strength, response)
 
 
-def line_segments(edges: np.ndarray, *, min_length: float = 8.0, max_gap: float = 2.0) -> np.ndarray:
+def line_segments(
+    edges: np.ndarray, *, min_length: float = 8.0, max_gap: float = 2.0
+) -> np.ndarray:
     """Line segments (N×4 float: x0, y0, x1, y1, pixels) approximating a boolean edge map."""
     import cv2
 

@@ -95,7 +95,9 @@ class FeatureExtractor:
         xy = [[self.ident.points[n].x_px, self.ident.points[n].y_px] for n in names]
         return np.array(xy, float).reshape(-1, 2)
 
-    def _on_plane(self, uv: np.ndarray, normal_right: np.ndarray, through: np.ndarray) -> np.ndarray:
+    def _on_plane(
+        self, uv: np.ndarray, normal_right: np.ndarray, through: np.ndarray
+    ) -> np.ndarray:
         """Right-hand-frame 3-D points where pixels ``uv`` meet a plane (given right-hand)."""
         n = self._from_right(normal_right)
         pts = self.cam.backproject_to_plane(uv, n, through)
@@ -179,9 +181,9 @@ class FeatureExtractor:
                   ) -> np.ndarray | None:  # fmt: skip
         """The tip's edge point (pixels) from the distal joint ``start_uv``, or None.
 
-        Rays fan ±``fan`` (radians) about ``direction_uv``; each stops at its first edge pixel (ignoring
-        discs ``skip`` = [(centre, radius)], the markers' own rims). The longest rays end on
-        the tip; the mean of the best three is returned.
+        Rays fan ±``fan`` (radians) about ``direction_uv``; each stops at its first edge pixel
+        (ignoring discs ``skip`` = [(centre, radius)], the markers' own rims). The longest
+        rays end on the tip's round end; the middle of that run is returned.
         """
         h, w = self.image.shape[:2]
         ang = float(np.arctan2(direction_uv[1], direction_uv[0])) + np.linspace(-fan, fan, TIP_RAYS)
@@ -254,6 +256,7 @@ class FeatureExtractor:
         """Flexion of one finger's chain from its markers on its flexion plane."""
         names = FINGER_MARKERS[finger]
         axis = self.axes[finger][0]
+        joints: tuple[str, ...]
         if finger == "thumb":
             joints = ("thumb_mcp", "thumb_ip")
         else:
@@ -277,7 +280,8 @@ class FeatureExtractor:
             # Without the nail marker the distal phalanx is taken to continue the middle one
             # (the tip then only serves the link lengths, never the DIP angle: measured
             # that way the DIP came out up to 60° wrong when the tip's edge was crowded).
-            toward = nail if nail is not None else 2 * last_joint - pts[-3]  # type: ignore[operator]
+            before = pts[-3]
+            toward = nail if nail is not None else 2 * last_joint - before
             fan = TIP_FAN_NAIL if nail is not None else TIP_FAN
             tip = self._find_tip(finger, last_joint, toward, axis, through, fan)
         view_factor = abs(float(self._from_right(axis) @ self.cam.axis))
@@ -296,15 +300,14 @@ class FeatureExtractor:
     def _link_lengths(self, finger: str, pts: list[np.ndarray | None],
                       tip: np.ndarray | None) -> None:  # fmt: skip
         """Phalanx lengths as fractions of the finger's phalanges, when all are found."""
-        joints = pts[1:-1]
-        if tip is None or any(p is None for p in joints):
+        joints = [p for p in pts[1:-1] if p is not None]
+        if tip is None or len(joints) != len(pts) - 2:
             return
         r_f = hand_model.LINK_RADIUS[finger] * self.length
-        last = joints[-1]
-        end = tip - r_f * _unit(tip - last)  # type: ignore[operator]
+        end = tip - r_f * _unit(tip - joints[-1])
         chain = [*joints, end]
-        seg = [float(np.linalg.norm(chain[i + 1] - chain[i])) for i in range(len(chain) - 1)]  # type: ignore[operator]
-        labels = ("proximal", "distal") if finger == "thumb" else ("proximal", "middle", "distal")
+        seg = [float(np.linalg.norm(chain[i + 1] - chain[i])) for i in range(len(chain) - 1)]
+        labels = ("proximal", "middle", "distal") if finger != "thumb" else ("proximal", "distal")
         total = sum(seg)
         for lab, length in zip(labels, seg, strict=True):
             self.out.link_lengths[f"{finger}_{lab}"] = length / total

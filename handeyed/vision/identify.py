@@ -192,6 +192,6 @@ def identify(markers: list[Marker], layout: ExpectedLayout) -> Identification:
     used = {match[k][0] for k in match}
     stray = [m for i, m in enumerate(markers) if i not in used]
     if stray:
-        notes.append(f"{len(stray)} blob(s) match no marker: "
-                     + ", ".join(f"{m.colour}@({m.x_px:.0f},{m.y_px:.0f})" for m in stray[:5]))  # fmt: skip
+        where = ", ".join(f"{m.colour}@({m.x_px:.0f},{m.y_px:.0f})" for m in stray[:5])
+        notes.append(f"{len(stray)} blob(s) match no marker: {where}")
     return Identification(points, quality, missing, notes)

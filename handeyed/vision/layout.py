@@ -30,9 +30,9 @@ marker there would hang off the finger); it is found from the edge map.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 

@@ -12,10 +12,10 @@ blue       B − max(R, G) ≥ ``margin`` and B ≥ ``level``
 yellow     min(R, G) − B ≥ ``margin``, min(R, G) ≥ ``level``, |R − G| ≤ ``yellow_rg``
 =========  =====================================================================
 
-Margins rather than absolute levels keep the rule working under dim, shaded lighting. Each mask
-is split into connected blobs (specks below ``min_area`` are noise), and blobs are kept when their area
-and shape fit a marker (size between ``min_area`` and ``max_area`` pixels, filling at least
-``min_fill`` of their bounding box, elongation at most ``max_aspect``).
+Margins rather than absolute levels keep the rule working under dim, shaded lighting. Each
+mask is split into connected blobs (specks below ``min_area`` are noise), and blobs are kept
+when their area and shape fit a marker (size between ``min_area`` and ``max_area`` pixels,
+filling at least ``min_fill`` of their bounding box, elongation at most ``max_aspect``).
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ from handeyed.vision.result import Marker
 
 @dataclass(frozen=True, slots=True)
 class ColourThresholds:
-    """Colour and blob thresholds (8-bit counts; areas in pixels at 640×480, scaled to the frame)."""
+    """Colour and blob thresholds: 8-bit counts, and areas in pixels at 640×480 (scaled to
+    the frame's size)."""
 
     margin: int = 45
     level: int = 60
@@ -62,7 +63,7 @@ def check_image(image: object) -> np.ndarray:
 def colour_masks(
     image: np.ndarray, thresholds: ColourThresholds = DEFAULT_THRESHOLDS
 ) -> dict[str, np.ndarray]:
-    """Per marker colour, a uint8 mask (255 where the pixel is that colour) of the BGR ``image``."""
+    """Per marker colour, a uint8 mask (1 where the pixel is that colour) of the BGR ``image``."""
     import cv2
 
     b, g, r = cv2.split(check_image(image))
@@ -70,14 +71,13 @@ def colour_masks(
 
     def dominant(main: np.ndarray, o1: np.ndarray, o2: np.ndarray) -> np.ndarray:
         diff = cv2.subtract(main, cv2.max(o1, o2))  # saturating: never negative
-        return cv2.bitwise_and(cv2.compare(diff, m, cv2.CMP_GE), cv2.compare(main, lvl, cv2.CMP_GE))
+        return ((diff >= m) & (main >= lvl)).view(np.uint8)  # 0/1 masks
 
     low_rg = cv2.min(r, g)
-    yellow = cv2.bitwise_and(
-        cv2.compare(cv2.subtract(low_rg, b), m, cv2.CMP_GE),
-        cv2.bitwise_and(cv2.compare(low_rg, lvl, cv2.CMP_GE),
-                        cv2.compare(cv2.absdiff(r, g), thresholds.yellow_rg, cv2.CMP_LE)),
-    )  # fmt: skip
+    yellow = (
+        (cv2.subtract(low_rg, b) >= m) & (low_rg >= lvl)
+        & (cv2.absdiff(r, g) <= thresholds.yellow_rg)
+    ).view(np.uint8)  # fmt: skip
     return {
         "red": dominant(r, g, b),
         "green": dominant(g, r, b),

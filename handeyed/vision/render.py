@@ -11,9 +11,9 @@ Images are ``H×W×3`` uint8 BGR arrays.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
@@ -51,7 +51,9 @@ def _pixel_rays(camera: PinholeCamera) -> np.ndarray:
     return camera.rays(uv).reshape(camera.height, camera.width, 3)
 
 
-def _bbox(camera: PinholeCamera, pts: np.ndarray, radius: float) -> tuple[int, int, int, int] | None:
+def _bbox(
+    camera: PinholeCamera, pts: np.ndarray, radius: float
+) -> tuple[int, int, int, int] | None:
     uv, z = camera.project(pts)
     if np.any(z <= radius):
         return None  # behind or through the camera: not drawn
@@ -234,7 +236,7 @@ def render_live(
     *,
     hand: str = "right",
 ) -> np.ndarray:
-    """The skeleton at ``angles`` (radians) beside the video ``frame``: one BGR image, same height."""
+    """The skeleton at ``angles`` (radians) beside the video ``frame``: one BGR image."""
     if frame.ndim != 3 or frame.shape[2] != 3 or frame.size == 0:
         raise VisionError(f"live view needs an H×W×3 frame, got shape {frame.shape}")
     h, w = frame.shape[:2]

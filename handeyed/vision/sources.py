@@ -60,7 +60,7 @@ class OpenCVSource(CameraSource):
 
         self.spec = spec
         self.view = view
-        self._cap = cv2.VideoCapture(spec)
+        self._cap: cv2.VideoCapture | None = cv2.VideoCapture(spec)
         if not self._cap.isOpened():
             self._cap.release()
             raise VisionError(f"camera {spec!r}: cannot open (no such device, URL or file)")

@@ -17,6 +17,7 @@ import numpy as np
 from handeyed import hand as hand_model
 from handeyed.vision.layout import hand_geometry
 from handeyed.vision.render import Render, render_geometry
+from handeyed.vision.result import VisionResult
 from handeyed.vision.views import camera_for, get_view
 
 #: CyberGlove fabric (dark grey-blue) and the cuff, BGR.
@@ -139,7 +140,7 @@ class SyntheticCamera:
         light = -cam.axis + rng.normal(0.0, 0.35, 3) + np.array([0.0, 0.0, 0.4])
         out = render_geometry(geom, cam, albedo=GLOVE_ALBEDO, background=self._background(),
                               light=light, ambient=rng.uniform(0.35, 0.5))  # fmt: skip
-        img = out.image * rng.uniform(0.85, 1.15)
+        img: np.ndarray = out.image * rng.uniform(0.85, 1.15)
         if self.blur > 0:
             img = cv2.GaussianBlur(img, (0, 0), self.blur)
         if self.noise > 0:
@@ -148,7 +149,7 @@ class SyntheticCamera:
         return Frame(image=image, t_ns=time.time_ns() if t_ns is None else int(t_ns), view=view,
                      hand=hand, truth=truth, prompt=prompt, render=out)  # fmt: skip
 
-    def measure(self, frame: Frame):  # type: ignore[no-untyped-def]
+    def measure(self, frame: Frame) -> VisionResult:
         """The vision pipeline's :class:`~handeyed.vision.result.VisionResult` for ``frame``."""
         from handeyed.vision.pipeline import measure
 

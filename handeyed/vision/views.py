@@ -8,9 +8,9 @@ the plane the joint moves in, so a view only needs that plane to face the camera
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 
@@ -37,7 +37,9 @@ class View:
     description: str
 
 
-def _oblique(axis: np.ndarray, dorsal: np.ndarray, distal: np.ndarray) -> tuple[float, float, float]:
+def _oblique(
+    axis: np.ndarray, dorsal: np.ndarray, distal: np.ndarray
+) -> tuple[float, float, float]:
     """A direction 45° off a flexion ``axis``, toward the back of the finger and its tip.
 
     Straight along the axis the dorsal markers would be seen edge-on, and as a finger curls its
@@ -81,7 +83,7 @@ VIEWS: Mapping[str, View] = MappingProxyType(
         "side_ulnar": View(
             "side_ulnar", _ULNAR,
             (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX,
-            "from the little-finger side, 45° toward the back and tips: flexion of the long fingers",
+            "from the little-finger side, 45° toward back and tips: flexion of the long fingers",
         ),
         "thumb": View(
             "thumb", _thumb_view_direction(), (0.0, 1.0, 0.0), 1.5, (0.17, 0.36, -0.06),
