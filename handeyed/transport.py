@@ -17,6 +17,7 @@ import contextlib
 import dataclasses
 import json
 import logging
+import time
 from collections.abc import Awaitable, Callable
 from typing import Any
 
@@ -75,6 +76,29 @@ def client_config(endpoints: list[str] | tuple[str, ...]) -> zenoh.Config:
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("connect/endpoints", json.dumps(list(endpoints)))
     return conf
+
+
+def open_client(
+    endpoints: list[str] | tuple[str, ...], *, wait_s: float | None = None
+) -> zenoh.Session:
+    """A client session to ``endpoints``, retrying while nothing listens there yet.
+
+    ``wait_s`` None waits forever; otherwise TransportError after that many seconds.
+    """
+    deadline = None if wait_s is None else time.monotonic() + wait_s
+    warned = False
+    while True:
+        try:
+            return zenoh.open(client_config(endpoints))
+        except zenoh.ZError as err:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise TransportError(
+                    f"nothing answers on {', '.join(endpoints)} (is the daemon running?)"
+                ) from err
+            if not warned:
+                log.warning("waiting for a Zenoh peer on %s …", ", ".join(endpoints))
+                warned = True
+            time.sleep(0.2)
 
 
 def _secured(conf: zenoh.Config) -> bool:

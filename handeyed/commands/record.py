@@ -42,7 +42,7 @@ def main(args: argparse.Namespace) -> int:
 
     from handeyed.errors import ConfigError
     from handeyed.recording import STREAMS, RecordingWriter
-    from handeyed.transport import client_config
+    from handeyed.transport import open_client
 
     streams = [s.strip() for s in args.streams.split(",") if s.strip()]
     bad = [s for s in streams if s not in STREAMS]
@@ -66,7 +66,7 @@ def main(args: argparse.Namespace) -> int:
     started = time.monotonic()
     last_report = started
     with (
-        zenoh.open(client_config(endpoints)) as session,
+        open_client(endpoints, wait_s=10.0) as session,
         RecordingWriter(args.output, source=",".join(endpoints), keys=keys) as writer,
     ):
         for stream, key in zip(streams, keys, strict=True):

@@ -72,10 +72,9 @@ def main(args: argparse.Namespace) -> int:
     import zenoh
 
     from handeyed.errors import DeviceTimeout
-    from handeyed.transport import client_config
+    from handeyed.transport import open_client
 
     endpoints = args.connect or ["tcp/127.0.0.1:7447"]
-    conf = client_config(endpoints)
     key = f"{args.namespace}/{args.glove}/{'raw' if args.raw else 'joints'}"
     inbox: queue.Queue[bytes] = queue.Queue(maxsize=64)
 
@@ -86,7 +85,7 @@ def main(args: argparse.Namespace) -> int:
     tty = sys.stdout.isatty() and not args.plain
     seen = 0
     stamps: list[float] = []
-    with zenoh.open(conf) as session:
+    with open_client(endpoints, wait_s=args.timeout or None) as session:
         session.declare_subscriber(key, on_sample)
         print(f"watching {key} via {', '.join(endpoints)} (Ctrl-C to stop)", file=sys.stderr)
         while not args.count or seen < args.count:
