@@ -219,7 +219,7 @@ class FeatureExtractor:
         hi = best
         while hi < len(dist) - 1 and near[hi + 1]:
             hi += 1
-        if not near[best] and not near[lo:hi + 1].any():
+        if not near[best] and not near[lo : hi + 1].any():
             return None
         mid = (lo + hi) // 2
         r = np.array([k for k in (mid - 1, mid, mid + 1) if lo <= k <= hi and near[k]])

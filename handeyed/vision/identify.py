@@ -94,8 +94,10 @@ def expected_layout(
     height: int = 480,
 ) -> ExpectedLayout:
     """The predicted marker layout (cached per view, hand, prompt and frame size)."""
-    p = np.zeros(len(hand_model.JOINT_NAMES)) if prompt is None else hand_model.angles_vector(
-        np.asarray(prompt, float)
+    p = (
+        np.zeros(len(hand_model.JOINT_NAMES))
+        if prompt is None
+        else hand_model.angles_vector(np.asarray(prompt, float))
     )
     return _cached_layout(view, hand, np.ascontiguousarray(p, float).tobytes(),
                           float(hand_length), int(width), int(height))  # fmt: skip

@@ -71,8 +71,10 @@ MARKER_NAMES: tuple[str, ...] = tuple(MARKERS)
 FINGER_MARKERS: Mapping[str, tuple[str, ...]] = MappingProxyType(
     {
         "thumb": ("thumb_meta", "thumb_mcp", "thumb_ip", "thumb_nail"),
-        **{f: (f"{f}_meta", f"{f}_mcp", f"{f}_pip", f"{f}_dip", f"{f}_nail")
-           for f in hand.LONG_FINGERS},
+        **{
+            f: (f"{f}_meta", f"{f}_mcp", f"{f}_pip", f"{f}_dip", f"{f}_nail")
+            for f in hand.LONG_FINGERS
+        },
     }
 )
 
