@@ -133,62 +133,64 @@ def identify(markers: list[Marker], layout: ExpectedLayout) -> Identification:
     from scipy.optimize import linear_sum_assignment
 
     gate = GATE_PX * layout.camera.width / 640.0
-    names = np.array(MARKER_NAMES)
-    colours = np.array([MARKERS[n] for n in MARKER_NAMES])
+    colours = [MARKERS[n] for n in MARKER_NAMES]
     obs = np.array([[m.x_px, m.y_px] for m in markers]) if markers else np.zeros((0, 2))
-    obs_colour = np.array([m.colour for m in markers])
-    pred = layout.uv.copy()
+    obs_colour = [m.colour for m in markers]
     penalty = np.where(layout.visible, 0.0, OCCLUDED_PENALTY_PX)
+    groups = []  # per colour: predicted marker indices, blob indices
+    for colour in COLOUR_NAMES:
+        ei = np.array([k for k, c in enumerate(colours) if c == colour])
+        oi = np.array([k for k, c in enumerate(obs_colour) if c == colour], int)
+        if len(ei) and len(oi):
+            groups.append((ei, oi))
 
-    def assign(pred_uv: np.ndarray, gate_px: float) -> dict[int, tuple[int, float]]:
+    def assign(
+        pred_uv: np.ndarray, gate_px: float
+    ) -> tuple[dict[int, tuple[int, float]], dict[int, np.ndarray]]:
         out: dict[int, tuple[int, float]] = {}
-        for colour in COLOUR_NAMES:
-            ei = np.nonzero(colours == colour)[0]
-            oi = np.nonzero(obs_colour == colour)[0]
-            if len(ei) == 0 or len(oi) == 0:
-                continue
-            d = np.linalg.norm(pred_uv[ei][:, None, :] - obs[oi][None, :, :], axis=2)
-            cost = d + penalty[ei][:, None]
-            rows, cols = linear_sum_assignment(np.where(d <= gate_px, cost, 1e6))
+        rows_d: dict[int, np.ndarray] = {}  # predicted marker → its distances to same-colour blobs
+        for ei, oi in groups:
+            diff = pred_uv[ei][:, None, :] - obs[oi][None, :, :]
+            d = np.sqrt((diff * diff).sum(axis=2))
+            cost = np.where(d <= gate_px, d + penalty[ei][:, None], 1e6)
+            rows, cols = linear_sum_assignment(cost)
             for r, c in zip(rows, cols, strict=True):
                 if d[r, c] <= gate_px:
                     out[int(ei[r])] = (int(oi[c]), float(d[r, c]))
-        return out
+                    rows_d[int(ei[r])] = d[r]
+        return out, rows_d
 
-    # Coarse-to-fine alignment: wide gate and translation only, then a similarity.
-    match = assign(pred, 2.5 * gate)
-    for _ in range(2):
-        if len(match) < 2:
-            break
+    # Coarse-to-fine: a wide gate to find the hand, a similarity fitted to those pairs, then
+    # the real gate around the aligned prediction.
+    match, _ = assign(layout.uv, 2.5 * gate)
+    pred = layout.uv
+    if len(match) >= 2:
         e_idx = np.array(list(match))
         o_idx = np.array([match[k][0] for k in e_idx])
         s, rot, t = _similarity(layout.uv[e_idx], obs[o_idx])
         pred = layout.uv @ (s * rot).T + t
-        match = assign(pred, 1.6 * gate)
-    match = assign(pred, gate)
+    match, dists = assign(pred, gate)
 
     points: dict[str, Marker] = {}
     quality: dict[str, float] = {}
     missing: dict[str, str] = {}
     notes: list[str] = []
-    for k, name in enumerate(names):
-        name = str(name)
-        finger = name.split("_")[0]
+    expected_area = np.pi * layout.marker_px**2
+    for k, name in enumerate(MARKER_NAMES):
         if k not in match:
             why = "predicted hidden" if not layout.visible[k] else "no blob near its place"
             missing[name] = f"marker {name} ({colours[k]}) not found: {why}"
             continue
-        oi, dist = match[k]
-        m = markers[oi]
-        same = obs[obs_colour == colours[k]]
-        others = np.sort(np.linalg.norm(same - pred[k], axis=1))
+        blob, dist = match[k]
+        m = markers[blob]
         q = float(np.clip(1.0 - (dist / gate) ** 2, 0.2, 1.0))
+        others = np.sort(dists[k])
         if len(others) > 1 and others[1] <= max(AMBIGUITY_RATIO * others[0], others[0] + 3.0):
             notes.append(f"marker {name}: two {colours[k]} blobs about equally near")
             q *= 0.5
-        expected_area = np.pi * layout.marker_px**2
         if m.area_px < 0.3 * expected_area:
             q *= 0.6  # partly hidden: its centroid is pulled toward the visible part
+        finger = name.split("_")[0]
         points[name] = Marker(m.colour, m.x_px, m.y_px, m.area_px, point=name, finger=finger)
         quality[name] = q
     used = {match[k][0] for k in match}
