@@ -14,6 +14,7 @@ segments with a probabilistic Hough transform.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,10 +27,17 @@ HIGH = 7.0
 
 
 def log_kernel(size: int = 9, sigma: float | None = None) -> np.ndarray:
-    """The paper's normalised LoG kernel (float32, ``size × size``), positive centre.
+    """The paper's normalised LoG kernel (float32, ``size × size``, read-only), positive centre.
 
     ``size`` must be odd and in 3..15; ``sigma`` defaults to ``size / 7`` (pixels).
     """
+    if not isinstance(size, int) or isinstance(size, bool) or size % 2 == 0 or not 3 <= size <= 15:
+        raise ValueError(f"LoG kernel size must be an odd integer in 3..15, got {size!r}")
+    return _log_kernel(size, None if sigma is None else float(sigma))
+
+
+@functools.lru_cache(maxsize=32)
+def _log_kernel(size: int, sigma: float | None) -> np.ndarray:
     if not isinstance(size, int) or size % 2 == 0 or not 3 <= size <= 15:
         raise ValueError(f"LoG kernel size must be an odd integer in 3..15, got {size!r}")
     s = float(size) / 7.0 if sigma is None else float(sigma)
@@ -45,7 +53,9 @@ def log_kernel(size: int = 9, sigma: float | None = None) -> np.ndarray:
     out = np.zeros_like(k)
     out[pos] = k[pos] / k[pos].sum()
     out[neg] = k[neg] / -k[neg].sum()
-    return out.astype(np.float32)
+    kernel = out.astype(np.float32)
+    kernel.flags.writeable = False  # cached and shared
+    return kernel
 
 
 def to_grey(image: np.ndarray) -> np.ndarray:
