@@ -38,15 +38,15 @@ class View:
 
 
 def _oblique(
-    axis: np.ndarray, dorsal: np.ndarray, distal: np.ndarray
+    axis: np.ndarray, dorsal: np.ndarray, distal: np.ndarray, lean_deg: float
 ) -> tuple[float, float, float]:
-    """A direction 45° off a flexion ``axis``, toward the back of the finger and its tip.
+    """A direction ``lean_deg`` off a flexion ``axis``, toward the back of the finger and its tip.
 
     Straight along the axis the dorsal markers would be seen edge-on, and as a finger curls its
     markers turn distally; leaning toward both keeps them in sight, and the features rectify
     the foreshortening away.
     """
-    lean = np.radians(45.0)
+    lean = np.radians(lean_deg)
     toward = np.cos(np.radians(35.0)) * dorsal + np.sin(np.radians(35.0)) * distal
     d = np.cos(lean) * axis + np.sin(lean) * toward / np.linalg.norm(toward)
     return tuple(float(x) for x in d / np.linalg.norm(d))  # type: ignore[return-value]
@@ -61,12 +61,16 @@ def _thumb_view_direction() -> tuple[float, float, float]:
     distal = np.cross(dorsal, axis)
     if distal @ np.asarray(hand.REST_DIRECTION["thumb"]) < 0:
         distal = -distal
-    return _oblique(axis, dorsal, distal)
+    # 45°: at 40° the thumb's nail marker is too often seen too edge-on to trust.
+    return _oblique(axis, dorsal, distal, 45.0)
 
 
 _Y, _Z = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
-_RADIAL = _oblique(np.array([1.0, 0.0, 0.0]), _Z, _Y)
-_ULNAR = _oblique(np.array([-1.0, 0.0, 0.0]), _Z, _Y)
+# 40°: leaning further shows curled fingers' markers better but makes MCP flexion more
+# sensitive to the finger's abduction being off the prompt (measured: 45° → 3.5° RMS MCP
+# error, 40° → 2.7°, with 3° joint deviations).
+_RADIAL = _oblique(np.array([1.0, 0.0, 0.0]), _Z, _Y, 40.0)
+_ULNAR = _oblique(np.array([-1.0, 0.0, 0.0]), _Z, _Y, 40.0)
 
 VIEWS: Mapping[str, View] = MappingProxyType(
     {
@@ -78,12 +82,12 @@ VIEWS: Mapping[str, View] = MappingProxyType(
         "side_radial": View(
             "side_radial", _RADIAL,
             (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX,
-            "from the thumb side, 45° toward the back and tips: flexion of the long fingers",
+            "from the thumb side, 40° toward the back and tips: flexion of the long fingers",
         ),
         "side_ulnar": View(
             "side_ulnar", _ULNAR,
             (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX,
-            "from the little-finger side, 45° toward back and tips: flexion of the long fingers",
+            "from the little-finger side, 40° toward back and tips: flexion of the long fingers",
         ),
         "thumb": View(
             "thumb", _thumb_view_direction(), (0.0, 1.0, 0.0), 1.5, (0.17, 0.36, -0.06),
