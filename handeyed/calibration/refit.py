@@ -55,11 +55,26 @@ def fit_session(
     profile_id: str | None = None,
     use_truth: bool = False,
     progress: Callable[[int, int, str], None] | None = None,
+    fallback: Profile | str | None = "generic",
 ) -> SessionFit:
-    """Fit every joint of ``session``; the profile is validated before it is returned."""
+    """Fit every joint of ``session``; the profile is validated before it is returned.
+
+    Joints the session could not label (no view measures them, e.g. the CMC joints and the
+    wrist) keep the map of ``fallback`` (default: the shipped generic profile of this glove),
+    marked ``"fit": {"source": "generic"}``, so the new profile never publishes a constant
+    where the old one moved. ``fallback=None`` leaves them out.
+    """
     data = session_fit_data(session, use_truth=use_truth)
     result = fit_profile(data, models=tuple(models), progress=progress)
     profile_dict: dict[str, Any] = dict(result.profile)
+    fallback_profile: Profile | None
+    if isinstance(fallback, str):  # "generic": the shipped profile of this glove
+        bits = int(session.meta["glove"].get("bits", 8))
+        fallback_profile = _shipped_generic(data.glove_model, bits)
+    else:
+        fallback_profile = fallback
+    if fallback_profile is not None:
+        profile_dict = with_fallback(profile_dict, fallback_profile)
     if profile_id:
         profile_dict["id"] = profile_id
     elif not profile_dict.get("id"):
@@ -67,6 +82,26 @@ def fit_session(
         profile_dict["id"] = f"{data.subject or 'profile'}-{stamp}"
     profile = Profile.from_dict(profile_dict, source=f"fit of {session.directory}")
     return SessionFit(data, result, profile)
+
+
+def _shipped_generic(glove_model: str, bits: int) -> Profile | None:
+    from handeyed.profiles import ProfileStore
+
+    try:
+        return ProfileStore(None, glove_model, bits).load("generic")[0]
+    except CalibrationError:
+        return None
+
+
+def with_fallback(profile: dict[str, Any], fallback: Profile) -> dict[str, Any]:
+    """``profile`` (dict) with the joints it lacks taken from ``fallback``."""
+    sensors = set(profile.get("glove", {}).get("sensors", []))
+    joints = dict(profile.get("joints", {}))
+    for name, entry in fallback.to_dict()["joints"].items():
+        if name in joints or not set(entry.get("sensors", [])) <= sensors:
+            continue
+        joints[name] = {**entry, "fit": {"source": str(fallback.id)}}
+    return {**profile, "joints": joints}
 
 
 def write_profile(fit: SessionFit, path: str | Path) -> Path:

@@ -256,3 +256,13 @@ def save_png(path: str | Path, image: np.ndarray) -> Path:
     if not ok:
         raise VisionError(f"{path}: cannot write PNG (bad folder or extension?)")
     return path
+
+
+def encode_png(image: np.ndarray) -> bytes:
+    """``image`` (BGR uint8) as PNG bytes (for durable session captures)."""
+    import cv2
+
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise VisionError(f"cannot encode a {image.shape} image as PNG")
+    return bytes(buf)

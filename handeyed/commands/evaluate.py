@@ -1,0 +1,79 @@
+"""``handeyed evaluate``: the closed calibration loop on a synthetic subject, scored."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "evaluate",
+        help="run the closed calibration loop on a synthetic subject and score it",
+        description=(
+            "Calibrate a synthetic subject end to end (emulated glove on a pty read by the real "
+            "driver, the subject following the prompts imperfectly, the synthetic camera, the "
+            "vision pipeline, a session on disk, the fit), then map held-out random poses with "
+            "each model (generic, paper, ridge, poly, best, oracle) and print the RMSE against "
+            "the true angles, by group (flexion, abduction, thumb, dip) in degrees. The JSON "
+            "written by --json is described in docs/evaluation.md."
+        ),
+    )
+    p.add_argument(
+        "--subject",
+        metavar="FILE",
+        help="subject TOML (default: the average subject; see 'handeyed subject new')",
+    )
+    p.add_argument(
+        "--model",
+        default="cg2-22",
+        choices=["cg2-18", "cg2-22", "cg3"],
+        help="emulated glove (default cg2-22)",
+    )
+    p.add_argument(
+        "--poses",
+        type=int,
+        default=None,
+        metavar="N",
+        help="number of calibration prompts (default: the full pose set)",
+    )
+    p.add_argument(
+        "--held-out",
+        type=int,
+        default=500,
+        metavar="N",
+        help="held-out random poses to score (default 500)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the user's imperfection, camera, held-out poses (default 0)",
+    )
+    p.add_argument("--session", metavar="DIR", help="keep the calibration session in DIR")
+    p.add_argument("--json", metavar="OUT", help="write the scores as JSON")
+    return p
+
+
+def main(args: argparse.Namespace) -> int:
+    from handeyed.errors import ConfigError
+    from handeyed.evaluate import evaluate, format_table, write_json
+
+    if args.poses is not None and args.poses < 4:
+        raise ConfigError(f"must be at least 4, got {args.poses}", key="--poses")
+    if args.held_out < 10:
+        raise ConfigError(f"must be at least 10, got {args.held_out}", key="--held-out")
+    ev = evaluate(
+        args.subject,
+        model=args.model,
+        poses=args.poses,
+        held_out=args.held_out,
+        seed=args.seed,
+        session_dir=args.session,
+        progress=lambda text: print(text, file=sys.stderr, flush=True),
+    )
+    print(format_table(ev))
+    if args.json:
+        write_json(ev, args.json)
+        print(f"\nwrote {args.json}", file=sys.stderr)
+    return 0
