@@ -95,7 +95,9 @@ def main(args: argparse.Namespace) -> int:
     camera = SyntheticCamera(args.seed, width, height)
     frame = camera.capture(angles, args.view, hand=args.hand, hand_length_mm=args.hand_length)
     save_png(args.output, frame.image)
-    print(f"capture {args.pose} ({args.view}, seed {args.seed}) written to {args.output}")
+    # With --json, stdout is the JSON document alone.
+    out = sys.stderr if args.measure and args.json else sys.stdout
+    print(f"capture {args.pose} ({args.view}, seed {args.seed}) written to {args.output}", file=out)
     if not args.measure:
         return 0
     result = camera.measure(frame)
