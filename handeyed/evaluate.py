@@ -24,7 +24,7 @@ import contextlib
 import json
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -96,12 +96,11 @@ def score(angles: np.ndarray, truth: np.ndarray) -> dict[str, Any]:
 def select_poses(n: int | None) -> list[CapturePose]:
     """``n`` prompts spread over the full pose set (all of it when None; repeated if more)."""
     full = pose_set()
-    if n is None or n == len(full):
-        return full
-    if n < len(full):
-        idx = np.unique(np.linspace(0, len(full) - 1, n).round().astype(int))
-        return [full[i] for i in idx]
-    return [full[i % len(full)] for i in range(n)]
+    if n is None or n <= len(full):
+        return full if n is None else pose_set(count=n)
+    # More prompts than the set: go round again (the user's rendition differs each time).
+    return [replace(full[i % len(full)], name=f"{full[i % len(full)].name}#{i // len(full)}")
+            for i in range(n)]  # fmt: skip
 
 
 def vision_label_error(session: Session) -> dict[str, Any]:

@@ -166,11 +166,11 @@ def test_curved_data_picks_poly(curved_fit):
         assert result.fit_of(joint).cv_rmse_deg < 0.5 * result.fit_of(joint, "linear").cv_rmse_deg
 
 
-def test_cross_coupled_data_picks_ridge_or_poly(coupled_fit):
+def test_cross_coupled_data_picks_a_many_to_many_model(coupled_fit):
     _, _, result = coupled_fit
     for joint in ("thumb_tm_abd", "index_abd", "ring_abd", "pinky_abd", "pinky_cmc"):
         paper = result.fit_of(joint, result.paper[joint])
-        assert result.chosen[joint] in ("ridge", "poly"), joint
+        assert result.chosen[joint] in ("coupled", "ridge", "poly"), joint
         assert result.fit_of(joint).cv_rmse_deg < 0.6 * paper.cv_rmse_deg, joint
     # flexion sensors have no cross-talk in this data: they stay linear
     assert result.chosen["middle_mcp"] == "linear"

@@ -69,8 +69,19 @@ __all__ = [
 ]
 
 #: Models :func:`fit_profile` knows, simplest first (the order the one-SE rule prefers).
-MODELS: tuple[str, ...] = ("linear", "linear2", "ridge", "poly")
-_SIMPLICITY = {"linear": 0, "linear2": 0, "ratio": 0, "ridge": 1, "poly": 2}
+#: ``coupled`` is linear over the joint's cross-coupling neighbourhood (:data:`POLY_SENSORS`):
+#: the paper's sensors plus the ones known to leak into them (the correction-terms idea of
+#: the literature). A glove's cross-talk is close to linear in the neighbouring joints, so
+#: this extrapolates as well as the paper's map while removing the coupling. It is written to
+#: the calibration file as a ``ridge`` model over those sensors.
+MODELS: tuple[str, ...] = ("linear", "linear2", "coupled", "ridge", "poly")
+_SIMPLICITY = {"linear": 0, "linear2": 0, "ratio": 0, "coupled": 1, "ridge": 2, "poly": 3}
+#: The calibration file's model name for a fitter model (the file knows four).
+FILE_MODEL = {"coupled": "ridge"}
+#: A model richer than the paper's is only a candidate with at least this many labelled
+#: captures per coefficient: cross-validation scores a model inside the calibration's range,
+#: and an over-parameterised map can look good there yet extrapolate wildly outside it.
+ROWS_PER_COEF = 3
 #: The labelled captures a joint needs before it is fitted at all.
 MIN_CAPTURES = 4
 #: A capture whose labels are gross on at least this fraction of its labelled joints (and on
@@ -112,6 +123,33 @@ def _poly_neighbourhoods() -> dict[str, tuple[str, ...]]:
 
 #: Joint → sensors of its ``poly`` model (those the glove has and that are alive are used).
 POLY_SENSORS: dict[str, tuple[str, ...]] = _poly_neighbourhoods()
+
+
+def _coupled_neighbourhoods() -> dict[str, tuple[str, ...]]:
+    """Sensors of each joint's ``coupled`` model: the paper's, then the direct leaks into them.
+
+    Leaner than the ``poly`` neighbourhoods, so the model stays fittable from the few captures
+    one view provides: an abduction sensor sits between two fingers and is pulled by *their*
+    MCP flexion, and measures a spread, so a finger's own angle also needs the next spread
+    sensor; the thumb's two TM sensors by thumb MCP and index MCP flexion; the palm arch
+    by ring and pinky MCP flexion.
+    """
+    table = {
+        "thumb_tm_flex": ("thumb_rotation", "thumb_index_abd", "thumb_mcp", "index_mcp"),
+        "thumb_tm_abd": ("thumb_rotation", "thumb_index_abd", "thumb_mcp", "index_mcp"),
+        "index_abd": ("index_middle_abd", "middle_ring_abd", "index_mcp", "middle_mcp"),
+        "middle_abd": ("index_middle_abd", "middle_ring_abd", "index_mcp", "middle_mcp",
+                       "ring_mcp"),
+        "ring_abd": ("middle_ring_abd", "ring_pinky_abd", "middle_mcp", "ring_mcp", "pinky_mcp"),
+        "pinky_abd": ("ring_pinky_abd", "middle_ring_abd", "ring_mcp", "pinky_mcp"),
+    }  # fmt: skip
+    for cmc in ("index_cmc", "ring_cmc", "pinky_cmc"):
+        table[cmc] = ("palm_arch", "ring_mcp", "pinky_mcp")
+    return table
+
+
+#: Joint → sensors of its ``coupled`` model; joints not listed have no ``coupled`` candidate.
+COUPLED_SENSORS: dict[str, tuple[str, ...]] = _coupled_neighbourhoods()
 
 
 # --- value types ---------------------------------------------------------------------------------
@@ -214,7 +252,7 @@ class JointFit:
     def entry(self, gain: float = 1.0) -> dict[str, Any]:
         """This fit as a ``joints`` entry of the calibration file."""
         return {
-            "model": self.model,
+            "model": FILE_MODEL.get(self.model, self.model),
             "sensors": list(self.sensors),
             "features": self.features,
             "intercept": float(self.intercept),
@@ -225,6 +263,7 @@ class JointFit:
                 "rmse_deg": _finite(self.rmse_deg),
                 "r2": _finite(self.r2),
                 "cv_rmse_deg": _finite(self.cv_rmse_deg),
+                **({"fitter_model": self.model} if self.model in FILE_MODEL else {}),
             },
         }
 
@@ -303,6 +342,8 @@ def fit_joint(
             return alpha, np.array([beta])
         alpha, beta, gamma = fit_linear2_paper(x[keep, 0], x[keep, 1], y[keep])
         return alpha, np.array([beta, gamma])
+    if model == "coupled":
+        model = "ridge"  # the same fit; the caller chose the neighbourhood's sensors
     features = "quadratic" if model == "poly" else "linear"
     intercept, coef, _ = fit_features(feature_map(x, features), y, w, ridge=need is None)
     return intercept, coef
@@ -356,6 +397,9 @@ def _specs(joint: str, data: FitData, live: set[str], models: Sequence[str]) -> 
     if "ridge" in models and all_live and not any(s.model == "ridge" for s in specs):
         specs.append(_Spec("ridge", all_live, "linear", ridge=True))
     hood = tuple(s for s in POLY_SENSORS.get(joint, ()) if s in live and s in data.sensors)
+    near = tuple(s for s in COUPLED_SENSORS.get(joint, ()) if s in live and s in data.sensors)
+    if "coupled" in models and len(near) > len(alive) and near[: len(alive)] == alive:
+        specs.append(_Spec("coupled", near, "linear", ridge=True))
     if "poly" in models and hood:
         specs.append(_Spec("poly", hood, "quadratic", ridge=True))
     return specs
@@ -617,7 +661,13 @@ def fit_profile(
             if paper_fit is not None:
                 paper[joint] = paper_fit.model
             if choose == "cv":
-                pick = cands[_choose(cands, w)][0]
+                # The paper's map (first) always competes; richer ones only with enough data.
+                eligible = [
+                    c
+                    for k, c in enumerate(cands)
+                    if k == 0 or len(rows) >= ROWS_PER_COEF * (len(c[0].coef) + 1)
+                ]
+                pick = eligible[_choose(eligible, w)][0]
             elif choose == "paper":
                 pick = paper_fit or cands[0][0]
             else:

@@ -31,15 +31,6 @@ from handeyed.hand import JOINT_INDEX, JOINT_NAMES, LONG_FINGERS, clip_to_range
 
 #: (MCP, PIP) degrees of the flexion series, flat to power grasp.
 FLEXION_LEVELS = ((0, 0), (15, 20), (30, 40), (45, 55), (60, 70), (75, 85), (90, 100))
-#: MCP-only and PIP-only bends, degrees.
-DECOUPLED_LEVELS = ((50, 5), (80, 10), (5, 60), (10, 95))
-#: Spread levels, fractions of each finger's abduction range (negative: fingers pressed together).
-SPREAD_LEVELS = (-0.6, 0.0, 0.35, 0.7, 1.0)
-#: MCP flexions the spreads are repeated at, degrees.
-SPREAD_MCP = (0, 25)
-#: Thumb grid, degrees: TM flexion × TM abduction, and (MCP, IP) bends.
-THUMB_TM = ((0, 15), (0, 45), (25, 15), (25, 45), (45, 30), (15, 55))
-THUMB_BENDS = ((0, 0), (25, 30), (45, 60))
 #: Named postures and the view each is captured in.
 NAMED = (
     ("flat", "back"),
@@ -98,55 +89,83 @@ def _thumb(tm_flex: float, tm_abd: float, mcp: float, ip: float) -> np.ndarray:
     return _pose(thumb_tm_flex=tm_flex, thumb_tm_abd=tm_abd, thumb_mcp=mcp, thumb_ip=ip)
 
 
-def pose_set(*, quick: bool = False) -> list[CapturePose]:
+def _latin_hypercube(n: int, lows: tuple[float, ...], highs: tuple[float, ...],
+                     seed: int) -> np.ndarray:  # fmt: skip
+    """``n`` points spread over the box: each dimension's range cut in ``n`` strata, one point
+    per stratum, strata paired at random (a fixed ``seed``: the pose set is predetermined)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.asarray(lows, float), np.asarray(highs, float)
+    u = (np.argsort(rng.random((len(lo), n)), axis=1).T + rng.random((n, len(lo)))) / n
+    return lo + u * (hi - lo)
+
+
+def _series() -> list[list[tuple[str, str, np.ndarray, str]]]:
+    """The pose series, each a list of (name, view, angles, prompt)."""
+    side: dict[str, list[tuple[str, str, np.ndarray, str]]] = {"side_radial": [], "side_ulnar": []}
+    for view, seed in (("side_radial", 11), ("side_ulnar", 12)):
+        for mcp, pip in FLEXION_LEVELS[::2]:
+            side[view].append(
+                (
+                    f"flex-{mcp}-{pip}-{view[5:]}",
+                    view,
+                    _flexion(mcp, pip),
+                    f"curl all four fingers together: knuckles {mcp}°, middle joints {pip}°",
+                )
+            )
+        for mcp, pip in _latin_hypercube(6, (0, 0), (90, 100), seed).round():
+            side[view].append(
+                (
+                    f"bend-{mcp:.0f}-{pip:.0f}-{view[5:]}",
+                    view,
+                    _flexion(mcp, pip),
+                    f"knuckles {mcp:.0f}°, middle joints {pip:.0f}°",
+                )
+            )
+    back = []
+    for level, mcp, tm_flex, tm_abd in _latin_hypercube(16, (-0.6, 0, 0, 0), (1.0, 40, 40, 60), 13):
+        a = _spread(level, mcp)
+        a[JOINT_INDEX["thumb_tm_flex"]] = math.radians(tm_flex)
+        a[JOINT_INDEX["thumb_tm_abd"]] = math.radians(tm_abd)
+        back.append(
+            (
+                f"spread-{level:+.2f}-{mcp:.0f}-{tm_flex:.0f}-{tm_abd:.0f}",
+                "back",
+                a,
+                "spread the fingers" if level > 0 else "fingers together, straight",
+            )
+        )
+    thumb = []
+    for tm_flex, tm_abd, mcp, ip in _latin_hypercube(8, (0, 0, 0, 0), (45, 50, 50, 80), 14):
+        thumb.append(
+            (
+                f"thumb-{tm_flex:.0f}-{tm_abd:.0f}-{mcp:.0f}-{ip:.0f}",
+                "thumb",
+                _thumb(tm_flex, tm_abd, mcp, ip),
+                f"thumb across the palm {tm_flex:.0f}°, away from the index {tm_abd:.0f}°, "
+                f"bend {mcp:.0f}°/{ip:.0f}°",
+            )
+        )
+    named = [(name, view, named_pose(name), name.replace("_", " ")) for name, view in NAMED]
+    return [side["side_radial"], back, side["side_ulnar"], thumb, named]
+
+
+def pose_set(*, quick: bool = False, count: int | None = None) -> list[CapturePose]:
     """The prompted poses, in the order they are shown.
 
-    ``quick`` is a short set (one pass per series, for a re-don or a smoke test).
+    The series are interleaved (one pose of each in turn), so any prefix covers every view:
+    ``count`` takes the first ``count`` poses; ``quick`` is the first 12 (a re-don or a smoke
+    test). Without either, the whole set.
     """
-    poses: list[CapturePose] = []
-
-    def add(name: str, view: str, angles: np.ndarray, prompt: str) -> None:
+    series = _series()
+    order = []
+    for k in range(max(len(s) for s in series)):
+        order.extend(s[k] for s in series if k < len(s))
+    n = 12 if quick else count if count is not None else len(order)
+    poses = []
+    for name, view, angles, prompt in order[:n]:
         target = clip_to_range(angles)
         poses.append(CapturePose(name, view, dict(zip(JOINT_NAMES, target.tolist(), strict=True)),
                                  prompt))  # fmt: skip
-
-    flex_levels = FLEXION_LEVELS[::3] if quick else FLEXION_LEVELS
-    for view in ("side_radial",) if quick else ("side_radial", "side_ulnar"):
-        for mcp, pip in flex_levels:
-            add(
-                f"flex-{mcp}-{pip}",
-                view,
-                _flexion(mcp, pip),
-                f"curl all four fingers together: knuckles {mcp}°, middle joints {pip}°",
-            )
-        if not quick:
-            for mcp, pip in DECOUPLED_LEVELS:
-                add(
-                    f"bend-{mcp}-{pip}",
-                    view,
-                    _flexion(mcp, pip),
-                    f"knuckles {mcp}°, middle joints {pip}° (bend one joint, keep the other)",
-                )
-    for mcp in SPREAD_MCP[:1] if quick else SPREAD_MCP:
-        for level in SPREAD_LEVELS[::2] if quick else SPREAD_LEVELS:
-            add(
-                f"spread-{level:+.2f}-{mcp}",
-                "back",
-                _spread(level, mcp),
-                "spread the fingers" if level > 0 else "fingers together, straight",
-            )
-    tm = THUMB_TM[::2] if quick else THUMB_TM
-    bends = THUMB_BENDS[:2] if quick else THUMB_BENDS
-    for i, (flex, abd) in enumerate(tm):
-        mcp, ip = bends[i % len(bends)]
-        add(
-            f"thumb-{flex}-{abd}-{mcp}-{ip}",
-            "thumb",
-            _thumb(flex, abd, mcp, ip),
-            f"thumb across the palm {flex}°, away from the index {abd}°, bend {mcp}°/{ip}°",
-        )
-    for name, view in NAMED[:3] if quick else NAMED:
-        add(name, view, named_pose(name), name.replace("_", " "))
     return poses
 
 

@@ -16,7 +16,7 @@ from handeyed.calibration.profile import Profile, save_profile
 from handeyed.calibration.session import Session
 from handeyed.errors import CalibrationError
 
-DEFAULT_MODELS = ("linear", "linear2", "ridge", "poly")
+DEFAULT_MODELS = ("linear", "linear2", "coupled", "ridge", "poly")
 
 
 @dataclass(frozen=True)

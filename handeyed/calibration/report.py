@@ -39,7 +39,7 @@ def format_report(result: FitResult) -> str:
         f"{result.n_captures} captures, {result.folds}-fold CV",
         "",
         f"{'joint':<14} {'model':<7} {'n':>4} {'RMSE°':>6} {'R²':>6} {'CV°':>6} | "
-        f"{'CV° linear':>10} {'linear2':>7} {'ridge':>6} {'poly':>6} | sensors",
+        f"{'CV° linear':>10} {'linear2':>7} {'coupled':>7} {'ridge':>6} {'poly':>6} | sensors",
     ]
     lines.append("-" * len(lines[-1]))
     for joint in JOINT_NAMES:
@@ -52,7 +52,8 @@ def format_report(result: FitResult) -> str:
         lines.append(
             f"{joint:<14} {fit.model:<7} {fit.n:>4} {fit.rmse_deg:6.2f} {fit.r2:6.3f} "
             f"{fit.cv_rmse_deg:6.2f} | {_cv(result, joint, 'linear'):>10} "
-            f"{_cv(result, joint, 'linear2'):>7} {_cv(result, joint, 'ridge'):>6} "
+            f"{_cv(result, joint, 'linear2'):>7} {_cv(result, joint, 'coupled'):>7} "
+            f"{_cv(result, joint, 'ridge'):>6} "
             f"{_cv(result, joint, 'poly'):>6} | {sensors}"
         )
     groups: dict[str, list[float]] = {}

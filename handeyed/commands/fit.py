@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--model",
         action="append",
-        choices=["linear", "linear2", "ridge", "poly"],
+        choices=["linear", "linear2", "coupled", "ridge", "poly"],
         help="models to consider (repeatable; default all four)",
     )
     p.add_argument("--id", help="profile id (default: subject and time)")
