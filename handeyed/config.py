@@ -49,12 +49,15 @@ class GloveConfig:
 class CalibrationConfig:
     """``[calibration]``: profiles are ``<profile_dir>/<active>.json``.
 
-    An empty ``profile_dir`` means the profiles shipped with handeyed (the generic ones).
+    An empty ``profile_dir`` means the profiles shipped with handeyed (the generic ones; read
+    only, so calibration mode needs a directory of your own). ``session_dir`` holds calibration
+    sessions; empty means ``<profile_dir>/sessions``.
     """
 
     profile_dir: str = ""
     active: str = "generic"
     watch: bool = True
+    session_dir: str = ""
 
 
 @dataclass(frozen=True, slots=True)

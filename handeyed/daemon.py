@@ -101,6 +101,7 @@ class Daemon:
         self._pipeline: Pipeline | None = None
         self._store: ProfileStore | None = None
         self._tasks: list[asyncio.Task[Any]] = []
+        self._calibration: Any = None
         self._reload_lock = asyncio.Lock()
         self.glove_info: Any = None
         self.glove_name = config.zenoh.glove
@@ -241,6 +242,7 @@ class Daemon:
         self._transport.open()
         self._declare_queryables()
 
+        self._calibration = self._calibration_controller()
         self._spawn(self._records_loop(), name="records")
         self._spawn(self._liveliness_loop(), name="liveliness")
         if cfg.calibration.watch:
@@ -281,12 +283,15 @@ class Daemon:
     async def _records_loop(self) -> None:
         assert self._driver is not None and self._pipeline is not None
         transport = self._transport
+        calibration = self._calibration
         async for record in self._driver.records():
             self._on_record(record)
             joints, raw = self._pipeline.process(record)
             transport.publish_joints(joints)
             transport.publish_raw(raw)
             self.counters.published += 1
+            if calibration is not None:
+                calibration.on_record(record)
 
     def _on_record(self, record: RawRecord) -> None:
         c = self.counters
@@ -385,6 +390,33 @@ class Daemon:
             return None
         return dataclasses.asdict(self.calibration)
 
+    def _calibration_controller(self) -> Any:
+        """The calibration-mode controller (needs control enabled); imports nothing heavy."""
+        if not self.config.control.enabled or self._store is None:
+            return None
+        from handeyed.calibration.controller import CalibrationController
+
+        cal = self.config.calibration
+        profile_dir = (
+            Path(cal.profile_dir).expanduser() if cal.profile_dir else self._store.directory
+        )
+        sessions = (
+            Path(cal.session_dir).expanduser() if cal.session_dir else profile_dir / "sessions"
+        )
+
+        async def activate(name: str) -> dict[str, Any]:
+            return await self.reload(reason="calibrate/activate", name=name)
+
+        return CalibrationController(
+            profile_dir=profile_dir,
+            sessions_dir=sessions,
+            glove=self.glove_info,
+            bits=self.bits,
+            camera=self.config.camera.source,
+            activate=activate,
+            emulator=self._emulator,
+        )
+
     # --- Zenoh surface -----------------------------------------------------------------------
 
     def _declare_queryables(self) -> None:
@@ -395,6 +427,8 @@ class Daemon:
             t.declare_queryable("control/reload", self._q_reload)
             t.declare_queryable("control/gain", self._q_gain)
             t.declare_queryable("control/profile", self._q_profile)
+            for verb in ("start", "capture", "fit", "activate", "cancel"):
+                t.declare_queryable(f"control/calibrate/{verb}", self._calibrate_handler(verb))
 
     def status(self) -> dict[str, Any]:
         c = self.counters
@@ -417,9 +451,24 @@ class Daemon:
             "reload_failures": c.reload_failures,
             "filter": dataclasses.asdict(self.config.filter),
             "gains": dict(self._pipeline.mapper.gains) if self._pipeline else None,
+            "calibration_mode": self._calibration.status() if self._calibration else None,
             "uptime_s": round((time.time_ns() - self.started_ns) / 1e9, 3),
             "pid": os.getpid(),
         }
+
+    def _calibrate_handler(self, verb: str) -> Any:
+        async def handle(params: str, payload: bytes) -> dict[str, Any]:
+            from handeyed.calibration.controller import CalibrationRefused
+            from handeyed.transport import QueryRefused
+
+            body = {} if payload.strip() in (b"", b"null") else _json_object(payload, QueryRefused)
+            try:
+                result: dict[str, Any] = await getattr(self._calibration, verb)(body)
+            except CalibrationRefused as err:
+                raise QueryRefused(str(err)) from None
+            return result
+
+        return handle
 
     def _q_calibration(self, params: str, payload: bytes) -> bytes:
         from handeyed.transport import QueryRefused

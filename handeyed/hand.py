@@ -16,9 +16,9 @@ the index spreads with positive and the pinky with negative abduction.
 from __future__ import annotations
 
 import enum
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 

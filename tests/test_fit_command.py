@@ -23,9 +23,9 @@ def make_session(path, n=60, seed=3):
         labels = pose + rng.normal(0, np.radians(1.0), pose.shape)  # a decent vision pipeline
         session.add_capture(pose=f"random{i}", view="back", t_ns=list(range(5)), seq=list(range(5)),
                             sensors=samples, frame_t_ns=None,
-                            vision={"angles": dict(zip(JOINT_NAMES, labels.tolist())),
+                            vision={"angles": dict(zip(JOINT_NAMES, labels.tolist(), strict=True)),
                                     "confidence": {j: 1.0 for j in JOINT_NAMES}},
-                            truth=dict(zip(JOINT_NAMES, pose.tolist())))
+                            truth=dict(zip(JOINT_NAMES, pose.tolist(), strict=True)))
     return session, subject, model
 
 

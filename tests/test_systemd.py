@@ -121,6 +121,6 @@ def test_systemd_analyze_verify(tmp_path, unit, instance):
     (tmp_path / unit).write_text(text)
     result = subprocess.run(["systemd-analyze", "verify", str(tmp_path / instance)],
                             capture_output=True, text=True, timeout=60)
-    problems = [l for l in result.stderr.splitlines() if unit.split("@")[0].split(".")[0] in l]
+    problems = [ln for ln in result.stderr.splitlines() if unit.split("@")[0].split(".")[0] in ln]
     assert result.returncode == 0, result.stderr
     assert not problems, problems

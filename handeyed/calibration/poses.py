@@ -157,7 +157,7 @@ def pose_set(*, quick: bool = False, count: int | None = None) -> list[CapturePo
     test). Without either, the whole set.
     """
     series = _series()
-    order = []
+    order: list[tuple[str, str, np.ndarray, str]] = []
     for k in range(max(len(s) for s in series)):
         order.extend(s[k] for s in series if k < len(s))
     n = 12 if quick else count if count is not None else len(order)

@@ -1,0 +1,263 @@
+"""Calibration mode inside the daemon: start → capture … → fit → activate (or cancel).
+
+Driven over Zenoh (``control/calibrate/<verb>``) by ``handeyed calibrate`` or any client. The
+live stream keeps flowing throughout: the controller only reads the records the stream hands
+it (:class:`~handeyed.calibration.capture.RecordTap`), and everything slow (frames, vision,
+disk, the fit) runs in worker threads. Each capture is durable in the session directory before
+it is acknowledged; a session can be resumed after a crash. The fitted profile is written
+atomically into the profile directory and activated through the daemon's normal reload, so the
+swap loses no record.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import datetime as _dt
+import logging
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from handeyed.calibration.capture import DeviceFrames, RecordTap, SyntheticFrames, capture_pose
+from handeyed.calibration.poses import SimulatedUser, pose_set
+from handeyed.calibration.session import CapturePose, Session
+from handeyed.config import valid_profile_name
+from handeyed.errors import CalibrationError, HandeyedError
+
+log = logging.getLogger(__name__)
+
+
+class CalibrationRefused(HandeyedError):
+    """A calibration command that cannot be carried out now (the reply says why)."""
+
+
+class CalibrationController:
+    """One calibration session at a time, for one glove.
+
+    ``profile_dir`` must be writable (the fitted profile goes there); ``sessions_dir`` holds the
+    session directories. ``emulator`` is the emulated glove when there is one: its subject then
+    follows the prompts, and ``camera = "synthetic"`` renders it. ``activate(name)`` is the
+    daemon's reload-by-name.
+    """
+
+    def __init__(
+        self,
+        *,
+        profile_dir: Path,
+        sessions_dir: Path,
+        glove: Any,
+        bits: int,
+        camera: str,
+        activate: Callable[[str], Awaitable[dict[str, Any]]],
+        emulator: Any = None,
+        seed: int | None = None,
+    ) -> None:
+        self.profile_dir = profile_dir
+        self.sessions_dir = sessions_dir
+        self.glove = glove
+        self.bits = bits
+        self.camera = camera
+        self.activate_profile = activate
+        self.emulator = emulator
+        self.rng = np.random.default_rng(seed)
+        self.tap: RecordTap | None = None
+        self.session: Session | None = None
+        self.subject = ""
+        self.poses: list[CapturePose] = []
+        self.state = "idle"
+        self._frames: Any = None
+        self._user: SimulatedUser | None = None
+        self._busy = asyncio.Lock()
+        self.last_fit: dict[str, Any] | None = None
+
+    # --- the stream side -----------------------------------------------------------------------
+
+    def on_record(self, record: Any) -> None:
+        """Called by the stream for every record (a deque append while a session runs)."""
+        if self.tap is not None:
+            self.tap.push(record)
+
+    # --- verbs ---------------------------------------------------------------------------------
+
+    def status(self) -> dict[str, Any]:
+        done = self.session.captured_poses() if self.session else set()
+        upcoming = self._next_pose() if self.session else None
+        return {
+            "state": self.state,
+            "subject": self.subject,
+            "session": str(self.session.directory) if self.session else None,
+            "captured": sorted(done),
+            "total": len(self.poses),
+            "next": upcoming.name if upcoming else None,
+            "last_fit": self.last_fit,
+        }
+
+    async def start(self, body: dict[str, Any]) -> dict[str, Any]:
+        subject = body.get("subject")
+        if not isinstance(subject, str) or not valid_profile_name(subject):
+            raise CalibrationRefused(f"'subject' must be a profile name, got {subject!r}")
+        unknown = set(body) - {"subject", "quick", "resume"}
+        if unknown:
+            raise CalibrationRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
+        if self.state != "idle":
+            raise CalibrationRefused(f"a session for {self.subject!r} is open; cancel it first")
+        if not _writable(self.profile_dir):
+            raise CalibrationRefused(
+                f"calibration needs a writable calibration.profile_dir (now {self.profile_dir})"
+            )
+        directory = self.sessions_dir / subject
+        poses = pose_set(quick=bool(body.get("quick", False)))
+        if (directory / "session.json").exists():
+            if not body.get("resume", False):
+                stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
+                directory = self.sessions_dir / f"{subject}-{stamp}"
+            else:
+                session = Session.open(directory, for_writing=True)
+                poses = session.poses
+        if not (directory / "session.json").exists():
+            directory.parent.mkdir(parents=True, exist_ok=True)
+            session = Session.create(
+                directory,
+                subject=subject,
+                glove={"model": self.glove.model, "sensors": list(self.glove.sensors),
+                       "hand": self.glove.hand, "bits": self.bits},
+                camera={"source": self.camera},
+                poses=poses,
+            )  # fmt: skip
+        self._frames = self._open_camera()
+        self._user = SimulatedUser(self.emulator, self.rng) if self.emulator is not None else None
+        self.session, self.subject, self.poses = session, subject, poses
+        self.tap = RecordTap()
+        self.state = "capturing"
+        log.info("calibration session for %s in %s (%d poses)", subject, directory, len(poses))
+        return {**self.status(), "poses": [p.to_json() for p in poses]}
+
+    def _open_camera(self) -> Any:
+        if self.camera == "synthetic":
+            if self.emulator is None:
+                raise CalibrationRefused(
+                    "camera.source is 'synthetic', which needs the emulated glove (run --emulate); "
+                    "set camera.source to a device, URL, video file or image folder"
+                )
+            subject = self.emulator.subject
+            return SyntheticFrames(self.emulator.pose_at, hand=subject.hand,
+                                   hand_length_mm=subject.hand_length_mm)  # fmt: skip
+        return DeviceFrames(self.camera)
+
+    def _next_pose(self) -> CapturePose | None:
+        done = self.session.captured_poses() if self.session else set()
+        return next((p for p in self.poses if p.name not in done), None)
+
+    async def capture(self, body: dict[str, Any]) -> dict[str, Any]:
+        if self.state != "capturing" or self.session is None or self.tap is None:
+            raise CalibrationRefused("no calibration session: start one first")
+        unknown = set(body) - {"pose", "timeout_s"}
+        if unknown:
+            raise CalibrationRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
+        name = body.get("pose")
+        timeout_s = body.get("timeout_s", 15.0)
+        if (
+            isinstance(timeout_s, bool)
+            or not isinstance(timeout_s, int | float)
+            or not (0 < timeout_s <= 120)
+        ):
+            raise CalibrationRefused("'timeout_s' must be a number of seconds in (0, 120]")
+        if name is None:
+            pose = self._next_pose()
+            if pose is None:
+                raise CalibrationRefused("every pose is captured: fit now")
+        else:
+            pose = next((p for p in self.poses if p.name == name), None)
+            if pose is None:
+                raise CalibrationRefused(f"unknown pose {name!r}")
+        if self._busy.locked():
+            raise CalibrationRefused("a capture or fit is already running")
+        async with self._busy:
+            if self._user is not None:
+                self._user.follow(pose)
+                await asyncio.sleep(self._user.transition_s)
+            try:
+                outcome = await capture_pose(
+                    pose, tap=self.tap, frames=self._frames, session=self.session,
+                    hand=self.glove.hand, bits=self.bits, timeout_s=float(timeout_s),
+                    keep_truth=self.emulator is not None,
+                )  # fmt: skip
+            except CalibrationError as err:
+                raise CalibrationRefused(str(err)) from err
+        log.info("captured %s (%s): %d joints measured", pose.name, pose.view,
+                 len(outcome.measured))  # fmt: skip
+        return {**outcome.as_json(), "progress": self.status()}
+
+    async def fit(self, body: dict[str, Any]) -> dict[str, Any]:
+        from handeyed.calibration.refit import fit_session, write_profile
+        from handeyed.calibration.report import format_report, plot_report
+
+        if self.session is None:
+            raise CalibrationRefused("no calibration session: start one first")
+        if self._busy.locked():
+            raise CalibrationRefused("a capture or fit is already running")
+        unknown = set(body) - {"plot"}
+        if unknown:
+            raise CalibrationRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
+        session, subject = self.session, self.subject
+        async with self._busy:
+            self.state = "fitting"
+            try:
+                stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+                fit = await asyncio.to_thread(fit_session, session, profile_id=f"{subject}-{stamp}")
+                path = await asyncio.to_thread(
+                    write_profile, fit, self.profile_dir / f"{subject}.json"
+                )
+                plot = None
+                if body.get("plot", True):
+                    plot = session.directory / "fit.png"
+                    await asyncio.to_thread(plot_report, fit.result, fit.data, plot)
+                report = format_report(fit.result)
+                (session.directory / "fit-report.txt").write_text(report + "\n")
+            except CalibrationError as err:
+                raise CalibrationRefused(f"fit failed: {err}") from err
+            finally:
+                self.state = "capturing"
+        self.last_fit = {"profile": subject, "id": fit.profile.id, "path": str(path),
+                         "plot": str(plot) if plot else None}  # fmt: skip
+        joints = {j: {"model": m, "cv_rmse_deg": fit.result.fit_of(j).cv_rmse_deg}
+                  for j, m in fit.result.chosen.items()}  # fmt: skip
+        return {**self.last_fit, "report": report, "joints": joints}
+
+    async def activate(self, body: dict[str, Any]) -> dict[str, Any]:
+        if not self.last_fit:
+            raise CalibrationRefused("nothing fitted yet: fit first")
+        if body:
+            raise CalibrationRefused("activate takes no fields")
+        result = await self.activate_profile(self.last_fit["profile"])
+        if not result.get("ok"):
+            raise CalibrationRefused(str(result.get("error")))
+        return result
+
+    async def cancel(self, body: dict[str, Any]) -> dict[str, Any]:
+        """End the session (its captures stay on disk; start with resume to go on)."""
+        was = self.status()
+        if self._user is not None:
+            self._user.release()
+        close = getattr(self._frames, "close", None)
+        if close is not None:
+            close()
+        self.session, self.tap, self._frames, self._user = None, None, None, None
+        self.poses, self.subject, self.state = [], "", "idle"
+        return {"ok": True, "ended": was}
+
+
+def _writable(directory: Path) -> bool:
+    from handeyed.profiles import shipped_dir
+
+    try:
+        if directory.resolve() == shipped_dir().resolve():
+            return False
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return False
+    import os
+
+    return os.access(directory, os.W_OK)

@@ -1,0 +1,126 @@
+"""Calibration mode on a running daemon, and the closed-loop evaluation, end to end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from daemon_harness import Collector, DaemonProcess, client, query, wait_status
+
+from handeyed.calibration.profile import Profile
+from handeyed.calibration.session import Session
+from handeyed.hand import JOINT_NAMES
+
+pytestmark = pytest.mark.slow
+PREFIX = "handeyed/right"
+
+
+def _gap_free(samples):
+    seqs = [s["seq"] for s in samples]
+    return all(b == a + 1 for a, b in zip(seqs, seqs[1:], strict=False))
+
+
+def test_calibrate_fit_activate_while_streaming(zenoh_endpoint, tmp_path):
+    joints = Collector()
+    with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path)) as daemon:
+        with client(zenoh_endpoint) as session:
+            wait_status(session, f"{PREFIX}/status", lambda s: s["state"] == "running")
+            session.declare_subscriber(f"{PREFIX}/joints", joints)
+            run = subprocess.run(
+                [sys.executable, "-m", "handeyed", "calibrate", "--subject", "carol", "--quick",
+                 "--connect", zenoh_endpoint, "--prompts", str(tmp_path / "prompts")],
+                capture_output=True, text=True, timeout=240,
+            )  # fmt: skip
+            assert run.returncode == 0, run.stdout + run.stderr
+            samples = joints.wait_for(lambda s: s[-1]["calibration"].startswith("carol-"))
+            status = query(session, f"{PREFIX}/status")[0][1]
+        code, err = daemon.stop()
+    assert code == 0, err
+    assert "profile carol-" in run.stdout and "active calibration: carol-" in run.stdout
+    profile = Profile.load(tmp_path / "carol.json")
+    assert status["calibration"]["id"] == profile.id
+    # The stream never stopped: gap-free across the whole session and the hot swap.
+    assert _gap_free(samples)
+    ids = [s["calibration"] for s in samples]
+    assert ids[0] == "generic-cg2-22" and ids[-1] == profile.id
+    # The session is on disk, one capture per prompt, each with its image.
+    sessions = list((tmp_path / "sessions").iterdir())
+    stored = Session.open(sessions[0])
+    caps = stored.captures()
+    assert len(caps) == len(stored.poses) == 12
+    assert all(c.image is not None and c.image.stat().st_size > 1000 for c in caps)
+    assert (sessions[0] / "fit.png").stat().st_size > 1000
+    assert len(list((tmp_path / "prompts").glob("*.png"))) == 12
+
+
+BAD = [
+    ("capture", b"{}", "no calibration session"),
+    ("fit", b"{}", "no calibration session"),
+    ("activate", b"{}", "nothing fitted"),
+    ("start", b"{}", "'subject'"),
+    ("start", b'{"subject": "../x"}', "'subject'"),
+    ("start", b'{"subject": "x", "bogus": 1}', "unknown field"),
+    ("start", b"[1]", "JSON object"),
+    ("start", b"\xff", "not JSON"),
+]
+
+
+def test_calibrate_refusals_and_resume(zenoh_endpoint, tmp_path):
+    with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path)) as daemon:
+        with client(zenoh_endpoint) as session:
+            wait_status(session, f"{PREFIX}/status", lambda s: s["state"] == "running")
+            for verb, payload, fragment in BAD:
+                replies = query(session, f"{PREFIX}/control/calibrate/{verb}", payload)
+                assert replies[0][0] == "err", (verb, payload)
+                assert fragment in replies[0][1]["error"], (verb, replies)
+            started = query(session, f"{PREFIX}/control/calibrate/start", '{"subject": "dan", "quick": true}')
+            assert started[0][0] == "ok" and started[0][1]["total"] == 12
+            again = query(session, f"{PREFIX}/control/calibrate/start", '{"subject": "eve"}')
+            assert again[0][0] == "err" and "cancel it first" in again[0][1]["error"]
+            bad_capture = query(session, f"{PREFIX}/control/calibrate/capture", '{"pose": "nope"}')
+            assert bad_capture[0][0] == "err" and "unknown pose" in bad_capture[0][1]["error"]
+            for _ in range(2):
+                got = query(session, f"{PREFIX}/control/calibrate/capture", "{}", timeout=60)
+                assert got[0][0] == "ok", got
+            assert query(session, f"{PREFIX}/control/calibrate/cancel")[0][0] == "ok"
+            resumed = query(session, f"{PREFIX}/control/calibrate/start",
+                            '{"subject": "dan", "quick": true, "resume": true}')  # fmt: skip
+            assert resumed[0][0] == "ok" and len(resumed[0][1]["captured"]) == 2
+            status = query(session, f"{PREFIX}/status")[0][1]
+            assert status["calibration_mode"]["state"] == "capturing"
+        code, err = daemon.stop()
+    assert code == 0, err
+
+
+def test_calibration_needs_a_writable_profile_dir(zenoh_endpoint):
+    with DaemonProcess(zenoh_endpoint, "--emulate") as daemon:  # shipped profiles: read-only
+        with client(zenoh_endpoint) as session:
+            wait_status(session, f"{PREFIX}/status", lambda s: s["state"] == "running")
+            r = query(session, f"{PREFIX}/control/calibrate/start", '{"subject": "x"}')
+            assert r[0][0] == "err" and "profile_dir" in r[0][1]["error"]
+        daemon.stop()
+
+
+def test_evaluate_small_run_writes_the_contract_json(tmp_path):
+    out = tmp_path / "eval.json"
+    subject = tmp_path / "s.toml"
+    subject.write_text(subprocess.run([sys.executable, "-m", "handeyed", "subject", "new", "--seed", "5"],
+                                      capture_output=True, text=True, check=True).stdout)
+    run = subprocess.run(
+        [sys.executable, "-m", "handeyed", "evaluate", "--subject", str(subject), "--poses", "16",
+         "--held-out", "60", "--seed", "2", "--json", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    data = json.loads(out.read_text())
+    assert data["poses"] == 16 and data["held_out"] == 60 and data["subject"]
+    assert set(data["models"]) == {"generic", "paper", "ridge", "poly", "best", "oracle"}
+    for m in data["models"].values():
+        assert set(m["rmse_deg"]) == {"flexion", "abduction", "thumb", "dip", "all"}
+        assert set(m["per_joint_deg"]) == set(JOINT_NAMES) - {"wrist_pitch", "wrist_yaw"}
+    assert set(data["vision"]["label_rmse_deg"]) >= {"flexion", "abduction", "thumb"}
+    # The oracle (fitted on the truth) maps held-out poses well; that is the mapping's floor.
+    assert data["models"]["oracle"]["rmse_deg"]["all"] < data["models"]["generic"]["rmse_deg"]["all"]
+    assert "generic" in run.stdout and "oracle" in run.stdout
