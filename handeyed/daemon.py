@@ -427,7 +427,7 @@ class Daemon:
             t.declare_queryable("control/reload", self._q_reload)
             t.declare_queryable("control/gain", self._q_gain)
             t.declare_queryable("control/profile", self._q_profile)
-            for verb in ("start", "capture", "fit", "activate", "cancel"):
+            for verb in ("start", "capture", "fit", "activate", "cancel", "redo"):
                 t.declare_queryable(f"control/calibrate/{verb}", self._calibrate_handler(verb))
 
     def status(self) -> dict[str, Any]:

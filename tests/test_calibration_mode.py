@@ -124,3 +124,35 @@ def test_evaluate_small_run_writes_the_contract_json(tmp_path):
     # The oracle (fitted on the truth) maps held-out poses well; that is the mapping's floor.
     assert data["models"]["oracle"]["rmse_deg"]["all"] < data["models"]["generic"]["rmse_deg"]["all"]
     assert "generic" in run.stdout and "oracle" in run.stdout
+
+
+def test_quick_redo_refits_offsets_only(zenoh_endpoint, tmp_path):
+    from handeyed.profiles import shipped_dir
+
+    generic = json.loads((shipped_dir() / "generic.json").read_text())
+    # A profile whose offsets are wrong by 8° on index_mcp (as after re-donning the glove).
+    shifted = json.loads(json.dumps(generic))
+    shifted["id"] = "frank-1"
+    shifted["joints"]["index_mcp"]["intercept"] -= 0.14
+    (tmp_path / "frank.json").write_text(json.dumps(shifted))
+    with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path),
+                       "--profile", "frank") as daemon:  # fmt: skip
+        with client(zenoh_endpoint):
+            pass
+        run = subprocess.run(
+            [sys.executable, "-m", "handeyed", "calibrate", "--subject", "frank", "--redo",
+             "--connect", zenoh_endpoint],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        code, err = daemon.stop()
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "index_mcp" in run.stdout and "active calibration: frank-redo-" in run.stdout
+    after = Profile.load(tmp_path / "frank.json")
+    before = Profile.from_dict(shifted)
+    j_after, j_before = after.joints["index_mcp"], before.joints["index_mcp"]
+    assert j_after.coef == j_before.coef and j_after.gain == j_before.gain  # slopes kept
+    # The re-don moved the offset back towards the generic one (within a few degrees).
+    err_before = abs(j_before.intercept - generic["joints"]["index_mcp"]["intercept"])
+    err_after = abs(j_after.intercept - generic["joints"]["index_mcp"]["intercept"])
+    assert err_after < err_before / 2
+    assert code == 0, err

@@ -117,22 +117,30 @@ class CalibrationController:
                 session = Session.open(directory, for_writing=True)
                 poses = session.poses
         if not (directory / "session.json").exists():
-            directory.parent.mkdir(parents=True, exist_ok=True)
-            session = Session.create(
-                directory,
-                subject=subject,
-                glove={"model": self.glove.model, "sensors": list(self.glove.sensors),
-                       "hand": self.glove.hand, "bits": self.bits},
-                camera={"source": self.camera},
-                poses=poses,
-            )  # fmt: skip
+            session = self._new_session(directory, subject, poses)
+        self._open(session, subject, poses)
+        return {**self.status(), "poses": [p.to_json() for p in poses]}
+
+    def _new_session(self, directory: Path, subject: str, poses: list[CapturePose]) -> Session:
+        directory.parent.mkdir(parents=True, exist_ok=True)
+        return Session.create(
+            directory,
+            subject=subject,
+            glove={"model": self.glove.model, "sensors": list(self.glove.sensors),
+                   "hand": self.glove.hand, "bits": self.bits},
+            camera={"source": self.camera},
+            poses=poses,
+        )  # fmt: skip
+
+    def _open(self, session: Session, subject: str, poses: list[CapturePose]) -> None:
+        """Make ``session`` the open one: camera, simulated user, record tap."""
         self._frames = self._open_camera()
         self._user = SimulatedUser(self.emulator, self.rng) if self.emulator is not None else None
         self.session, self.subject, self.poses = session, subject, poses
         self.tap = RecordTap()
         self.state = "capturing"
-        log.info("calibration session for %s in %s (%d poses)", subject, directory, len(poses))
-        return {**self.status(), "poses": [p.to_json() for p in poses]}
+        log.info("calibration session for %s in %s (%d poses)", subject, session.directory,
+                 len(poses))  # fmt: skip
 
     def _open_camera(self) -> Any:
         if self.camera == "synthetic":
@@ -235,6 +243,54 @@ class CalibrationController:
         if not result.get("ok"):
             raise CalibrationRefused(str(result.get("error")))
         return result
+
+    async def redo(self, body: dict[str, Any]) -> dict[str, Any]:
+        """Quick re-don: capture the re-don poses, shift the offsets of ``subject``'s profile,
+        save it atomically and activate it (see :mod:`handeyed.calibration.redo`)."""
+        from handeyed.calibration.profile import Profile, save_profile
+        from handeyed.calibration.redo import REDO_POSES, refit_offsets
+        from handeyed.emulator.motion import named_pose
+        from handeyed.hand import JOINT_NAMES
+
+        subject = body.get("subject")
+        if not isinstance(subject, str) or not valid_profile_name(subject):
+            raise CalibrationRefused(f"'subject' must be a profile name, got {subject!r}")
+        if set(body) - {"subject", "timeout_s"}:
+            raise CalibrationRefused(
+                f"unknown field(s): {', '.join(sorted(set(body) - {'subject', 'timeout_s'}))}"
+            )
+        if self.state != "idle":
+            raise CalibrationRefused(f"a session for {self.subject!r} is open; cancel it first")
+        path = self.profile_dir / f"{subject}.json"
+        try:
+            profile = Profile.load(path)
+        except CalibrationError as err:
+            raise CalibrationRefused(f"no profile to re-don: {err}") from err
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
+        poses = [
+            CapturePose(f"{name}-{view}", view,
+                        dict(zip(JOINT_NAMES, named_pose(name).tolist(), strict=True)),
+                        f"{name.replace('_', ' ')} (re-don)")
+            for name, view in REDO_POSES
+        ]  # fmt: skip
+        session = self._new_session(self.sessions_dir / f"{subject}-redo-{stamp}", subject, poses)
+        self._open(session, subject, poses)
+        try:
+            for pose in poses:
+                await self.capture({"pose": pose.name, "timeout_s": body.get("timeout_s", 15.0)})
+            new, shifts = refit_offsets(profile, session.captures(), session.sensors,
+                                        new_id=f"{subject}-redo-{stamp}")  # fmt: skip
+            await asyncio.to_thread(save_profile, new, path)
+            self.last_fit = {"profile": subject, "id": new.id, "path": str(path), "plot": None}
+        except CalibrationError as err:
+            raise CalibrationRefused(f"re-don failed: {err}") from err
+        finally:
+            await self.cancel({})
+        activated = await self.activate_profile(subject)
+        if not activated.get("ok"):
+            raise CalibrationRefused(str(activated.get("error")))
+        return {"ok": True, "id": new.id, "path": str(path), "shifts_deg": shifts,
+                "active": activated.get("active")}  # fmt: skip
 
     async def cancel(self, body: dict[str, Any]) -> dict[str, Any]:
         """End the session (its captures stay on disk; start with resume to go on)."""

@@ -25,6 +25,11 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("--subject", required=True, help="the user's profile name, e.g. alice")
     p.add_argument("--quick", action="store_true", help="a short pose set (12 poses)")
     p.add_argument("--resume", action="store_true", help="go on with the subject's last session")
+    p.add_argument(
+        "--redo",
+        action="store_true",
+        help="quick re-don: two poses, refit only the offsets of SUBJECT's profile",
+    )
     p.add_argument("--prompts", metavar="DIR", help="also draw each prompt as a PNG into DIR")
     p.add_argument("--no-activate", action="store_true", help="fit but do not switch to it")
     p.add_argument(
@@ -71,6 +76,14 @@ def main(args: argparse.Namespace) -> int:
         prompts_dir.mkdir(parents=True, exist_ok=True)
     with open_client(endpoints, wait_s=10.0) as session:
         remote = _Remote(session, f"{args.namespace}/{args.glove}")
+        if args.redo:
+            print("re-don: hold a flat hand, seen from the little-finger side, then from the back")
+            out = remote.call("redo", {"subject": args.subject, "timeout_s": args.timeout},
+                              timeout=4 * args.timeout + 30.0)  # fmt: skip
+            for joint, shift in sorted(out["shifts_deg"].items()):
+                print(f"  {joint:14} offset {shift:+6.2f}°")
+            print(f"active calibration: {out['id']}")
+            return 0
         started = remote.call("start", {"subject": args.subject, "quick": args.quick,
                                         "resume": args.resume})  # fmt: skip
         poses = started["poses"]

@@ -1,0 +1,57 @@
+"""Quick re-don: after the glove is taken off and put on again, refit only the offsets.
+
+Putting a glove on again shifts where each bend sensor sits over its joint; the gains barely
+change, the offsets do (calibration-literature §2: repeatability between wearings is a few
+degrees). So instead of a whole session, one or two poses are captured and each joint's
+intercept is moved so that the active map agrees with what the camera measured, on average.
+Slopes, cross-coupling terms and gains are kept.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from handeyed.calibration.profile import Profile, expand_features
+from handeyed.calibration.session import Capture
+from handeyed.errors import CalibrationError
+
+#: The re-don poses: a flat hand seen from the little-finger side (flexion of all four
+#: fingers) and from the back (abduction and the thumb's TM abduction).
+REDO_POSES = (("flat", "side_ulnar"), ("flat", "back"))
+
+
+def refit_offsets(
+    profile: Profile, captures: Sequence[Capture], sensors: Sequence[str], *, new_id: str
+) -> tuple[Profile, dict[str, float]]:
+    """``profile`` with each measured joint's intercept shifted to fit ``captures``.
+
+    ``sensors`` is the record order of the captures' counts. Returns the new profile (id
+    ``new_id``) and the shift applied to each joint, in degrees (positive: the old map read too
+    low). Joints no capture measured keep their intercept.
+    """
+    if not captures:
+        raise CalibrationError("re-don needs at least one capture")
+    col = {s: i for i, s in enumerate(sensors)}
+    data: dict[str, Any] = profile.to_dict()
+    shifts: dict[str, float] = {}
+    for joint, jm in profile.joints.items():
+        if jm.model == "ratio" or not jm.sensors or jm.gain == 0:
+            continue
+        residuals = []
+        for cap in captures:
+            if joint not in cap.angles:
+                continue
+            x = cap.counts[[col[s] for s in jm.sensors]]
+            predicted = jm.intercept + float(np.dot(jm.coef, expand_features(jm.features, x)))
+            residuals.append(cap.angles[joint] / jm.gain - predicted)
+        if residuals:
+            delta = float(np.mean(residuals))
+            data["joints"][joint]["intercept"] = jm.intercept + delta
+            shifts[joint] = float(np.degrees(delta * jm.gain))
+    if not shifts:
+        raise CalibrationError("the re-don captures measured no joint the profile maps")
+    data["id"] = new_id
+    return Profile.from_dict(data, source=f"re-don of {profile.id}"), shifts
