@@ -36,6 +36,12 @@ class Pipeline:
         self._smoothed = np.zeros(len(JOINT_NAMES))
         self._names = JOINT_NAMES
         self.last_angles: np.ndarray = self._angles
+        # The joints payload as a %-template: the keys never change, so only the numbers are
+        # formatted per record (repr of a float is its shortest round-tripping form, as json's).
+        angles = ",".join(f"{json.dumps(n)}:%r" for n in JOINT_NAMES)
+        self._joints_head = '{"seq":%d,"t_ns":%d,"glove":' + json.dumps(glove) + ',"calibration":'
+        self._joints_tail = ',"filtered":' + ("true" if kalman is not None else "false")
+        self._joints_tail += ',"angles":{' + angles + "}}"
 
     def map(self, record: RawRecord) -> np.ndarray:
         """Calibrated (and, when enabled, smoothed) angles of ``record``, radians."""
@@ -47,8 +53,11 @@ class Pipeline:
 
     def encode_joints(self, record: RawRecord, angles: np.ndarray) -> bytes:
         values = angles.tolist()
-        if not all(map(math.isfinite, values)):
-            values = [v if math.isfinite(v) else None for v in values]
+        if all(map(math.isfinite, values)):
+            head = self._joints_head % (record.seq, record.t_ns)
+            calibration = json.dumps(self.mapper.profile_id)
+            return (head + calibration + self._joints_tail % tuple(values)).encode()
+        values = [v if math.isfinite(v) else None for v in values]
         return _ENC.encode(
             {
                 "seq": record.seq,
