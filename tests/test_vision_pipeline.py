@@ -87,7 +87,8 @@ def test_marker_centroids_are_within_one_pixel(captures):
     ],
 )
 def test_angles_are_within_the_stated_errors(captures, view, joints, bound):
-    pairs = [(f, r) for f, r in captures if f.view.startswith(view)]
+    pairs = [(f, r) for f, r in captures if f.view == view or f.view.startswith(f"{view}_r")
+             or f.view.startswith(f"{view}_u")]  # fmt: skip
     e = _errors_deg(pairs, joints)
     assert len(e) >= 0.5 * len(pairs) * len(joints) / (2 if view == "side" else 1)
     assert _rms(e) <= bound, f"{joints}: RMS {_rms(e):.2f}° > {bound}°"

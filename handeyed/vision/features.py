@@ -456,7 +456,7 @@ def extract(image: np.ndarray, layout: ExpectedLayout, ident: Identification) ->
     fx = FeatureExtractor(image, layout, ident)
     if layout.view in ("side_radial", "side_ulnar"):
         fx.side()
-    elif layout.view == "thumb":
+    elif layout.view in ("thumb", "thumb_bent"):
         fx.thumb()
     elif layout.view == "back":
         fx.back()

@@ -75,7 +75,8 @@ def _cached_layout(
 ) -> ExpectedLayout:
     prompt = np.frombuffer(prompt_bytes, dtype=float).copy()
     geom = hand_geometry(prompt, hand_length=hand_length, side=hand)
-    cam = camera_for(view, hand_side=hand, hand_length=hand_length, width=width, height=height)
+    cam = camera_for(view, hand_side=hand, hand_length=hand_length, width=width, height=height,
+                     prompt=prompt)  # fmt: skip
     uv, z = cam.project(geom.marker_pos)
     visible = ~_occluded(geom, cam)
     visible &= (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)

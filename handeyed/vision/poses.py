@@ -33,7 +33,7 @@ def well_presented(view: str, rng: np.random.Generator) -> np.ndarray:
             a[idx[f"{f}_dip"]] = deg(rng.uniform(0, 15))
         a[idx["thumb_tm_abd"]] = deg(rng.uniform(10, 50))
         a[idx["thumb_tm_flex"]] = deg(rng.uniform(0, 20))
-    elif view == "thumb":
+    elif view in ("thumb", "thumb_bent"):
         a[idx["thumb_mcp"]] = deg(rng.uniform(0, 40))
         a[idx["thumb_ip"]] = deg(rng.uniform(0, 45))
         a[idx["thumb_tm_flex"]] = deg(rng.uniform(0, 30))

@@ -218,12 +218,14 @@ def render_prompt(
     markers: bool = True,
 ) -> np.ndarray:
     """The target posture ``angles`` (radians) as a skeleton of linked cylinders, BGR uint8."""
+    from handeyed.hand import angles_vector
     from handeyed.vision.layout import hand_geometry
     from handeyed.vision.views import camera_for
 
     geom = hand_geometry(angles, hand_length=hand_length, side=hand,
                          radius_scale=PROMPT_RADIUS_SCALE)  # fmt: skip
-    cam = camera_for(view, hand_side=hand, hand_length=hand_length, width=width, height=height)
+    cam = camera_for(view, hand_side=hand, hand_length=hand_length, width=width, height=height,
+                     prompt=angles_vector(angles))  # fmt: skip
     out = render_geometry(geom, cam, albedo=PROMPT_BONE, background=PROMPT_BACKGROUND,
                           ambient=0.45, markers=markers, marker_radius=0.013)  # fmt: skip
     return np.clip(out.image, 0, 255).astype(np.uint8)

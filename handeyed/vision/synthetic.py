@@ -134,7 +134,7 @@ class SyntheticCamera:
         back[:3, 3] = -centre
         pose = about @ motion @ back
         cam = camera_for(view, hand_side=hand, hand_length=hand_length_mm, width=self.width,
-                         height=self.height, pose=pose)  # fmt: skip
+                         height=self.height, pose=pose, prompt=prompt)  # fmt: skip
         geom = hand_geometry(truth, hand_length=hand_length_mm, side=hand)
         rng = self.rng
         light = -cam.axis + rng.normal(0.0, 0.35, 3) + np.array([0.0, 0.0, 0.4])

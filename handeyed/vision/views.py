@@ -8,6 +8,7 @@ the plane the joint moves in, so a view only needs that plane to face the camera
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -35,6 +36,8 @@ class View:
     target: tuple[float, float, float]
     measures: tuple[str, ...]
     description: str
+    #: The finger the camera follows from the prompt (see :func:`view_geometry`); None: fixed.
+    follows: str | None = None
 
 
 def _oblique(
@@ -94,6 +97,13 @@ VIEWS: Mapping[str, View] = MappingProxyType(
             ("thumb_tm_flex", "thumb_mcp", "thumb_ip"),
             "45° off the thumb's MCP/IP axis: thumb flexion",
         ),
+        "thumb_bent": View(
+            "thumb_bent", _thumb_view_direction(), (0.0, 1.0, 0.0), 1.5, (0.17, 0.36, -0.06),
+            ("thumb_tm_flex", "thumb_mcp", "thumb_ip"),
+            "the thumb view carried with the prompted TM abduction: bent thumb MCP and IP "
+            "(TM flexion less accurate than in 'thumb')",
+            "thumb",
+        ),
     }
 )  # fmt: skip
 
@@ -106,6 +116,65 @@ def get_view(name: str) -> View:
         raise KeyError(f"unknown view {name!r} (known: {', '.join(VIEWS)})") from None
 
 
+#: The joints that carry a followed view with its finger: the finger's base moving *away*
+#: (abduction), not curling. Carrying the thumb view with the TM flexion as well was measured
+#: worse (TM flexion labels 5.8° RMS against 5.5°, fewer MCP/IP labels).
+_CARRY = {"thumb": ("thumb_tm_abd",), **{f: (f"{f}_abd",) for f in hand.LONG_FINGERS}}
+
+
+def _finger_frame(angles: np.ndarray, finger: str) -> np.ndarray:
+    """Columns: the finger's flexion axis, its metacarpal's dorsal normal, and distal (right)."""
+    from handeyed.vision.layout import finger_axes
+
+    axis, dorsal = finger_axes(angles)[finger]
+    dorsal = dorsal - (dorsal @ axis) * axis
+    dorsal = dorsal / np.linalg.norm(dorsal)
+    return np.column_stack([axis, dorsal, np.cross(dorsal, axis)])
+
+
+@functools.lru_cache(maxsize=256)
+def _follow(name: str, prompt_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
+    v = VIEWS[name]
+    assert v.follows is not None
+    prompt = np.frombuffer(prompt_bytes, dtype=float)
+    flat = np.zeros(len(hand.JOINT_NAMES))
+    moved = flat.copy()
+    for joint in _CARRY[v.follows]:
+        moved[hand.JOINT_INDEX[joint]] = prompt[hand.JOINT_INDEX[joint]]
+    # Carry the nominal direction along with the finger's base moving away.
+    turn = _finger_frame(moved, v.follows) @ _finger_frame(flat, v.follows).T
+    direction = turn @ np.asarray(v.direction)
+    target = np.asarray(v.target, float)
+    return direction / np.linalg.norm(direction), target
+
+
+def _up_for(v: View, direction: np.ndarray) -> np.ndarray:
+    up = np.asarray(v.up, float)
+    if abs(float(up @ direction)) > 0.95:  # turned nearly onto 'up': use the finger's distal way
+        up = np.array([0.0, 1.0, 0.0]) if abs(up[1]) < 0.5 else np.array([0.0, 0.0, 1.0])
+    return up
+
+
+def view_geometry(
+    view: str | View, prompt: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The camera ``direction`` (unit, from the hand) and look-at ``target`` (hand lengths) of
+    ``view`` for the prompted pose (right-hand frame).
+
+    A fixed view ignores the prompt. A view that ``follows`` a finger is carried along with
+    that finger's base moving away (the thumb's TM abduction), so a thumb swung away from the
+    index keeps its bent MCP/IP markers in sight (aiming the camera at the prompted finger as
+    well was measured to gain nothing).
+    The user is shown the prompt from this camera, so they present the hand turned that way.
+    """
+    v = get_view(view) if isinstance(view, str) else view
+    if v.follows is None or prompt is None or v.name not in VIEWS:
+        return np.asarray(v.direction, float), np.asarray(v.target, float)
+    p = np.ascontiguousarray(hand.angles_vector(np.asarray(prompt, float)), float)
+    direction, target = _follow(v.name, p.tobytes())
+    return direction.copy(), target.copy()
+
+
 def camera_for(
     view: str | View,
     *,
@@ -114,17 +183,21 @@ def camera_for(
     width: int = 640,
     height: int = 480,
     pose: np.ndarray | None = None,
+    prompt: np.ndarray | None = None,
 ) -> PinholeCamera:
     """The camera of ``view`` for a hand of ``hand_length`` mm.
 
     ``pose`` (4×4, optional) is a rigid motion of the hand (hand frame, mm) that the camera
-    sees: the synthetic user's imperfect hold. Focal length scales with the image width.
+    sees: the synthetic user's imperfect hold. ``prompt`` (25 angles, radians) is the posture
+    asked for: a view that follows a finger turns with it (:func:`view_geometry`). Focal length
+    scales with the image width.
     """
     v = get_view(view) if isinstance(view, str) else view
     mirror = np.array([-1.0, 1.0, 1.0]) if hand_side == "left" else np.ones(3)
-    target = np.asarray(v.target) * hand_length * mirror
-    eye = target + np.asarray(v.direction) * mirror * v.distance * hand_length
-    up = np.asarray(v.up) * mirror
+    direction, target_hl = view_geometry(v, prompt)
+    target = target_hl * hand_length * mirror
+    eye = target + direction * mirror * v.distance * hand_length
+    up = _up_for(v, direction) * mirror
     cam = PinholeCamera.look_at(eye, target, up, width=width, height=height,
                                 focal_px=620.0 * width / 640.0)  # fmt: skip
     if pose is None:
