@@ -130,10 +130,12 @@ def test_quick_redo_refits_offsets_only(zenoh_endpoint, tmp_path):
     from handeyed.profiles import shipped_dir
 
     generic = json.loads((shipped_dir() / "generic.json").read_text())
-    # A profile whose offsets are wrong by 8° on index_mcp (as after re-donning the glove).
+    # A profile whose flexion offsets are wrong by 8° (as after re-donning the glove).
+    flexion = [f"{f}_{j}" for f in ("index", "middle", "ring", "pinky") for j in ("mcp", "pip")]
     shifted = json.loads(json.dumps(generic))
     shifted["id"] = "frank-1"
-    shifted["joints"]["index_mcp"]["intercept"] -= 0.14
+    for joint in flexion:
+        shifted["joints"][joint]["intercept"] -= 0.14
     (tmp_path / "frank.json").write_text(json.dumps(shifted))
     with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path),
                        "--profile", "frank") as daemon:  # fmt: skip
@@ -146,13 +148,17 @@ def test_quick_redo_refits_offsets_only(zenoh_endpoint, tmp_path):
         )  # fmt: skip
         code, err = daemon.stop()
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "index_mcp" in run.stdout and "active calibration: frank-redo-" in run.stdout
+    assert "active calibration: frank-redo-" in run.stdout
     after = Profile.load(tmp_path / "frank.json")
     before = Profile.from_dict(shifted)
-    j_after, j_before = after.joints["index_mcp"], before.joints["index_mcp"]
-    assert j_after.coef == j_before.coef and j_after.gain == j_before.gain  # slopes kept
-    # The re-don moved the offset back towards the generic one (within a few degrees).
-    err_before = abs(j_before.intercept - generic["joints"]["index_mcp"]["intercept"])
-    err_after = abs(j_after.intercept - generic["joints"]["index_mcp"]["intercept"])
-    assert err_after < err_before / 2
+    moved = [j for j in flexion if f"  {j} " in run.stdout]
+    assert len(moved) >= 4, run.stdout  # the flat side view measures most flexion joints
+    for joint in flexion:
+        j_after, j_before = after.joints[joint], before.joints[joint]
+        assert j_after.coef == j_before.coef and j_after.gain == j_before.gain  # slopes kept
+        truth = generic["joints"][joint]["intercept"]
+        if joint in moved:  # the offset went most of the way back
+            assert abs(j_after.intercept - truth) < abs(j_before.intercept - truth) / 2, joint
+        else:
+            assert j_after.intercept == j_before.intercept, joint
     assert code == 0, err
