@@ -50,10 +50,11 @@ class ProfileStore:
                 f"not a profile name: {name!r} (letters, digits, '_', '.', '-'; no paths)"
             )
         path = self.directory / f"{name}.json"
-        if name == "generic" and not path.exists():
-            shipped = shipped_dir() / GENERIC_FILES.get(
-                (self.glove_model, self.bits), "generic.json"
-            )
+        shipped_here = self.directory.resolve() == shipped_dir().resolve()
+        if name == "generic" and (shipped_here or not path.exists()):
+            # The shipped generic profile made for this glove and record resolution.
+            key = (self.glove_model, self.bits)
+            shipped = shipped_dir() / GENERIC_FILES.get(key, "generic.json")
             if shipped.exists():
                 return shipped
         return path

@@ -83,6 +83,12 @@ class DaemonProcess:
         self.stop()
 
 
+def gap_free(samples: list[dict]) -> bool:
+    """True when the ``seq`` of consecutive messages never skips or repeats."""
+    seqs = [s["seq"] for s in samples]
+    return all(b == a + 1 for a, b in zip(seqs, seqs[1:], strict=False))
+
+
 def query(session: zenoh.Session, key: str, payload: bytes | str | None = None, timeout: float = 5.0):
     """``[("ok"|"err", decoded JSON)]`` for a get on ``key``."""
     if isinstance(payload, str):

@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 import pytest
-from daemon_harness import Collector, DaemonProcess, client, query, wait_status
+from daemon_harness import Collector, DaemonProcess, client, gap_free, query, wait_status
 
 from handeyed.calibration.profile import Profile
 from handeyed.calibration.session import Session
@@ -15,11 +15,6 @@ from handeyed.hand import JOINT_NAMES
 
 pytestmark = pytest.mark.slow
 PREFIX = "handeyed/right"
-
-
-def _gap_free(samples):
-    seqs = [s["seq"] for s in samples]
-    return all(b == a + 1 for a, b in zip(seqs, seqs[1:], strict=False))
 
 
 def test_calibrate_fit_activate_while_streaming(zenoh_endpoint, tmp_path):
@@ -42,7 +37,7 @@ def test_calibrate_fit_activate_while_streaming(zenoh_endpoint, tmp_path):
     profile = Profile.load(tmp_path / "carol.json")
     assert status["calibration"]["id"] == profile.id
     # The stream never stopped: gap-free across the whole session and the hot swap.
-    assert _gap_free(samples)
+    assert gap_free(samples)
     ids = [s["calibration"] for s in samples]
     assert ids[0] == "generic-cg2-22" and ids[-1] == profile.id
     # The session is on disk, one capture per prompt, each with its image.

@@ -12,7 +12,15 @@ import signal
 import time
 
 import pytest
-from daemon_harness import Collector, DaemonProcess, client, copy_profile, query, wait_status
+from daemon_harness import (
+    Collector,
+    DaemonProcess,
+    client,
+    copy_profile,
+    gap_free,
+    query,
+    wait_status,
+)
 
 from handeyed.hand import JOINT_LOWER, JOINT_NAMES, JOINT_UPPER
 from handeyed.profiles import shipped_dir
@@ -21,11 +29,6 @@ pytestmark = pytest.mark.slow
 
 PREFIX = "handeyed/right"
 MARGIN_RAD = math.radians(25)  # angles from an uncalibrated (generic) map may overshoot a little
-
-
-def _gap_free(samples: list[dict]) -> bool:
-    seqs = [s["seq"] for s in samples]
-    return all(b == a + 1 for a, b in zip(seqs, seqs[1:], strict=False))
 
 
 def test_streams_calibrated_angles(zenoh_endpoint, tmp_path):
@@ -52,7 +55,7 @@ def test_streams_calibrated_angles(zenoh_endpoint, tmp_path):
             assert isinstance(value, float) and math.isfinite(value), name
             assert JOINT_LOWER[i] - MARGIN_RAD <= value <= JOINT_UPPER[i] + MARGIN_RAD, (name, value)
     # Gap-free sequence numbers from a healthy glove, and the glove's nominal rate.
-    assert _gap_free(samples)
+    assert gap_free(samples)
     span_s = (samples[-1]["t_ns"] - samples[0]["t_ns"]) / 1e9
     rate = (len(samples) - 1) / span_s
     assert 70 <= rate <= 130, rate
@@ -102,7 +105,7 @@ def test_hot_reload_good_and_bad_files_without_losing_records(zenoh_endpoint, tm
             samples = joints.wait_for(lambda s: s[-1]["calibration"] == "bob-v1", timeout=10)
         code, err = daemon.stop()
     assert code == 0, err
-    assert _gap_free(samples), "a reload lost or duplicated a record"
+    assert gap_free(samples), "a reload lost or duplicated a record"
     ids = [s["calibration"] for s in samples]
     # Each message says which profile produced it, and they change in order.
     order = [ids[0]] + [b for a, b in zip(ids, ids[1:], strict=False) if a != b]

@@ -7,20 +7,11 @@ import threading
 import pytest
 import zenoh
 from conftest import zenoh_client_config
+from daemon_harness import query
 
 from handeyed.config import ZenohConfig
 from handeyed.errors import ConfigError
 from handeyed.transport import QueryRefused, ZenohTransport, build_zenoh_config, check_exposure
-
-
-def _get(session, key, payload=None, timeout=5.0):
-    replies = []
-    for reply in session.get(key, payload=payload, timeout=timeout):
-        if reply.ok is not None:
-            replies.append(("ok", json.loads(reply.ok.payload.to_bytes())))
-        else:
-            replies.append(("err", json.loads(reply.err.payload.to_bytes())))
-    return replies
 
 
 async def test_publish_query_liveliness(zenoh_endpoint):
@@ -59,11 +50,11 @@ async def test_publish_query_liveliness(zenoh_endpoint):
         assert got.wait(5.0)
         assert json.loads(received[-1])["seq"] >= 2
 
-        ok = await asyncio.to_thread(_get, client, "handeyed/right/control/echo?x=1", b"hi")
+        ok = await asyncio.to_thread(query, client, "handeyed/right/control/echo?x=1", b"hi")
         assert ok == [("ok", {"params": "x=1", "payload": "hi"})]
-        refused = await asyncio.to_thread(_get, client, "handeyed/right/control/echo", b"bad")
+        refused = await asyncio.to_thread(query, client, "handeyed/right/control/echo", b"bad")
         assert refused == [("err", {"error": "bad payload"})]
-        crashed = await asyncio.to_thread(_get, client, "handeyed/right/control/echo", b"boom")
+        crashed = await asyncio.to_thread(query, client, "handeyed/right/control/echo", b"boom")
         assert crashed[0][0] == "err" and "internal error" in crashed[0][1]["error"]
         assert transport.query_errors == 2
 

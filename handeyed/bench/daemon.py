@@ -28,7 +28,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -482,40 +482,39 @@ def _pipeline_figures(report: Report) -> dict[str, Figure]:
     data, _ = _records_bytes(n)
     profile, _ = ProfileStore(None, "cg2-22").load("generic")
 
-    def ours() -> float:
+    def parsed(limit: int) -> Iterator[RawRecord]:
+        """The stream's records, parsed as the driver does (the parse is part of the cost)."""
         codec = HostCodec(n_sensors=22)
         codec.send(StartStream())
+        codec.receive_data(data, 0)
+        done = 0
+        while done < limit:
+            ev = codec.next_event()
+            if ev is NEED_DATA:
+                return
+            if isinstance(ev, RawRecord):
+                done += 1
+                yield ev
+
+    def ours() -> float:
         mapper = Mapper.from_profile(profile, SENSORS_22)
         pipe = Pipeline(mapper, JointKalman(len(JOINT_NAMES), 0.01, 50.0, 1e-4), "right")
         t0 = time.perf_counter_ns()
-        codec.receive_data(data, 0)
         done = 0
-        while True:
-            ev = codec.next_event()
-            if ev is NEED_DATA:
-                break
-            if isinstance(ev, RawRecord):
-                pipe.process(ev)
-                done += 1
+        for ev in parsed(n):
+            pipe.process(ev)
+            done += 1
         return (time.perf_counter_ns() - t0) / 1e3 / done
 
     def plain() -> float:
-        codec = HostCodec(n_sensors=22)
-        codec.send(StartStream())
         kf = reference_filter(len(JOINT_NAMES), 0.01, 50.0, 1e-4)
         joints = [(j, profile.joints.get(j)) for j in JOINT_NAMES]
         index = {s: i for i, s in enumerate(SENSORS_22)}
         from handeyed.calibration.profile import expand_features
 
         t0 = time.perf_counter_ns()
-        codec.receive_data(data, 0)
         done = 0
-        while True:
-            ev = codec.next_event()
-            if ev is NEED_DATA:
-                break
-            if not isinstance(ev, RawRecord):
-                continue
+        for ev in parsed(4000):
             angles = []
             for _, jm in joints:
                 if jm is None or not jm.sensors:  # the 22-sensor generic profile maps every joint
@@ -535,8 +534,6 @@ def _pipeline_figures(report: Report) -> dict[str, Figure]:
             )
             json.dumps({"seq": ev.seq, "sensors": list(ev.sensors)})
             done += 1
-            if done >= 4000:
-                break
         return (time.perf_counter_ns() - t0) / 1e3 / done
 
     ours_us = min(ours() for _ in range(3))

@@ -17,10 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from handeyed.calibration.profile import FEATURES, expand_features
 from handeyed.errors import CalibrationError
 
 #: Feature maps named in the profile file.
-FEATURE_MAPS = ("linear", "quadratic")
+FEATURE_MAPS = tuple(FEATURES)
 
 #: Ridge penalties on the standardised features, as a fraction of the total weight (≈ n):
 #: 1e-7 is ordinary least squares in all but name, 10 shrinks a weak feature to almost nothing.
@@ -31,31 +32,18 @@ RIDGE_ALPHAS = np.logspace(-7.0, 1.0, 17)
 RCOND = 1e-10
 
 
-def quadratic_pairs(k: int) -> list[tuple[int, int]]:
-    """The ``(a, b)`` index pairs, ``a <= b``, row-major, of the quadratic feature map."""
-    return [(a, b) for a in range(k) for b in range(a, k)]
-
-
 def feature_map(x: np.ndarray, features: str) -> np.ndarray:
-    """``φ(x)`` of the profile file for counts ``x`` (``(n, k)``): ``(n, p)`` float.
-
-    ``"linear"``: the counts themselves. ``"quadratic"``: the counts followed by every product
-    ``x_a · x_b`` with ``a <= b``, row-major over the columns.
-    """
+    """``φ(x)`` of the profile file for counts ``x`` (``(n, k)``, or ``(n,)`` for one sensor):
+    ``(n, p)`` float. The definition is :func:`handeyed.calibration.profile.expand_features`;
+    this only adds the fitter's input shapes and error type."""
     x = np.asarray(x, dtype=float)
     if x.ndim == 1:
         x = x[:, None]
-    if features == "linear":
-        return x
-    if features == "quadratic":
-        a, b = np.triu_indices(x.shape[1])  # row-major a <= b, same order as quadratic_pairs
-        return np.concatenate([x, x[:, a] * x[:, b]], axis=1)
-    raise CalibrationError(f"unknown feature map {features!r} (known: {', '.join(FEATURE_MAPS)})")
-
-
-def n_features(k: int, features: str) -> int:
-    """Number of columns of ``φ`` for ``k`` sensors."""
-    return k if features == "linear" else k + k * (k + 1) // 2
+    if features not in FEATURE_MAPS:
+        raise CalibrationError(
+            f"unknown feature map {features!r} (known: {', '.join(FEATURE_MAPS)})"
+        )
+    return expand_features(features, x)
 
 
 # --- the paper's closed forms (§7, eqs 7-8 and 13-15) ------------------------------------------

@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, prefix
+
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -39,14 +41,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         metavar="S",
         help="seconds to wait for a still hold per pose (default 15)",
     )
-    p.add_argument("--glove", default="right", help="glove key segment (default right)")
-    p.add_argument("--namespace", default="handeyed")
-    p.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        help="Zenoh endpoint of the daemon (default tcp/127.0.0.1:7447)",
-    )
+    add_daemon_arguments(p)
     return p
 
 
@@ -70,12 +65,12 @@ class _Remote:
 def main(args: argparse.Namespace) -> int:
     from handeyed.transport import open_client
 
-    endpoints = args.connect or ["tcp/127.0.0.1:7447"]
+    where = endpoints(args)
     prompts_dir = Path(args.prompts) if args.prompts else None
     if prompts_dir:
         prompts_dir.mkdir(parents=True, exist_ok=True)
-    with open_client(endpoints, wait_s=10.0) as session:
-        remote = _Remote(session, f"{args.namespace}/{args.glove}")
+    with open_client(where, wait_s=10.0) as session:
+        remote = _Remote(session, prefix(args))
         if args.redo:
             print("re-don: hold a flat hand, seen from the little-finger side, then from the back")
             out = remote.call("redo", {"subject": args.subject, "timeout_s": args.timeout},

@@ -10,6 +10,8 @@ import sys
 import threading
 import time
 
+from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, prefix
+
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -23,14 +25,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         ),
     )
     p.add_argument("-o", "--output", required=True, metavar="FILE", help="recording to write")
-    p.add_argument("--glove", default="right", help="glove key segment (default right)")
-    p.add_argument("--namespace", default="handeyed")
-    p.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        help="Zenoh endpoint of the daemon (default tcp/127.0.0.1:7447)",
-    )
+    add_daemon_arguments(p)
     p.add_argument("--streams", default="raw,joints", help="comma-separated: raw, joints")
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds")
     p.add_argument("--count", type=int, default=0, metavar="N", help="stop after N messages")
@@ -50,7 +45,7 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"unknown stream(s) {bad}; choose from {', '.join(STREAMS)}", key="--streams"
         )
-    endpoints = args.connect or ["tcp/127.0.0.1:7447"]
+    where = endpoints(args)
     inbox: queue.Queue[tuple[str, int, bytes]] = queue.Queue()
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -62,12 +57,12 @@ def main(args: argparse.Namespace) -> int:
 
         return on_sample
 
-    keys = [f"{args.namespace}/{args.glove}/{s}" for s in streams]
+    keys = [f"{prefix(args)}/{s}" for s in streams]
     started = time.monotonic()
     last_report = started
     with (
-        open_client(endpoints, wait_s=10.0) as session,
-        RecordingWriter(args.output, source=",".join(endpoints), keys=keys) as writer,
+        open_client(where, wait_s=10.0) as session,
+        RecordingWriter(args.output, source=",".join(where), keys=keys) as writer,
     ):
         for stream, key in zip(streams, keys, strict=True):
             session.declare_subscriber(key, subscriber(stream))

@@ -9,6 +9,8 @@ import math
 import sys
 import time
 
+from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, prefix
+
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -20,15 +22,8 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "as a Zenoh client to the daemon's endpoint."
         ),
     )
-    p.add_argument("--glove", default="right", help="glove key segment (default right)")
+    add_daemon_arguments(p)
     p.add_argument("--raw", action="store_true", help="show raw sensor counts instead of angles")
-    p.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        help="Zenoh endpoint of the daemon (default tcp/127.0.0.1:7447; repeatable)",
-    )
-    p.add_argument("--namespace", default="handeyed", help="key namespace (default handeyed)")
     p.add_argument("--count", type=int, default=0, metavar="N", help="exit after N samples")
     p.add_argument(
         "--timeout",
@@ -74,8 +69,8 @@ def main(args: argparse.Namespace) -> int:
     from handeyed.errors import DeviceTimeout
     from handeyed.transport import open_client
 
-    endpoints = args.connect or ["tcp/127.0.0.1:7447"]
-    key = f"{args.namespace}/{args.glove}/{'raw' if args.raw else 'joints'}"
+    where = endpoints(args)
+    key = f"{prefix(args)}/{'raw' if args.raw else 'joints'}"
     inbox: queue.Queue[bytes] = queue.Queue(maxsize=64)
 
     def on_sample(sample: zenoh.Sample) -> None:  # zenoh's thread: copy and hand over
@@ -85,9 +80,9 @@ def main(args: argparse.Namespace) -> int:
     tty = sys.stdout.isatty() and not args.plain
     seen = 0
     stamps: list[float] = []
-    with open_client(endpoints, wait_s=args.timeout or None) as session:
+    with open_client(where, wait_s=args.timeout or None) as session:
         session.declare_subscriber(key, on_sample)
-        print(f"watching {key} via {', '.join(endpoints)} (Ctrl-C to stop)", file=sys.stderr)
+        print(f"watching {key} via {', '.join(where)} (Ctrl-C to stop)", file=sys.stderr)
         while not args.count or seen < args.count:
             try:
                 payload = inbox.get(timeout=args.timeout or None)
