@@ -355,6 +355,36 @@ print(json.dumps(stamps))
 """
 
 
+_IDLE_LOOP = """
+import asyncio, json, sys, time
+import zenoh
+async def main():
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))
+    session = zenoh.open(conf)
+    loop = asyncio.get_running_loop()
+    t0 = loop.time(); c0 = time.process_time(); n = int(float(sys.argv[2]) * 100)
+    for k in range(n):
+        await asyncio.sleep(max(0.0, t0 + k * 0.01 - loop.time()))
+    print(100.0 * (time.process_time() - c0) / (loop.time() - t0))
+    session.close()
+asyncio.run(main())
+"""
+
+
+def _idle_floor_cpu(seconds: float) -> float:
+    """CPU % of an asyncio loop waking at 100 Hz with an open Zenoh session, doing nothing."""
+    out = subprocess.run(
+        [sys.executable, "-c", _IDLE_LOOP, f"tcp/127.0.0.1:{_free_port()}", str(seconds)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def _emulator(link: str) -> subprocess.Popen[str]:
     proc = subprocess.Popen(
         [sys.executable, "-m", "handeyed", "emulate", "--model", "cg2-22", "--link", link],
@@ -442,6 +472,12 @@ def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
             "pyserial G-poll loop that does nothing with the records",
         ),
         "daemon_rss_steady": Figure(rss, "MB", target="<= 120 MB"),
+        "idle_loop_with_zenoh_cpu": Figure(
+            _idle_floor_cpu(seconds),
+            "% core",
+            note="an asyncio loop waking at 100 Hz with an open Zenoh session and no work: "
+            "the floor under daemon_cpu on this machine",
+        ),
         "pyserial_loop_period_jitter_p99": Figure(
             float(np.percentile(loop_jitter, 99)),
             "ms",
