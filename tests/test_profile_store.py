@@ -1,11 +1,9 @@
-"""Profile names → files, the shipped generic profiles, and the generic map as a fit prior."""
+"""Profile names → files, and the shipped generic profiles."""
 
 import json
 
-import numpy as np
 import pytest
 
-from handeyed.calibration.profile import Profile
 from handeyed.errors import CalibrationError
 from handeyed.profiles import ProfileStore, shipped_dir
 
@@ -37,28 +35,3 @@ def test_names_are_never_paths(tmp_path, name):
 def test_missing_profile_names_the_file(tmp_path):
     with pytest.raises(CalibrationError, match="nobody.json: no such profile"):
         ProfileStore(tmp_path, "cg2-22").load("nobody")
-
-
-def test_prior_kept_where_it_maps_the_labels_better():
-    from handeyed.calibration.fit import FitData, fit_profile
-    from handeyed.calibration.refit import keep_prior_where_better
-    from handeyed.emulator.motion import random_poses
-    from handeyed.emulator.subject import Subject
-    from handeyed.hand import GLOVE_MODELS
-
-    generic, _ = ProfileStore(None, "cg2-22").load("generic")
-    subject = Subject.default()  # the generic profile is this subject's map
-    model = GLOVE_MODELS["cg2-22"]
-    rng = np.random.default_rng(1)
-    poses = random_poses(rng, 12, subject=subject)
-    counts = subject.sensor_counts(poses, model, rng).astype(float)
-    labels = poses + np.radians(rng.normal(0, 4.0, poses.shape))  # few, noisy labels
-    data = FitData(model.sensors, counts, labels)
-    result = fit_profile(data)
-    profile, kept = keep_prior_where_better(dict(result.profile), generic, data, result)
-    assert kept, "with 12 noisy labels the generic map should beat some fitted joints"
-    for joint, rmse in kept.items():
-        assert profile["joints"][joint]["fit"]["source"] == generic.id
-        assert rmse <= result.profile["joints"][joint]["fit"]["cv_rmse_deg"]
-    Profile.from_dict(profile)  # still a valid profile
-    assert set(profile["joints"]) == set(result.profile["joints"])

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import datetime as _dt
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,8 +26,6 @@ class SessionFit:
     data: FitData
     result: FitResult
     profile: Profile
-    #: Joints that kept the prior (generic) map, with its RMSE on the labels, degrees.
-    kept_prior: dict[str, float] = field(default_factory=dict)
 
 
 def session_fit_data(session: Session, *, use_truth: bool = False) -> FitData:
@@ -65,12 +63,6 @@ def fit_session(
     wrist) keep the map of ``fallback`` (default: the shipped generic profile of this glove),
     marked ``"fit": {"source": "generic"}``, so the new profile never publishes a constant
     where the old one moved. ``fallback=None`` leaves them out.
-
-    The fallback map is also a candidate with no parameters for every fitted joint: its error
-    on the session's labels is an honest out-of-sample error (it never saw them), so when it is
-    no worse than the chosen model's cross-validated error, the joint keeps it
-    (:attr:`SessionFit.kept_prior`). Few labels over a narrow range then cannot make a joint
-    worse than before calibration.
     """
     data = session_fit_data(session, use_truth=use_truth)
     result = fit_profile(data, models=tuple(models), progress=progress)
@@ -81,9 +73,7 @@ def fit_session(
         fallback_profile = _shipped_generic(data.glove_model, bits)
     else:
         fallback_profile = fallback
-    kept: dict[str, float] = {}
     if fallback_profile is not None:
-        profile_dict, kept = keep_prior_where_better(profile_dict, fallback_profile, data, result)
         profile_dict = with_fallback(profile_dict, fallback_profile)
     if profile_id:
         profile_dict["id"] = profile_id
@@ -91,7 +81,7 @@ def fit_session(
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
         profile_dict["id"] = f"{data.subject or 'profile'}-{stamp}"
     profile = Profile.from_dict(profile_dict, source=f"fit of {session.directory}")
-    return SessionFit(data, result, profile, kept)
+    return SessionFit(data, result, profile)
 
 
 def _shipped_generic(glove_model: str, bits: int) -> Profile | None:
@@ -101,52 +91,6 @@ def _shipped_generic(glove_model: str, bits: int) -> Profile | None:
         return ProfileStore(None, glove_model, bits).load("generic")[0]
     except CalibrationError:
         return None
-
-
-def keep_prior_where_better(
-    profile: dict[str, Any], prior: Profile, data: FitData, result: FitResult
-) -> tuple[dict[str, Any], dict[str, float]]:
-    """``profile`` with each fitted joint replaced by ``prior``'s map where that maps the labels
-    at least as well as the fitted model's cross-validated RMSE; and those joints' errors."""
-    import numpy as np
-
-    from handeyed.calibration.mapping import Mapper
-    from handeyed.hand import JOINT_NAMES
-
-    try:
-        predicted = Mapper.from_profile(prior, data.sensors).map_batch(data.counts)
-    except CalibrationError:
-        return profile, {}
-    excluded = {c for c, _ in result.excluded_captures}
-    gross = set(result.excluded_labels)
-    weights = np.ones_like(data.angles) if data.weights is None else data.weights
-    prior_entries = prior.to_dict()["joints"]
-    joints = dict(profile["joints"])
-    kept: dict[str, float] = {}
-    for name, entry in profile["joints"].items():
-        j = JOINT_NAMES.index(name)
-        fit = entry.get("fit") or {}
-        cv = fit.get("cv_rmse_deg")
-        if (
-            name not in prior_entries
-            or not isinstance(cv, int | float)
-            or entry["model"] == "ratio"
-        ):
-            continue
-        rows = [i for i in range(data.n) if np.isfinite(data.angles[i, j]) and weights[i, j] > 0
-                and i not in excluded and (i, name) not in gross]  # fmt: skip
-        if len(rows) < 4:
-            continue
-        w = weights[rows, j]
-        err = np.degrees(predicted[rows, j] - data.angles[rows, j])
-        rmse = float(np.sqrt(np.sum(w * err**2) / np.sum(w)))
-        if rmse <= cv:
-            joints[name] = {
-                **prior_entries[name],
-                "fit": {"source": str(prior.id), "n": len(rows), "rmse_deg": rmse},
-            }
-            kept[name] = rmse
-    return {**profile, "joints": joints}, kept
 
 
 def with_fallback(profile: dict[str, Any], fallback: Profile) -> dict[str, Any]:
