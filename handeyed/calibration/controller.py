@@ -143,6 +143,13 @@ class CalibrationController:
                  len(poses))  # fmt: skip
 
     def _open_camera(self) -> Any:
+        from handeyed.errors import VisionError
+        from handeyed.vision import require_vision
+
+        try:
+            require_vision()
+        except VisionError as err:
+            raise CalibrationRefused(str(err)) from None
         if self.camera == "synthetic":
             if self.emulator is None:
                 raise CalibrationRefused(

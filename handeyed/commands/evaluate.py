@@ -57,6 +57,9 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def main(args: argparse.Namespace) -> int:
     from handeyed.errors import ConfigError
+    from handeyed.vision import require_vision
+
+    require_vision()
     from handeyed.evaluate import evaluate, format_table, write_json
 
     if args.poses is not None and args.poses < 4:

@@ -77,6 +77,9 @@ def main(args: argparse.Namespace) -> int:
     import numpy as np
 
     from handeyed import hand
+    from handeyed.vision import require_vision
+
+    require_vision()
     from handeyed.vision.render import render_prompt, save_png
     from handeyed.vision.views import VIEWS
 

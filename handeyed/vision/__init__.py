@@ -12,6 +12,19 @@ synthetic camera, live view), :mod:`~handeyed.vision.synthetic` (the synthetic c
 OpenCV is imported lazily inside functions, so importing this package does not load it.
 """
 
+from handeyed.errors import VisionError
 from handeyed.vision.result import Marker, VisionResult
 
-__all__ = ["Marker", "VisionResult"]
+__all__ = ["Marker", "VisionResult", "require_vision"]
+
+
+def require_vision() -> None:
+    """Raise :class:`VisionError` with the install hint when OpenCV or SciPy is missing."""
+    import importlib.util
+
+    missing = [m for m in ("cv2", "scipy") if importlib.util.find_spec(m) is None]
+    if missing:
+        raise VisionError(
+            f"calibration and rendering need the vision extra ({', '.join(missing)} missing): "
+            "pip install 'handeyed[vision]'"
+        )
