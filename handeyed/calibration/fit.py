@@ -138,9 +138,10 @@ def _coupled_neighbourhoods() -> dict[str, tuple[str, ...]]:
         "thumb_tm_flex": ("thumb_rotation", "thumb_index_abd", "thumb_mcp", "index_mcp"),
         "thumb_tm_abd": ("thumb_rotation", "thumb_index_abd", "thumb_mcp", "index_mcp"),
         "index_abd": ("index_middle_abd", "middle_ring_abd", "index_mcp", "middle_mcp"),
-        "middle_abd": ("index_middle_abd", "middle_ring_abd", "index_mcp", "middle_mcp",
-                       "ring_mcp"),
-        "ring_abd": ("middle_ring_abd", "ring_pinky_abd", "middle_mcp", "ring_mcp", "pinky_mcp"),
+        # The middle and ring fingers sit between two spread sensors already: only their
+        # own MCP is added (the neighbours' MCPs overfit the few back-view captures).
+        "middle_abd": ("index_middle_abd", "middle_ring_abd", "middle_mcp"),
+        "ring_abd": ("middle_ring_abd", "ring_pinky_abd", "ring_mcp"),
         "pinky_abd": ("ring_pinky_abd", "middle_ring_abd", "ring_mcp", "pinky_mcp"),
     }  # fmt: skip
     for cmc in ("index_cmc", "ring_cmc", "pinky_cmc"):
