@@ -84,6 +84,9 @@ FILE_MODEL = {"coupled": "ridge"}
 ROWS_PER_COEF = 3
 #: The labelled captures a joint needs before it is fitted at all.
 MIN_CAPTURES = 4
+#: Weight of the prior DIP/PIP ratio (2/3) when fitting a finger's ratio, in rad² of PIP: as
+#: much as three captures with the PIP at 30°.
+RATIO_PRIOR_RAD2 = 3 * np.radians(30.0) ** 2
 #: A capture whose labels are gross on at least this fraction of its labelled joints (and on
 #: three or more) is a wrong pose or a glove/vision mismatch: it is excluded as a whole.
 WHOLE_CAPTURE_FRACTION = 0.5
@@ -533,8 +536,11 @@ def _fit_ratio(
         return DEFAULT_DIP_RATIO, None, f"{finger}: too few DIP/PIP labels, default ratio 2/3"
 
     def ratio(sel: np.ndarray) -> float:
-        den = float((ww[sel] * p[sel]) @ p[sel])
-        return float((ww[sel] * d[sel]) @ p[sel]) / den if den > 0 else DEFAULT_DIP_RATIO
+        # Shrunk towards 2/3 by RATIO_PRIOR_RAD2: a few labels at small PIP angles say little
+        # about the ratio (label noise over a short lever), many labels over a wide range win.
+        den = float((ww[sel] * p[sel]) @ p[sel]) + RATIO_PRIOR_RAD2
+        num = float((ww[sel] * d[sel]) @ p[sel]) + RATIO_PRIOR_RAD2 * DEFAULT_DIP_RATIO
+        return num / den
 
     everything = np.ones(len(rows), dtype=bool)
     r = ratio(everything)
