@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from daemon_harness import Collector, DaemonProcess, client, gap_free, query, wait_status
 
@@ -148,12 +149,16 @@ def test_quick_redo_refits_offsets_only(zenoh_endpoint, tmp_path):
     before = Profile.from_dict(shifted)
     moved = [j for j in flexion if f"  {j} " in run.stdout]
     assert len(moved) >= 4, run.stdout  # the flat side view measures most flexion joints
+    residual = []
     for joint in flexion:
         j_after, j_before = after.joints[joint], before.joints[joint]
         assert j_after.coef == j_before.coef and j_after.gain == j_before.gain  # slopes kept
         truth = generic["joints"][joint]["intercept"]
-        if joint in moved:  # the offset went most of the way back
-            assert abs(j_after.intercept - truth) < abs(j_before.intercept - truth) / 2, joint
+        if joint in moved:  # one capture: back to within its label noise (a few degrees)
+            assert abs(j_after.intercept - truth) < 0.8 * abs(j_before.intercept - truth), joint
+            residual.append(abs(j_after.intercept - truth))
         else:
             assert j_after.intercept == j_before.intercept, joint
+    # On average the 8° offset error is mostly gone.
+    assert np.mean(residual) < 0.5 * 0.14
     assert code == 0, err

@@ -134,12 +134,11 @@ def _coupled_neighbourhoods() -> dict[str, tuple[str, ...]]:
     Leaner than the ``poly`` neighbourhoods, so the model stays fittable from the few captures
     one view provides: an abduction sensor sits between two fingers and is pulled by *their*
     MCP flexion, and measures a spread, so a finger's own angle also needs the next spread
-    sensor; the thumb's two TM sensors by thumb MCP and index MCP flexion; the palm arch
-    by ring and pinky MCP flexion.
+    sensor; the palm arch by ring and pinky MCP flexion.
     """
+    # The thumb's TM joints have none: the views that label them barely move thumb and index
+    # MCP, so the extra terms were unidentified and extrapolated badly (handeyed evaluate).
     table = {
-        "thumb_tm_flex": ("thumb_rotation", "thumb_index_abd", "thumb_mcp", "index_mcp"),
-        "thumb_tm_abd": ("thumb_rotation", "thumb_index_abd", "thumb_mcp", "index_mcp"),
         "index_abd": ("index_middle_abd", "middle_ring_abd", "index_mcp", "middle_mcp"),
         # The middle and ring fingers sit between two spread sensors already: only their
         # own MCP is added (the neighbours' MCPs overfit the few back-view captures).

@@ -135,11 +135,14 @@ def _series() -> list[list[tuple[str, str, np.ndarray, str]]]:
             )
         )
     thumb = []
-    for tm_flex, tm_abd, mcp, ip in _latin_hypercube(8, (0, 0, 0, 0), (45, 50, 50, 80), 14):
+    grid = _latin_hypercube(12, (0, 0, 0, 0), (45, 50, 50, 80), 14)
+    for k, (tm_flex, tm_abd, mcp, ip) in enumerate(grid):
+        # Every other thumb pose is filmed by the view that follows the prompted thumb: it sees
+        # a bent thumb's MCP/IP markers; the fixed view measures TM flexion better.
         thumb.append(
             (
                 f"thumb-{tm_flex:.0f}-{tm_abd:.0f}-{mcp:.0f}-{ip:.0f}",
-                "thumb",
+                "thumb_bent" if k % 2 else "thumb",
                 _thumb(tm_flex, tm_abd, mcp, ip),
                 f"thumb across the palm {tm_flex:.0f}°, away from the index {tm_abd:.0f}°, "
                 f"bend {mcp:.0f}°/{ip:.0f}°",
