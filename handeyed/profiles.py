@@ -35,6 +35,11 @@ def shipped_dir() -> Path:
     return Path(str(resources.files("handeyed") / "data" / "profiles"))
 
 
+def shipped_generic_path(glove_model: str, bits: int) -> Path:
+    """The shipped generic profile for this glove at this record resolution (8 or 12 bits)."""
+    return shipped_dir() / GENERIC_FILES.get((glove_model, bits), "generic.json")
+
+
 class ProfileStore:
     """Resolves profile names in one directory (``None``: the shipped profiles)."""
 
@@ -53,8 +58,7 @@ class ProfileStore:
         shipped_here = self.directory.resolve() == shipped_dir().resolve()
         if name == "generic" and (shipped_here or not path.exists()):
             # The shipped generic profile made for this glove and record resolution.
-            key = (self.glove_model, self.bits)
-            shipped = shipped_dir() / GENERIC_FILES.get(key, "generic.json")
+            shipped = shipped_generic_path(self.glove_model, self.bits)
             if shipped.exists():
                 return shipped
         return path

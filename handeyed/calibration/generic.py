@@ -18,7 +18,6 @@ import argparse
 import math
 import sys
 from collections.abc import Sequence
-from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
 
@@ -42,17 +41,12 @@ N_HELD_OUT = 1000
 CREATED = "2024-05-01T00:00:00+00:00"
 
 
-def profile_filename(model_name: str) -> str:
-    """File name of the generic profile of ``model_name`` in ``handeyed/data/profiles/``."""
-    return "generic.json" if model_name == "cg2-22" else f"generic-{model_name}.json"
-
-
 def generic_profile_path(model_name: str = "cg2-22") -> Path:
-    """Path of the shipped generic profile of ``model_name`` (inside the installed package)."""
-    glove_model(model_name)  # KeyError listing the known models
-    return Path(
-        str(resources.files("handeyed") / "data" / "profiles" / profile_filename(model_name))
-    )
+    """Path of the shipped generic profile of ``model_name`` at its native resolution (the
+    file :class:`~handeyed.profiles.ProfileStore` resolves ``generic`` to)."""
+    from handeyed.profiles import shipped_generic_path
+
+    return shipped_generic_path(model_name, glove_model(model_name).bits)  # KeyError: unknown
 
 
 def load_generic_profile(model_name: str = "cg2-22") -> Profile:
@@ -153,9 +147,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     for name in args.models:
         profile = build_generic_profile(name)
-        directory = args.output or generic_profile_path(name).parent
+        shipped = generic_profile_path(name)
+        directory = args.output or shipped.parent
         directory.mkdir(parents=True, exist_ok=True)
-        path = directory / profile_filename(name)
+        path = directory / shipped.name
         save_profile(profile, path)
         worst = max(
             (j.fit["cv_rmse_deg"] for j in profile.joints.values() if j.fit is not None),
