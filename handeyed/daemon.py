@@ -244,7 +244,6 @@ class Daemon:
 
         self._calibration = self._calibration_controller()
         self._spawn(self._records_loop(), name="records")
-        self._spawn(self._liveliness_loop(), name="liveliness")
         if cfg.calibration.watch:
             self._spawn(self._watch_profiles(), name="profile-watch")
         self._spawn(self.notifier.watchdog(self._healthy, self.should_exit), name="watchdog")
@@ -318,17 +317,9 @@ class Daemon:
     def _healthy(self) -> bool:
         return self.state == "running" and self._frames_flowing()
 
-    async def _liveliness_loop(self) -> None:
-        """Drop the ``alive`` token when frames stop; ``_on_record`` declares it again."""
-        while True:
-            await asyncio.sleep(0.05)
-            if self._transport.alive and not self._frames_flowing():
-                log.warning(
-                    "no frames for %.2f s: dropping liveliness", self.config.glove.reply_timeout_s
-                )
-                self._transport.set_alive(False)
-
     def _on_link_state(self, state: LinkState) -> None:
+        """The driver reports every change (stalled after reply_timeout_s of silence, unplugged,
+        disconnected): the token goes with it; ``_on_record`` declares it again."""
         self.link_state = state
         log.info("glove link: %s", state.value)
         if state is not LinkState.STREAMING and self._transport is not None:
