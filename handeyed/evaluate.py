@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from handeyed.calibration.capture import RecordTap, SyntheticFrames, capture_pose
+from handeyed.calibration.capture import RecordTap, prompt_and_capture
 from handeyed.calibration.fit import profile_for_model
 from handeyed.calibration.mapping import Mapper
 from handeyed.calibration.poses import SimulatedUser, pose_set
@@ -133,6 +133,7 @@ async def run_captures(
     """The emulated glove + driver + simulated user + synthetic camera, one capture per pose."""
     from handeyed.driver import GloveDriver
     from handeyed.emulator.glove import EmulatedGlove
+    from handeyed.vision.sources import SyntheticSource
 
     rng = np.random.default_rng(seed)
     with EmulatedGlove(model, subject, seed=seed) as glove:
@@ -147,15 +148,15 @@ async def run_captures(
 
         feeder = asyncio.create_task(feed())
         user = SimulatedUser(glove, rng)
-        frames = SyntheticFrames(glove.pose_at, seed=seed, hand=subject.hand,
-                                 hand_length_mm=subject.hand_length_mm)  # fmt: skip
+        # The simulated user holds its imperfect pose on the glove: the camera adds none.
+        camera = SyntheticSource(glove.pose_at, seed=seed, hand=subject.hand,
+                                 hand_length_mm=subject.hand_length_mm, finger_deg=0.0)  # fmt: skip
         done = 0
         try:
             for i, pose in enumerate(poses, 1):
-                user.follow(pose)
-                await asyncio.sleep(user.transition_s)
-                outcome = await capture_pose(pose, tap=tap, frames=frames, session=session,
-                                             hand=subject.hand, keep_truth=True)  # fmt: skip
+                outcome = await prompt_and_capture(pose, user=user, tap=tap, camera=camera,
+                                                   session=session, hand=subject.hand,
+                                                   keep_truth=True)  # fmt: skip
                 done += 1
                 note = (
                     f"vision: {outcome.vision_error}"

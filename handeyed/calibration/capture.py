@@ -13,9 +13,8 @@ from __future__ import annotations
 import asyncio
 import time
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +22,10 @@ from handeyed.calibration.session import CapturePose, Session
 from handeyed.errors import CalibrationError, VisionError
 from handeyed.hand import JOINT_INDEX, JOINT_NAMES
 from handeyed.records import RawRecord
+
+if TYPE_CHECKING:  # the vision package (OpenCV) is only imported when a capture runs
+    from handeyed.calibration.poses import SimulatedUser
+    from handeyed.vision.sources import CameraSource
 
 #: Hold window, seconds of glove records the capture pairs with the frame.
 HOLD_S = 0.5
@@ -71,50 +74,10 @@ def is_still(records: list[RawRecord], max_std_counts: float) -> bool:
     return bool(counts.std(axis=0).max() <= max_std_counts)
 
 
-class FrameSource(Protocol):
-    """What a capture needs of a camera: a frame of ``view`` now (the hand is being held)."""
-
-    def grab(self, view: str) -> Any:  # a handeyed.vision.synthetic.Frame
-        ...
-
-
-class SyntheticFrames:
-    """The synthetic camera watching the emulated subject (its truth over time).
-
-    The camera renders exactly the hand the glove measures (``finger_deg`` 0): the user's
-    imperfection is applied once, to the held pose, so glove and camera agree, and the
-    camera adds its own hand-orientation error, lighting, noise and blur.
-    """
-
-    def __init__(self, truth: Callable[[int], np.ndarray], *, seed: int | None = None,
-                 hand: str = "right", hand_length_mm: float = 185.0) -> None:  # fmt: skip
-        from handeyed.vision.synthetic import SyntheticCamera
-
-        self.truth = truth
-        self.hand = hand
-        self.hand_length_mm = hand_length_mm
-        self.camera = SyntheticCamera(seed, finger_deg=0.0)
-
-    def grab(self, view: str) -> Any:
-        t_ns = time.time_ns()
-        return self.camera.capture(self.truth(t_ns), view, hand=self.hand,
-                                   hand_length_mm=self.hand_length_mm, t_ns=t_ns)  # fmt: skip
-
-
-class DeviceFrames:
-    """A real camera (OpenCV device, URL, video file or image folder), via the vision sources."""
-
-    def __init__(self, spec: str) -> None:
-        from handeyed.vision.sources import open_source
-
-        self.source = open_source(spec)
-
-    def grab(self, view: str) -> Any:
-        self.source.view = view
-        return self.source.read()
-
-    def close(self) -> None:
-        self.source.close()
+def _read_view(camera: CameraSource, view: str) -> Any:
+    """One frame of ``view`` (a synthetic camera renders it; a real one is simply read)."""
+    camera.view = view
+    return camera.read()
 
 
 @dataclass(frozen=True)
@@ -176,7 +139,7 @@ async def capture_pose(
     pose: CapturePose,
     *,
     tap: RecordTap,
-    frames: FrameSource,
+    camera: CameraSource,
     session: Session,
     hand: str = "right",
     bits: int = 8,
@@ -196,7 +159,7 @@ async def capture_pose(
     scale = 16.0 if bits == 12 else 1.0
     window = await wait_still(tap, hold_s=hold_s, max_std_counts=STILL_STD_COUNTS * scale,
                               timeout_s=timeout_s)  # fmt: skip
-    frame = await asyncio.to_thread(frames.grab, pose.view)
+    frame = await asyncio.to_thread(_read_view, camera, pose.view)
     target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
     vision_error = None
     try:
@@ -241,3 +204,14 @@ async def capture_pose(
         path=str(path),
         label_error_deg=label_err,
     )
+
+
+async def prompt_and_capture(
+    pose: CapturePose, *, user: SimulatedUser | None, **capture: Any
+) -> CaptureOutcome:
+    """:func:`capture_pose` after the prompt is shown; with an emulated glove its simulated
+    user first moves to (its own rendition of) the pose."""
+    if user is not None:
+        user.follow(pose)
+        await asyncio.sleep(user.transition_s)
+    return await capture_pose(pose, **capture)

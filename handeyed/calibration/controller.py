@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from handeyed.calibration.capture import DeviceFrames, RecordTap, SyntheticFrames, capture_pose
+from handeyed.calibration.capture import RecordTap, prompt_and_capture
 from handeyed.calibration.poses import SimulatedUser, pose_set
 from handeyed.calibration.session import CapturePose, Session
 from handeyed.config import valid_profile_name
@@ -67,7 +67,7 @@ class CalibrationController:
         self.subject = ""
         self.poses: list[CapturePose] = []
         self.state = "idle"
-        self._frames: Any = None
+        self._camera: Any = None
         self._user: SimulatedUser | None = None
         self._busy = asyncio.Lock()
         self.last_fit: dict[str, Any] | None = None
@@ -134,7 +134,7 @@ class CalibrationController:
 
     def _open(self, session: Session, subject: str, poses: list[CapturePose]) -> None:
         """Make ``session`` the open one: camera, simulated user, record tap."""
-        self._frames = self._open_camera()
+        self._camera = self._open_camera()
         self._user = SimulatedUser(self.emulator, self.rng) if self.emulator is not None else None
         self.session, self.subject, self.poses = session, subject, poses
         self.tap = RecordTap()
@@ -156,10 +156,19 @@ class CalibrationController:
                     "camera.source is 'synthetic', which needs the emulated glove (run --emulate); "
                     "set camera.source to a device, URL, video file or image folder"
                 )
+            from handeyed.vision.sources import SyntheticSource
+
             subject = self.emulator.subject
-            return SyntheticFrames(self.emulator.pose_at, hand=subject.hand,
-                                   hand_length_mm=subject.hand_length_mm)  # fmt: skip
-        return DeviceFrames(self.camera)
+            # The simulated user already holds its imperfect pose: the camera adds none.
+            return SyntheticSource(
+                self.emulator.pose_at,
+                hand=subject.hand,
+                hand_length_mm=subject.hand_length_mm,
+                finger_deg=0.0,
+            )
+        from handeyed.vision.sources import open_source
+
+        return open_source(self.camera)
 
     def _next_pose(self) -> CapturePose | None:
         done = self.session.captured_poses() if self.session else set()
@@ -190,12 +199,9 @@ class CalibrationController:
         if self._busy.locked():
             raise CalibrationRefused("a capture or fit is already running")
         async with self._busy:
-            if self._user is not None:
-                self._user.follow(pose)
-                await asyncio.sleep(self._user.transition_s)
             try:
-                outcome = await capture_pose(
-                    pose, tap=self.tap, frames=self._frames, session=self.session,
+                outcome = await prompt_and_capture(
+                    pose, user=self._user, tap=self.tap, camera=self._camera, session=self.session,
                     hand=self.glove.hand, bits=self.bits, timeout_s=float(timeout_s),
                     keep_truth=self.emulator is not None,
                 )  # fmt: skip
@@ -304,10 +310,9 @@ class CalibrationController:
         was = self.status()
         if self._user is not None:
             self._user.release()
-        close = getattr(self._frames, "close", None)
-        if close is not None:
-            close()
-        self.session, self.tap, self._frames, self._user = None, None, None, None
+        if self._camera is not None:
+            self._camera.close()
+        self.session, self.tap, self._camera, self._user = None, None, None, None
         self.poses, self.subject, self.state = [], "", "idle"
         return {"ok": True, "ended": was}
 

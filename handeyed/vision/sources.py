@@ -116,16 +116,19 @@ class SyntheticSource(CameraSource):
 
     ``angles`` returns the subject's true joint angles (25, radians) at a wall-clock time in ns
     (e.g. the emulated glove's motion); each frame renders them in the current ``view``.
+    ``finger_deg`` is the camera's own per-joint deviation from ``angles``; a closed loop whose
+    glove already holds the user's imperfect pose passes 0, so glove and camera see one hand.
     """
 
     def __init__(self, angles: Callable[[int], np.ndarray], *, view: str = "back",
                  seed: int | None = None, width: int = 640, height: int = 480,
-                 hand: str = "right", hand_length_mm: float = 185.0) -> None:  # fmt: skip
+                 hand: str = "right", hand_length_mm: float = 185.0,
+                 finger_deg: float = 3.0) -> None:  # fmt: skip
         self.angles = angles
         self.view = view
         self.hand = hand
         self.hand_length_mm = hand_length_mm
-        self.camera = SyntheticCamera(seed, width, height)
+        self.camera = SyntheticCamera(seed, width, height, finger_deg=finger_deg)
 
     def read(self) -> Frame:
         t_ns = time.time_ns()
