@@ -15,7 +15,6 @@ import json
 import os
 import re
 import tomllib
-import types
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -152,8 +151,6 @@ def _coerce(value: Any, hint: Any, *, source: str, key: str) -> Any:
         if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
             raise ConfigError(f"expected a list of strings, got {value!r}", source=source, key=key)
         return tuple(value)
-    if origin is types.UnionType:  # pragma: no cover - no optional keys yet
-        return value
     raise ConfigError(f"unsupported type {hint}", source=source, key=key)  # pragma: no cover
 
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import json
 import logging
 import time
@@ -134,12 +133,6 @@ def check_exposure(cfg: ZenohConfig, conf: zenoh.Config, control_enabled: bool) 
         )
 
 
-@dataclasses.dataclass
-class _Queryable:
-    entity: Any
-    handler: QueryHandler
-
-
 class ZenohTransport:
     """One Zenoh session with the daemon's declared entities.
 
@@ -156,7 +149,7 @@ class ZenohTransport:
         self._pub_joints: zenoh.Publisher | None = None
         self._pub_raw: zenoh.Publisher | None = None
         self._token: zenoh.LivelinessToken | None = None
-        self._queryables: list[_Queryable] = []
+        self._queryables: list[Any] = []  # declared entities, kept alive with the session
         self._loop: asyncio.AbstractEventLoop | None = None
         self._tasks: set[asyncio.Task[None]] = set()
         self.published = 0
@@ -226,7 +219,7 @@ class ZenohTransport:
                 query.drop()
 
         entity = self.session.declare_queryable(self.key(suffix), on_query, complete=True)
-        self._queryables.append(_Queryable(entity, handler))
+        self._queryables.append(entity)
 
     def _dispatch(self, query: zenoh.Query, handler: QueryHandler) -> None:
         task = asyncio.ensure_future(self._answer(query, handler))

@@ -234,16 +234,14 @@ def _daemon_run(report: Report) -> dict[str, Figure]:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.communicate()
+    tcp = _tcp_baseline(report)
     figures["latency_record_to_subscriber_p50"] = _with_baseline(
-        figures["latency_record_to_subscriber_p50"], _tcp_baseline(report), 50
+        figures["latency_record_to_subscriber_p50"], tcp, 50
     )
     figures["latency_record_to_subscriber_p99"] = _with_baseline(
-        figures["latency_record_to_subscriber_p99"], _tcp_baseline(report), 99
+        figures["latency_record_to_subscriber_p99"], tcp, 99
     )
     return figures
-
-
-_TCP_CACHE: dict[str, list[float]] = {}
 
 
 def _with_baseline(fig: Figure, samples: list[float], q: float) -> Figure:
@@ -275,8 +273,6 @@ s.close()
 
 def _tcp_baseline(report: Report) -> list[float]:
     """One-way latency (ms) of newline-delimited JSON over raw TCP loopback, two processes."""
-    if "tcp" in _TCP_CACHE:
-        return _TCP_CACHE["tcp"]
     report("  baseline: raw TCP loopback at the same rate …")
     n = int(LATENCY_S * RATE_HZ)
     with socket.socket() as server:
@@ -293,8 +289,7 @@ def _tcp_baseline(report: Report) -> list[float]:
                 rx = time.time_ns()
                 samples.append((rx - json.loads(line)["t_ns"]) / 1e6)
         proc.wait(timeout=30)
-    _TCP_CACHE["tcp"] = samples[int(RATE_HZ) :]  # drop the first second
-    return _TCP_CACHE["tcp"]
+    return samples[int(RATE_HZ) :]  # drop the first second
 
 
 def _watchfiles_latency_ms() -> float:

@@ -27,7 +27,7 @@ import numpy as np
 
 from handeyed.calibration.session import CapturePose
 from handeyed.emulator.motion import named_pose
-from handeyed.hand import JOINT_INDEX, JOINT_NAMES, LONG_FINGERS, clip_to_range
+from handeyed.hand import JOINT_INDEX, JOINT_NAMES, LONG_FINGERS, angles_vector, clip_to_range
 
 #: (MCP, PIP) degrees of the flexion series, flat to power grasp.
 FLEXION_LEVELS = ((0, 0), (15, 20), (30, 40), (45, 55), (60, 70), (75, 85), (90, 100))
@@ -45,10 +45,8 @@ _DIP_RATIO = 2.0 / 3.0
 
 
 def _pose(**deg: float) -> np.ndarray:
-    a = np.zeros(len(JOINT_NAMES))
-    for name, value in deg.items():
-        a[JOINT_INDEX[name]] = math.radians(value)
-    return a
+    """The 25 angles (radians) with the named joints set in degrees, the rest 0."""
+    return angles_vector({name: math.radians(v) for name, v in deg.items()})
 
 
 def _flexion(mcp: float, pip: float) -> np.ndarray:

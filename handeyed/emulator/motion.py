@@ -32,6 +32,7 @@ from handeyed.hand import (
     JOINT_NAMES,
     JOINT_UPPER,
     LONG_FINGERS,
+    angles_vector,
 )
 
 _N = len(JOINT_NAMES)
@@ -135,10 +136,7 @@ def random_pose(rng: np.random.Generator, *, subject: Subject | None = None) -> 
 
 
 def _pose(**deg: float) -> np.ndarray:
-    v = np.zeros(_N)
-    for name, value in deg.items():
-        v[_J[name]] = math.radians(value)
-    return v
+    return angles_vector({name: math.radians(v) for name, v in deg.items()})
 
 
 def _fingers(mcp: float, pip: float, abd: tuple[float, float, float, float] = (0, 0, 0, 0),
