@@ -45,7 +45,7 @@ class Pipeline:
 
     def map(self, record: RawRecord) -> np.ndarray:
         """Calibrated (and, when enabled, smoothed) angles of ``record``, radians."""
-        angles = self.mapper.map(np.asarray(record.sensors, dtype=float), out=self._angles)
+        angles = self.mapper.map(record.sensors, out=self._angles)  # a tuple fills φ directly
         if self.kalman is not None:
             angles = self.kalman.step(angles, out=self._smoothed)
         self.last_angles = angles
