@@ -83,6 +83,19 @@ async def take(records: AsyncIterator[RawRecord], n: int, timeout: float = 10.0)
     return out
 
 
+async def take_after(
+    records: AsyncIterator[RawRecord], t_ns: int, n: int, timeout: float = 10.0
+) -> list[RawRecord]:
+    """The next ``n`` records whose last byte was read after ``t_ns`` (earlier ones skipped)."""
+    out: list[RawRecord] = []
+    async with asyncio.timeout(timeout):
+        while len(out) < n:
+            record = await anext(records)
+            if record.t_ns > t_ns:
+                out.append(record)
+    return out
+
+
 def check_records(records: list[RawRecord], model: str, mode: str) -> None:
     gm = glove_model(model)
     top = 4094 if mode == "stream16" else 255
@@ -146,9 +159,12 @@ async def test_garbage_is_resynced_and_counted() -> None:
         with emulated("cg2-22") as glove:
             async with driving(glove.path, mode=mode) as (driver, _, records):
                 await take(records, 5)
+                injected_ns = time.time_ns()
                 glove.inject(b"\x00junk\xffS\x01\x02")
                 glove.inject(b"G\x05\x05")  # a truncated record
-                after = await take(records, 10)
+                # Records read before the junk may still be queued (a loaded machine): take
+                # ten that the line delivered after it, so the junk has surely been parsed.
+                after = await take_after(records, injected_ns, 10)
                 assert driver.stats.resyncs >= 1
                 assert driver.stats.dropped_bytes >= 5
                 assert driver.state is LinkState.STREAMING
