@@ -146,12 +146,21 @@ async def test_stream_sequence_follows_device_clock() -> None:
     with emulated("cg2-22") as glove:
         async with driving(glove.path, mode="stream", rate_hz=50.0) as (driver, _, records):
             got = await take(records, 10)
+            dropped_ns = time.time_ns()
             glove.drop_next_bytes(29 * 2)  # two whole records lost on the line
-            more = await take(records, 5)
+            # Records still queued from before the loss (a loaded machine) come first: keep
+            # reading, all of them, until five arrived after it.
+            after: list[RawRecord] = []
+            async with asyncio.timeout(10):
+                while sum(r.t_ns > dropped_ns for r in after) < 5:
+                    after.append(await anext(records))
             assert driver.stats.dropped == 2
         ticks = [r.device_ticks or 0 for r in got]
         assert {b - a for a, b in zip(ticks, ticks[1:], strict=False)} == {2304}  # 115200 / 50
-        assert more[0].seq == got[-1].seq + 3
+        # Exactly one jump, of three: the two lost records, nothing else missing or repeated.
+        seqs = [got[-1].seq, *(r.seq for r in after)]
+        steps = [b - a for a, b in zip(seqs, seqs[1:], strict=False)]
+        assert sorted(steps) == [1] * (len(steps) - 1) + [3]
 
 
 async def test_garbage_is_resynced_and_counted() -> None:
