@@ -191,7 +191,7 @@ async def test_random_junk_never_stops_the_flow() -> None:
                     glove.inject(junk)
                     glove.drop_next_bytes(rng.randrange(1, 30))
                     await take(records, 2)
-                after = await take(records, 10)
+                after = await take_after(records, time.time_ns(), 10)  # the junk is all parsed
                 assert driver.stats.resyncs >= 1
                 assert driver.state is LinkState.STREAMING
             check_records(after, model, mode)
