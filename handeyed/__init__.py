@@ -19,7 +19,8 @@ from handeyed.errors import (
     TransportError,
     VisionError,
 )
-from handeyed.hand import GLOVE_MODELS, JOINT_NAMES, POSTURE_JOINTS, SENSORS_18, SENSORS_22
+from handeyed.gloves import GLOVE_MODELS
+from handeyed.hand import JOINT_NAMES, POSTURE_JOINTS, SENSORS_18, SENSORS_22
 from handeyed.records import JointSample, LinkState, RawRecord
 
 __version__ = "0.1.0"

@@ -22,11 +22,11 @@ from pathlib import Path
 from typing import Any
 
 from handeyed.errors import ConfigError
+from handeyed.gloves import AUTO, BAUD_RATES, MODEL_NAMES, MODES, NOMINAL_RATE_HZ
 
-GLOVE_MODELS = ("auto", "cg2-18", "cg2-22", "cg3")
-GLOVE_MODES = ("poll", "stream", "stream16")
+GLOVE_MODELS = (AUTO, *MODEL_NAMES)
+GLOVE_MODES = MODES
 ZENOH_MODES = ("peer", "client", "router")
-BAUD_RATES = (9600, 19200, 38400, 57600, 115200)
 _PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")
 _NAMESPACE = re.compile(r"^[A-Za-z0-9_-]+(/[A-Za-z0-9_-]+)*$")
@@ -39,7 +39,7 @@ class GloveConfig:
     port: str = "/dev/ttyUSB0"
     model: str = "auto"
     baud: int = 115200
-    rate_hz: float = 100.0
+    rate_hz: float = NOMINAL_RATE_HZ
     mode: str = "poll"
     reply_timeout_s: float = 0.5
 

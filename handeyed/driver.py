@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from handeyed.errors import DeviceError, DeviceInitError, DeviceIOError, DeviceTimeout
-from handeyed.hand import GLOVE_MODELS, GloveModel
+from handeyed.gloves import GLOVE_MODELS, GloveModel
 from handeyed.protocol import commands as c
 from handeyed.protocol.events import NEED_DATA, ErrorReply, FrameDropped, Reply
 from handeyed.protocol.host import HostCodec

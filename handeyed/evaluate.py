@@ -37,7 +37,8 @@ from handeyed.calibration.poses import SimulatedUser, pose_set
 from handeyed.calibration.profile import Profile
 from handeyed.calibration.refit import fit_session, with_fallback
 from handeyed.calibration.session import CapturePose, Session
-from handeyed.hand import GLOVE_MODELS, JOINT_BY_NAME, JOINT_NAMES, JointGroup
+from handeyed.gloves import GLOVE_MODELS
+from handeyed.hand import JOINT_BY_NAME, JOINT_NAMES, JointGroup
 from handeyed.profiles import ProfileStore
 
 GROUPS = ("flexion", "abduction", "thumb", "dip")

@@ -19,6 +19,7 @@ import enum
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import Protocol
 
 import numpy as np
 
@@ -44,58 +45,6 @@ SENSOR_MASK_BIT: Mapping[str, int] = MappingProxyType(
     dict(zip(SENSORS_22, (0, 1, 2, 3, 4, 5, 6, 8, 9, 10, 11, 12, 13, 14, 15,
                           16, 17, 18, 19, 20, 21, 22), strict=True))
 )  # fmt: skip
-MASK_18 = 0x7BBB3F
-MASK_22 = 0x7FFF7F
-
-
-@dataclass(frozen=True, slots=True)
-class GloveModel:
-    """A glove model the driver and emulator know.
-
-    ``sensors`` are the names in record order; ``max_count`` is the largest value a healthy
-    channel sends (255 for 8-bit records, 4094 for the 12-bit CG III stream).
-    """
-
-    name: str
-    sensors: tuple[str, ...]
-    generation: int  # 2 for CyberGlove II, 3 for CyberGlove III
-    bits: int  # resolution of the native high-resolution stream (8 or 12)
-
-    @property
-    def n_sensors(self) -> int:
-        return len(self.sensors)
-
-    @property
-    def max_count(self) -> int:
-        return 255 if self.bits == 8 else 4094
-
-    @property
-    def hardware_mask(self) -> int:
-        return MASK_22 if self.n_sensors == 22 else MASK_18
-
-    @property
-    def measures_dip(self) -> bool:
-        return "index_dip" in self.sensors
-
-
-GLOVE_MODELS: Mapping[str, GloveModel] = MappingProxyType(
-    {
-        "cg2-18": GloveModel("cg2-18", SENSORS_18, generation=2, bits=8),
-        "cg2-22": GloveModel("cg2-22", SENSORS_22, generation=2, bits=8),
-        "cg3": GloveModel("cg3", SENSORS_22, generation=3, bits=12),
-    }
-)
-
-
-def glove_model(name: str) -> GloveModel:
-    """The :class:`GloveModel` called ``name``; ``KeyError`` lists the known names."""
-    try:
-        return GLOVE_MODELS[name]
-    except KeyError:
-        known = ", ".join(GLOVE_MODELS)
-        raise KeyError(f"unknown glove model {name!r} (known: {known})") from None
-
-
 # --- joints -------------------------------------------------------------------------------------
 
 
@@ -196,8 +145,14 @@ ARCH_WEIGHTS: Mapping[str, float] = MappingProxyType(
 )
 
 
-def paper_sensors(joint: str, model: GloveModel) -> tuple[str, ...]:
-    """The sensors the paper's map uses for ``joint`` on ``model``.
+class _SensesDip(Protocol):
+    @property
+    def measures_dip(self) -> bool: ...
+
+
+def paper_sensors(joint: str, model: _SensesDip) -> tuple[str, ...]:
+    """The sensors the paper's map uses for ``joint`` on ``model`` (a
+    :class:`~handeyed.gloves.GloveModel`).
 
     DIP joints use their own sensor on 22-sensor gloves, and none on 18-sensor gloves (there they
     are ``dip_ratio`` × PIP).

@@ -29,7 +29,7 @@ from handeyed.emulator.glove import EmulatedGlove
 from handeyed.emulator.motion import MotionGenerator
 from handeyed.emulator.subject import Subject
 from handeyed.errors import ConfigError, DeviceInitError, DeviceTimeout
-from handeyed.hand import glove_model
+from handeyed.gloves import glove_model
 from handeyed.records import LinkState, RawRecord
 
 SUBJECT = Subject.default()

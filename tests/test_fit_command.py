@@ -7,7 +7,8 @@ from handeyed.calibration.session import CapturePose, Session
 from handeyed.cli import main
 from handeyed.emulator.motion import random_poses
 from handeyed.emulator.subject import Subject
-from handeyed.hand import GLOVE_MODELS, JOINT_NAMES
+from handeyed.gloves import GLOVE_MODELS
+from handeyed.hand import JOINT_NAMES
 
 
 def make_session(path, n=60, seed=3):

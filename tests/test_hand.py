@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from handeyed import hand
+from handeyed import gloves, hand
 
 
 def test_sensor_lists_follow_protocol_order():
@@ -12,13 +12,13 @@ def test_sensor_lists_follow_protocol_order():
     assert bits == sorted(bits) and 7 not in bits
     mask18 = sum(1 << hand.SENSOR_MASK_BIT[s] for s in hand.SENSORS_18)
     mask22 = sum(1 << hand.SENSOR_MASK_BIT[s] for s in hand.SENSORS_22)
-    assert mask18 == hand.MASK_18 and mask22 == hand.MASK_22
+    assert mask18 == gloves.MASK_18 and mask22 == gloves.MASK_22
 
 
 def test_joints_are_the_papers_23_plus_wrist():
     assert len(hand.POSTURE_JOINTS) == 23 and len(hand.JOINT_NAMES) == 25
     assert (hand.JOINT_LOWER < hand.JOINT_UPPER).all()
-    m18, m22 = hand.glove_model("cg2-18"), hand.glove_model("cg2-22")
+    m18, m22 = gloves.glove_model("cg2-18"), gloves.glove_model("cg2-22")
     for j in hand.JOINTS:
         for s in hand.paper_sensors(j.name, m22):
             assert s in hand.SENSORS_22
@@ -29,7 +29,7 @@ def test_joints_are_the_papers_23_plus_wrist():
 
 def test_unknown_model_names_the_known_ones():
     with pytest.raises(KeyError, match="cg2-18"):
-        hand.glove_model("cg9")
+        gloves.glove_model("cg9")
 
 
 def test_forward_kinematics_flat_hand_and_flexion():

@@ -13,7 +13,8 @@ import pytest
 
 from handeyed.calibration import JointMap, Profile, expand_features, feature_count, save_profile
 from handeyed.errors import CalibrationError
-from handeyed.hand import GLOVE_MODELS, JOINT_NAMES, SENSORS_18, SENSORS_22, paper_sensors
+from handeyed.gloves import GLOVE_MODELS
+from handeyed.hand import JOINT_NAMES, SENSORS_18, SENSORS_22, paper_sensors
 
 
 def make_dict(model: str = "cg2-22") -> dict:

@@ -12,7 +12,8 @@ from handeyed.calibration.generic import (
     load_generic_profile,
     main,
 )
-from handeyed.hand import GLOVE_MODELS, JOINT_NAMES, glove_model
+from handeyed.gloves import GLOVE_MODELS, glove_model
+from handeyed.hand import JOINT_NAMES
 
 pytest.importorskip("handeyed.emulator.subject")
 

@@ -18,14 +18,8 @@ from handeyed.emulator.subject import (
     Subject,
 )
 from handeyed.errors import SubjectError
-from handeyed.hand import (
-    JOINT_INDEX,
-    JOINT_LOWER,
-    JOINT_NAMES,
-    JOINT_UPPER,
-    SENSORS_22,
-    glove_model,
-)
+from handeyed.gloves import glove_model
+from handeyed.hand import JOINT_INDEX, JOINT_LOWER, JOINT_NAMES, JOINT_UPPER, SENSORS_22
 
 CG22 = glove_model("cg2-22")
 CG18 = glove_model("cg2-18")

@@ -19,7 +19,7 @@ import pytest
 
 from handeyed.emulator.motion import random_pose
 from handeyed.emulator.subject import Subject
-from handeyed.hand import glove_model
+from handeyed.gloves import glove_model
 
 pytestmark = pytest.mark.dataset
 

@@ -488,7 +488,7 @@ def _records_bytes(n: int) -> tuple[bytes, np.ndarray]:
     """An 8-bit ``S`` stream of ``n`` records (22 sensors) from the average subject's motion."""
     from handeyed.emulator.motion import random_poses
     from handeyed.emulator.subject import Subject
-    from handeyed.hand import GLOVE_MODELS
+    from handeyed.gloves import GLOVE_MODELS
     from handeyed.protocol.device import encode_record8
 
     subject = Subject.default()

@@ -44,10 +44,10 @@ from handeyed.calibration.fit_models import (
 )
 from handeyed.calibration.fit_robust import find_dead_sensors, gross_labels
 from handeyed.errors import CalibrationError
+from handeyed.gloves import GLOVE_MODELS
 from handeyed.hand import (
     DEFAULT_DIP_RATIO,
     DIP_OF_PIP,
-    GLOVE_MODELS,
     JOINT_BY_NAME,
     JOINT_NAMES,
     LONG_FINGERS,

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handeyed.calibration.fit import FitData
+from handeyed.gloves import glove_model
 from handeyed.hand import (
     ARCH_WEIGHTS,
     DIP_OF_PIP,
@@ -24,7 +25,6 @@ from handeyed.hand import (
     JOINT_LOWER,
     JOINT_NAMES,
     JOINT_UPPER,
-    glove_model,
     sensor_primary_matrix,
 )
 

@@ -24,15 +24,8 @@ from types import MappingProxyType
 import numpy as np
 
 from handeyed.calibration.profile import JointMap, Profile, ratio_joint, save_profile
-from handeyed.hand import (
-    DEFAULT_DIP_RATIO,
-    GLOVE_MODELS,
-    JOINT_INDEX,
-    JOINT_NAMES,
-    LONG_FINGERS,
-    glove_model,
-    paper_sensors,
-)
+from handeyed.gloves import GLOVE_MODELS, glove_model
+from handeyed.hand import DEFAULT_DIP_RATIO, JOINT_INDEX, JOINT_NAMES, LONG_FINGERS, paper_sensors
 
 #: Fixed so that the generated files are reproducible byte for byte on one machine.
 SEED = 20240501

@@ -8,7 +8,9 @@ import sys
 import threading
 from pathlib import Path
 
-MODELS = ("cg2-18", "cg2-22", "cg3")
+from handeyed.gloves import MODEL_NAMES
+
+MODELS = MODEL_NAMES
 
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:

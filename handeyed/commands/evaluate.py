@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from handeyed.gloves import MODEL_NAMES
+
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -27,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--model",
         default="cg2-22",
-        choices=["cg2-18", "cg2-22", "cg3"],
+        choices=MODEL_NAMES,
         help="emulated glove (default cg2-22)",
     )
     p.add_argument(

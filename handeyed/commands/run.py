@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import asyncio
 
+from handeyed.gloves import MODEL_NAMES
+
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -29,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--model",
-        choices=["cg2-18", "cg2-22", "cg3"],
+        choices=MODEL_NAMES,
         default=None,
         help="with --emulate: the emulated glove model (default cg2-22); else glove.model",
     )

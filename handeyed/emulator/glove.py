@@ -31,10 +31,10 @@ import numpy as np
 
 from handeyed.emulator.motion import MotionGenerator
 from handeyed.emulator.pty import LinePacer, PtyPort
-from handeyed.emulator.settings import BAUD, CG3_BASE_FPS, GloveSettings
+from handeyed.emulator.settings import GloveSettings
 from handeyed.emulator.subject import Subject
 from handeyed.errors import ConfigError, ProtocolUsageError
-from handeyed.hand import glove_model
+from handeyed.gloves import BAUD, CG3_BASE_FPS, glove_model
 from handeyed.protocol import commands as c
 from handeyed.protocol.device import (
     DeviceCodec,

@@ -30,9 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from handeyed.errors import DeviceIOError
-
-#: Bits on the wire per byte at 8N1 (start + 8 data + stop).
-BITS_PER_BYTE = 10
+from handeyed.gloves import BITS_PER_BYTE
 
 
 class PtyPort:

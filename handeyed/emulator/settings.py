@@ -8,15 +8,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from handeyed.hand import SENSOR_MASK_BIT, GloveModel
-
-#: Line rate of every CyberGlove II/III serial link (protocol notes §1).
-BAUD = 115200
-#: Time the glove takes per sensor before a record can be sent (§5), ns.
-SAMPLE_NS_PER_SENSOR = 250_000
-SAMPLE_NS_PER_SENSOR_FILTERED = 375_600
-#: CG III base frame rate of the 16-bit stream, frames per second (§3.3, §5).
-CG3_BASE_FPS = 30
+from handeyed.gloves import (
+    BAUD,
+    BITS_PER_BYTE,
+    CG3_BASE_FPS,
+    SAMPLE_NS_PER_SENSOR,
+    SAMPLE_NS_PER_SENSOR_FILTERED,
+    GloveModel,
+)
+from handeyed.hand import SENSOR_MASK_BIT
 
 # Status byte and ``?P`` bits (§7).
 STATUS_GLOVE_IN = 0x01
@@ -84,7 +84,7 @@ class GloveSettings:
 
     def min_period_ns(self) -> int:
         """The shortest period the glove can keep: sampling plus sending one record (§5)."""
-        return self.sample_ns() + self.record_length() * 10 * 1_000_000_000 // BAUD
+        return self.sample_ns() + self.record_length() * BITS_PER_BYTE * 1_000_000_000 // BAUD
 
     def stream16_period_ns(self) -> int:
         """Period of the CG III 16-bit stream, ns."""

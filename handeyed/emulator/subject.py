@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from handeyed.errors import SubjectError
+from handeyed.gloves import GloveModel
 from handeyed.hand import (
     DIP_OF_PIP,
     JOINT_INDEX,
@@ -39,7 +40,6 @@ from handeyed.hand import (
     JOINT_UPPER,
     LONG_FINGERS,
     SENSORS_22,
-    GloveModel,
     sensor_primary_matrix,
 )
 

@@ -6,7 +6,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from handeyed.errors import ProtocolUsageError
-from handeyed.hand import MASK_18, MASK_22
+from handeyed.gloves import MASK_18, MASK_22
 from handeyed.protocol.commands import (
     QUERY_PAYLOAD_LENGTH,
     QUERY_TEXT_LETTERS,
