@@ -33,13 +33,15 @@ import numpy as np
 from handeyed.calibration.capture import RecordTap, prompt_and_capture
 from handeyed.calibration.fit import profile_for_model
 from handeyed.calibration.mapping import Mapper
-from handeyed.calibration.poses import SimulatedUser, pose_set
 from handeyed.calibration.profile import Profile
 from handeyed.calibration.refit import fit_session, with_fallback
-from handeyed.calibration.session import CapturePose, Session
+from handeyed.calibration.session import Session
 from handeyed.gloves import GLOVE_MODELS
 from handeyed.hand import JOINT_BY_NAME, JOINT_NAMES, JointGroup
+from handeyed.poses import pose_set
 from handeyed.profiles import ProfileStore
+from handeyed.records import CapturePose
+from handeyed.synthetic.user import SimulatedUser
 
 GROUPS = ("flexion", "abduction", "thumb", "dip")
 MODELS = ("generic", "paper", "ridge", "poly", "best", "oracle")
@@ -155,7 +157,7 @@ async def run_captures(
         done = 0
         try:
             for i, pose in enumerate(poses, 1):
-                outcome = await prompt_and_capture(pose, user=user, tap=tap, camera=camera,
+                outcome = await prompt_and_capture(pose, prompter=user, tap=tap, camera=camera,
                                                    session=session, hand=subject.hand,
                                                    keep_truth=True)  # fmt: skip
                 done += 1
@@ -184,8 +186,8 @@ def evaluate(
     progress: Progress = lambda _: None,
 ) -> Evaluation:
     """Run the whole loop and score it. See the module docstring."""
-    from handeyed.emulator.motion import random_poses
     from handeyed.emulator.subject import Subject
+    from handeyed.poses import random_poses
 
     subject = Subject.load(subject_path) if subject_path else Subject.default()
     glove = GLOVE_MODELS[model]

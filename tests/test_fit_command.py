@@ -3,12 +3,13 @@
 import numpy as np
 
 from handeyed.calibration.profile import Profile
-from handeyed.calibration.session import CapturePose, Session
+from handeyed.calibration.session import Session
 from handeyed.cli import main
-from handeyed.emulator.motion import random_poses
 from handeyed.emulator.subject import Subject
 from handeyed.gloves import GLOVE_MODELS
 from handeyed.hand import JOINT_NAMES
+from handeyed.poses import random_poses
+from handeyed.records import CapturePose
 
 
 def make_session(path, n=60, seed=3):

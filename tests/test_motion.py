@@ -7,13 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from handeyed.emulator.motion import (
-    NAMED_POSES,
-    MotionGenerator,
-    named_pose,
-    random_pose,
-    random_poses,
-)
+from handeyed.emulator.motion import MotionGenerator
 from handeyed.emulator.subject import Subject
 from handeyed.hand import (
     ARCH_WEIGHTS,
@@ -25,6 +19,7 @@ from handeyed.hand import (
     JOINT_UPPER,
     LONG_FINGERS,
 )
+from handeyed.poses import NAMED_POSES, named_pose, random_pose, random_poses
 
 J = JOINT_INDEX
 MCP = [J[f"{f}_mcp"] for f in LONG_FINGERS]

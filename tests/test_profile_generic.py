@@ -39,8 +39,8 @@ def test_committed_file_equals_what_the_code_builds(model: str) -> None:
 
 
 def test_generic_maps_the_average_subject_within_a_few_degrees() -> None:
-    from handeyed.emulator.motion import random_poses
     from handeyed.emulator.subject import Subject
+    from handeyed.poses import random_poses
 
     subject = Subject.default()
     poses = random_poses(np.random.default_rng(123), 300, subject=subject)

@@ -9,9 +9,10 @@ import textwrap
 import numpy as np
 import pytest
 
-from handeyed.calibration.session import CapturePose, Session
+from handeyed.calibration.session import Session
 from handeyed.errors import SessionError
 from handeyed.hand import SENSORS_22
+from handeyed.records import CapturePose
 
 POSES = [CapturePose("flat", "back", {"index_mcp": 0.0}), CapturePose("fist", "side_radial", {"index_mcp": 1.5})]
 

@@ -10,7 +10,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from handeyed.cli import main as cli_main
-from handeyed.emulator.motion import named_pose, random_poses
 from handeyed.emulator.subject import (
     DEAD_SENSOR_PROBABILITY,
     HIGH_RES_SCALE,
@@ -20,6 +19,7 @@ from handeyed.emulator.subject import (
 from handeyed.errors import SubjectError
 from handeyed.gloves import glove_model
 from handeyed.hand import JOINT_INDEX, JOINT_LOWER, JOINT_NAMES, JOINT_UPPER, SENSORS_22
+from handeyed.poses import named_pose, random_poses
 
 CG22 = glove_model("cg2-22")
 CG18 = glove_model("cg2-18")

@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handeyed.emulator.motion import random_pose
 from handeyed.emulator.subject import Subject
 from handeyed.gloves import glove_model
+from handeyed.poses import random_pose
 
 pytestmark = pytest.mark.dataset
 

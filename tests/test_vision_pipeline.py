@@ -17,11 +17,10 @@ import numpy as np
 import pytest
 
 from handeyed import hand
-from handeyed.emulator.motion import named_pose
 from handeyed.errors import VisionError
+from handeyed.poses import named_pose, well_presented
 from handeyed.vision.identify import expected_layout
 from handeyed.vision.pipeline import measure
-from handeyed.vision.poses import well_presented
 from handeyed.vision.render import MARKER_ID0
 from handeyed.vision.result import VisionResult
 from handeyed.vision.synthetic import SyntheticCamera

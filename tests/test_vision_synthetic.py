@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from handeyed import cli, hand
-from handeyed.emulator.motion import named_pose
 from handeyed.errors import VisionError
+from handeyed.poses import named_pose
 from handeyed.vision.layout import MARKER_NAMES
 from handeyed.vision.render import MARKER_ID0
 from handeyed.vision.sources import FolderSource, OpenCVSource, SyntheticSource, open_source

@@ -486,9 +486,9 @@ def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
 
 def _records_bytes(n: int) -> tuple[bytes, np.ndarray]:
     """An 8-bit ``S`` stream of ``n`` records (22 sensors) from the average subject's motion."""
-    from handeyed.emulator.motion import random_poses
     from handeyed.emulator.subject import Subject
     from handeyed.gloves import GLOVE_MODELS
+    from handeyed.poses import random_poses
     from handeyed.protocol.device import encode_record8
 
     subject = Subject.default()

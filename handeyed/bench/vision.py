@@ -37,10 +37,11 @@ def run(report: Report) -> dict[str, Figure]:
     import cv2
 
     from handeyed import hand
+    from handeyed.poses import well_presented
+    from handeyed.records import Frame
     from handeyed.vision.edges import edge_map, log_kernel, log_response
     from handeyed.vision.pipeline import measure
-    from handeyed.vision.poses import well_presented
-    from handeyed.vision.synthetic import Frame, SyntheticCamera
+    from handeyed.vision.synthetic import SyntheticCamera
     from handeyed.vision.views import VIEWS
 
     figures: dict[str, Figure] = {}

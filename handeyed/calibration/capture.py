@@ -14,17 +14,16 @@ import asyncio
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from handeyed.calibration.session import CapturePose, Session
+from handeyed.calibration.session import Session
 from handeyed.errors import CalibrationError, VisionError
 from handeyed.hand import JOINT_INDEX, JOINT_NAMES
-from handeyed.records import RawRecord
+from handeyed.records import CapturePose, RawRecord
 
 if TYPE_CHECKING:  # the vision package (OpenCV) is only imported when a capture runs
-    from handeyed.calibration.poses import SimulatedUser
     from handeyed.vision.sources import CameraSource
 
 #: Hold window, seconds of glove records the capture pairs with the frame.
@@ -206,12 +205,21 @@ async def capture_pose(
     )
 
 
+class Prompter(Protocol):
+    """Whoever presents the prompts to the person calibrating (a screen, a console, or the
+    simulated user of :mod:`handeyed.synthetic.user`, who then forms the pose itself)."""
+
+    async def show(self, pose: CapturePose) -> None:
+        """Present ``pose``; returns once the prompt is up (the capture then waits for a hold)."""
+
+    def release(self) -> None:
+        """The session is over: nothing is prompted any more."""
+
+
 async def prompt_and_capture(
-    pose: CapturePose, *, user: SimulatedUser | None, **capture: Any
+    pose: CapturePose, *, prompter: Prompter | None, **capture: Any
 ) -> CaptureOutcome:
-    """:func:`capture_pose` after the prompt is shown; with an emulated glove its simulated
-    user first moves to (its own rendition of) the pose."""
-    if user is not None:
-        user.follow(pose)
-        await asyncio.sleep(user.transition_s)
+    """:func:`capture_pose` after ``prompter`` has shown the prompt."""
+    if prompter is not None:
+        await prompter.show(pose)
     return await capture_pose(pose, **capture)

@@ -21,10 +21,12 @@ from typing import Any
 import numpy as np
 
 from handeyed.calibration.capture import RecordTap, prompt_and_capture
-from handeyed.calibration.poses import SimulatedUser, pose_set
-from handeyed.calibration.session import CapturePose, Session
+from handeyed.calibration.session import Session
 from handeyed.config import valid_profile_name
 from handeyed.errors import CalibrationError, HandeyedError
+from handeyed.poses import pose_set, redo_poses
+from handeyed.records import CapturePose
+from handeyed.synthetic.user import SimulatedUser
 
 log = logging.getLogger(__name__)
 
@@ -201,7 +203,8 @@ class CalibrationController:
         async with self._busy:
             try:
                 outcome = await prompt_and_capture(
-                    pose, user=self._user, tap=self.tap, camera=self._camera, session=self.session,
+                    pose, prompter=self._user, tap=self.tap, camera=self._camera,
+                    session=self.session,
                     hand=self.glove.hand, bits=self.bits, timeout_s=float(timeout_s),
                     keep_truth=self.emulator is not None,
                 )  # fmt: skip
@@ -261,9 +264,7 @@ class CalibrationController:
         """Quick re-don: capture the re-don poses, shift the offsets of ``subject``'s profile,
         save it atomically and activate it (see :mod:`handeyed.calibration.redo`)."""
         from handeyed.calibration.profile import Profile, save_profile
-        from handeyed.calibration.redo import REDO_POSES, refit_offsets
-        from handeyed.emulator.motion import named_pose
-        from handeyed.hand import JOINT_NAMES
+        from handeyed.calibration.redo import refit_offsets
 
         subject = body.get("subject")
         if not isinstance(subject, str) or not valid_profile_name(subject):
@@ -280,12 +281,7 @@ class CalibrationController:
         except CalibrationError as err:
             raise CalibrationRefused(f"no profile to re-don: {err}") from err
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
-        poses = [
-            CapturePose(f"{name}-{view}", view,
-                        dict(zip(JOINT_NAMES, named_pose(name).tolist(), strict=True)),
-                        f"{name.replace('_', ' ')} (re-don)")
-            for name, view in REDO_POSES
-        ]  # fmt: skip
+        poses = redo_poses()
         session = self._new_session(self.sessions_dir / f"{subject}-redo-{stamp}", subject, poses)
         self._open(session, subject, poses)
         try:

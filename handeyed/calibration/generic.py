@@ -66,8 +66,8 @@ def build_generic_profile(model_name: str = "cg2-22") -> Profile:
     get ``ratio`` with ``dip_ratio`` 2/3. ``fit`` records the training RMSE and R² and the RMSE
     on held-out postures (``cv_rmse_deg``), all against the subject's true angles.
     """
-    from handeyed.emulator.motion import random_poses
     from handeyed.emulator.subject import Subject
+    from handeyed.poses import random_poses
 
     model = glove_model(model_name)
     subject = Subject.default()

@@ -15,12 +15,8 @@ from typing import Any
 import numpy as np
 
 from handeyed.calibration.profile import Profile, expand_features
-from handeyed.calibration.session import Capture
 from handeyed.errors import CalibrationError
-
-#: The re-don poses: a flat hand seen from the little-finger side (flexion of all four
-#: fingers) and from the back (abduction and the thumb's TM abduction).
-REDO_POSES = (("flat", "side_ulnar"), ("flat", "back"))
+from handeyed.records import Capture
 
 
 def refit_offsets(

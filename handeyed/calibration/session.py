@@ -27,7 +27,6 @@ import shutil
 import tempfile
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -35,67 +34,11 @@ import numpy as np
 
 from handeyed.errors import SessionError
 from handeyed.hand import JOINT_INDEX, JOINT_NAMES
+from handeyed.records import Capture, CapturePose
 
 FORMAT = "handeyed.session"
 VERSION = 1
 _CAPTURE_DIR = re.compile(r"^(\d{4,})-[A-Za-z0-9_.-]+$")
-
-
-@dataclass(frozen=True, slots=True)
-class CapturePose:
-    """One prompted pose: its name, the camera view it needs and the target angles (radians)."""
-
-    name: str
-    view: str
-    target: Mapping[str, float]
-    prompt: str = ""
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "name": self.name,
-            "view": self.view,
-            "prompt": self.prompt,
-            "target": dict(self.target),
-        }
-
-    @classmethod
-    def from_json(cls, data: Mapping[str, Any]) -> CapturePose:
-        return cls(
-            str(data["name"]),
-            str(data["view"]),
-            dict(data.get("target", {})),
-            str(data.get("prompt", "")),
-        )
-
-
-@dataclass(frozen=True, slots=True)
-class Capture:
-    """One stored capture: the glove samples of the hold and the vision labels.
-
-    ``sensors`` is (n_samples, n_sensors) counts; ``t_ns``/``seq`` per sample. ``angles`` and
-    ``confidence`` are the vision result by joint (radians, 0..1); joints the view could not
-    measure are absent and listed with a reason in ``unmeasured``. ``truth`` is set only for
-    synthetic captures (the angles the synthetic hand really had), for scoring.
-    """
-
-    index: int
-    pose: str
-    view: str
-    t_ns: tuple[int, ...]
-    seq: tuple[int, ...]
-    sensors: np.ndarray
-    frame_t_ns: int | None
-    angles: Mapping[str, float]
-    confidence: Mapping[str, float]
-    unmeasured: Mapping[str, str] = field(default_factory=dict)
-    vision: Mapping[str, Any] = field(default_factory=dict)
-    truth: Mapping[str, float] | None = None
-    image: Path | None = None
-
-    @property
-    def counts(self) -> np.ndarray:
-        """Mean counts over the hold window, one per sensor."""
-        return self.sensors.mean(axis=0)
 
 
 def _safe(text: str) -> str:

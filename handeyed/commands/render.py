@@ -65,7 +65,7 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def _pose(name: str) -> np.ndarray:
-    from handeyed.emulator.motion import named_pose
+    from handeyed.poses import named_pose
 
     try:
         return named_pose(name)

@@ -2,12 +2,10 @@
 
 :class:`MotionGenerator` moves from one random plausible posture to the next with minimum-jerk
 transitions (zero velocity and acceleration at both ends, so velocity is continuous), rests a
-little at each, and adds a slow drift. Postures come from :func:`random_poses`, which builds them
-from synergies rather than independent joints: the long fingers close together in grasps (each
-finger a little off the common closure, sometimes one extended as in pointing), abduction narrows
-as the fingers flex, the three CMC joints follow the palm arch (:data:`handeyed.hand.ARCH_WEIGHTS`)
-and every DIP is the subject's ``dip_ratio`` × PIP. Speeds were matched to the real CyberGlove
-grasp recordings in ``shared/datasets/graspdb14-hbrs`` (docs/subject.md gives the figures).
+little at each, and adds a slow drift. Postures come from :func:`handeyed.poses.random_poses`,
+which builds them from synergies rather than independent joints (the pose vocabulary module says
+how). Speeds were matched to the real CyberGlove grasp recordings in
+``shared/datasets/graspdb14-hbrs`` (docs/subject.md gives the figures).
 
 Everything is a pure function of ``(seed, t)``: asking for the same time twice, or in any order,
 gives the same pose, so the emulator, the synthetic camera and the evaluation agree on the truth.
@@ -17,26 +15,14 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Mapping
-from types import MappingProxyType
 
 import numpy as np
 
 from handeyed.emulator.subject import Subject
-from handeyed.hand import (
-    ARCH_WEIGHTS,
-    DEFAULT_DIP_RATIO,
-    DIP_OF_PIP,
-    JOINT_INDEX,
-    JOINT_LOWER,
-    JOINT_NAMES,
-    JOINT_UPPER,
-    LONG_FINGERS,
-    angles_vector,
-)
+from handeyed.hand import JOINT_LOWER, JOINT_NAMES, JOINT_UPPER
+from handeyed.poses import derive_coupled, dip_ratios, named_pose, random_poses
 
 _N = len(JOINT_NAMES)
-_J = JOINT_INDEX
 
 #: Duration of one transition between postures, seconds (uniform). With the postures' typical
 #: amplitudes this gives flexion speeds like graspdb14-hbrs: p90 ≈ 60–90 °/s, p99 ≈ 200–300 °/s.
@@ -62,126 +48,6 @@ def _min_jerk(tau: np.ndarray | float) -> np.ndarray | float:
     return tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
 
 
-def _dip_ratios(subject: Subject | None) -> np.ndarray:
-    if subject is None:
-        return np.full(len(LONG_FINGERS), DEFAULT_DIP_RATIO)
-    return np.array([subject.dip_ratio[f] for f in LONG_FINGERS])
-
-
-_DIP_IDX = np.array([_J[d] for d in DIP_OF_PIP])
-_PIP_IDX = np.array([_J[p] for p in DIP_OF_PIP.values()])
-_ARCH_IDX = np.array([_J[j] for j in ARCH_WEIGHTS])
-_ARCH_W = np.array(list(ARCH_WEIGHTS.values()))
-_PINKY_CMC = _J["pinky_cmc"]
-
-
-def _derive(poses: np.ndarray, ratios: np.ndarray) -> np.ndarray:
-    """Set the coupled joints in place: DIP = ratio × PIP, the CMCs from the pinky CMC (arch)."""
-    poses[..., _DIP_IDX] = np.clip(
-        poses[..., _PIP_IDX] * ratios, JOINT_LOWER[_DIP_IDX], JOINT_UPPER[_DIP_IDX]
-    )
-    arch = poses[..., _PINKY_CMC : _PINKY_CMC + 1] / ARCH_WEIGHTS["pinky_cmc"]
-    poses[..., _ARCH_IDX] = np.clip(arch * _ARCH_W, JOINT_LOWER[_ARCH_IDX], JOINT_UPPER[_ARCH_IDX])
-    return poses
-
-
-def random_poses(
-    rng: np.random.Generator, n: int, *, subject: Subject | None = None, margin: float = 0.0
-) -> np.ndarray:
-    """``n`` random plausible postures, (n, 25) radians in JOINT_NAMES order.
-
-    Built from synergies (see the module docstring). DIPs follow ``subject``'s ratio, or 2/3
-    without one. ``margin`` (radians) keeps every joint that far inside its range of motion.
-    """
-    deg = math.radians
-    out = np.zeros((n, _N))
-    closure = rng.beta(1.1, 1.1, n)  # the common grasp closure, 0 open .. 1 fist
-    per_finger = np.clip(closure[:, None] + rng.normal(0.0, 0.08, (n, 4)), 0.0, 1.0)
-    # now and then one finger does its own thing (pointing, a lifted pinky …)
-    odd = rng.random((n, 4)) < 0.06
-    per_finger = np.where(odd, rng.uniform(0.0, 1.0, (n, 4)), per_finger)
-    pip_share = np.clip(per_finger + rng.normal(0.0, 0.08, (n, 4)), 0.0, 1.0)
-    for k, f in enumerate(LONG_FINGERS):
-        out[:, _J[f"{f}_mcp"]] = (
-            deg(-12.0) + deg(102.0) * per_finger[:, k] + rng.normal(0.0, deg(4.0), n)
-        )
-        out[:, _J[f"{f}_pip"]] = deg(100.0) * pip_share[:, k]
-    # spread, narrowed by flexion (the fingers cannot spread in a fist)
-    open_hand = 1.0 - per_finger.mean(axis=1)
-    spread = rng.uniform(0.0, 1.0, n) * open_hand**1.5
-    noise = rng.normal(0.0, deg(1.5), (n, 4))
-    out[:, _J["index_abd"]] = deg(17.0) * spread + noise[:, 0]
-    out[:, _J["middle_abd"]] = deg(2.0) * spread + noise[:, 1]
-    out[:, _J["ring_abd"]] = -deg(11.0) * spread + noise[:, 2]
-    out[:, _J["pinky_abd"]] = -deg(22.0) * spread + noise[:, 3]
-    # thumb: opposition goes with closure, but the thumb also moves on its own
-    own = rng.uniform(0.0, 1.0, (n, 4))
-    mix = 0.5 * closure[:, None] + 0.5 * own
-    out[:, _J["thumb_tm_abd"]] = deg(5.0) + deg(50.0) * own[:, 0]
-    out[:, _J["thumb_tm_flex"]] = deg(-12.0) + deg(58.0) * mix[:, 1]
-    out[:, _J["thumb_mcp"]] = deg(-8.0) + deg(60.0) * mix[:, 2]
-    out[:, _J["thumb_ip"]] = deg(-12.0) + deg(88.0) * mix[:, 3]
-    # palm arch: cupping goes with ulnar closure and thumb opposition
-    cup = 0.5 * per_finger[:, 3] + 0.3 * own[:, 0] + 0.2 * rng.uniform(0.0, 1.0, n)
-    out[:, _PINKY_CMC] = deg(25.0) * np.clip(cup, 0.0, 1.0)
-    out[:, _J["wrist_pitch"]] = rng.normal(0.0, deg(18.0), n)
-    out[:, _J["wrist_yaw"]] = rng.normal(deg(3.0), deg(7.0), n)
-    out = np.clip(out, JOINT_LOWER + margin, JOINT_UPPER - margin)
-    return _derive(out, _dip_ratios(subject))
-
-
-def random_pose(rng: np.random.Generator, *, subject: Subject | None = None) -> np.ndarray:
-    """One random plausible posture, (25,) radians (for held-out evaluation)."""
-    return random_poses(rng, 1, subject=subject)[0]
-
-
-def _pose(**deg: float) -> np.ndarray:
-    return angles_vector({name: math.radians(v) for name, v in deg.items()})
-
-
-def _fingers(mcp: float, pip: float, abd: tuple[float, float, float, float] = (0, 0, 0, 0),
-             **extra: float) -> dict[str, float]:  # fmt: skip
-    d = {f"{f}_mcp": mcp for f in LONG_FINGERS} | {f"{f}_pip": pip for f in LONG_FINGERS}
-    d |= dict(zip((f"{f}_abd" for f in LONG_FINGERS), abd, strict=True))
-    return d | extra
-
-
-#: The named postures, degrees for readability (DIP and the index/ring CMC are derived).
-_NAMED_DEG: Mapping[str, dict[str, float]] = MappingProxyType(
-    {
-        "flat": _fingers(0, 0, thumb_tm_abd=10),
-        "fist": _fingers(85, 100, pinky_cmc=15, thumb_tm_flex=35, thumb_tm_abd=25,
-                         thumb_mcp=45, thumb_ip=30),
-        "spread": _fingers(0, 0, (18, 0, -12, -22), thumb_tm_abd=55, thumb_tm_flex=-5),
-        "point": _fingers(80, 95, pinky_cmc=12, thumb_tm_flex=30, thumb_tm_abd=20,
-                          thumb_mcp=35, thumb_ip=20)
-        | {"index_mcp": 0.0, "index_pip": 0.0, "index_abd": 3.0},
-        "thumb_opposition": _fingers(15, 15, pinky_cmc=20, thumb_tm_flex=45,
-                                     thumb_tm_abd=50, thumb_mcp=30, thumb_ip=20),
-        "pinch": _fingers(30, 35, pinky_cmc=8, thumb_tm_flex=30, thumb_tm_abd=45,
-                          thumb_mcp=25, thumb_ip=20)
-        | {"index_mcp": 45.0, "index_pip": 50.0},
-        "power_grasp": _fingers(90, 100, pinky_cmc=20, thumb_tm_flex=40, thumb_tm_abd=35,
-                                thumb_mcp=40, thumb_ip=35),
-    }
-)  # fmt: skip
-NAMED_POSES: tuple[str, ...] = tuple(_NAMED_DEG)
-
-
-def named_pose(name: str, *, subject: Subject | None = None) -> np.ndarray:
-    """A named posture, (25,) radians: one of :data:`NAMED_POSES`.
-
-    ``power_grasp`` reaches MCP 90° and PIP 100° (the calibration poses must, or the gains are
-    extrapolated). DIPs follow ``subject``'s ratio, or 2/3 without one.
-    """
-    try:
-        deg = _NAMED_DEG[name]
-    except KeyError:
-        raise KeyError(f"unknown pose {name!r} (known: {', '.join(NAMED_POSES)})") from None
-    pose = np.clip(_pose(**deg), JOINT_LOWER, JOINT_UPPER)
-    return _derive(pose, _dip_ratios(subject))
-
-
 class MotionGenerator:
     """Smooth, plausible, deterministic true motion of ``subject``'s hand.
 
@@ -193,7 +59,7 @@ class MotionGenerator:
     def __init__(self, subject: Subject | None = None, seed: int | None = None) -> None:
         self.subject = subject if subject is not None else Subject.default()
         self.seed = int(self.subject.seed if seed is None else seed)
-        self._ratios = _dip_ratios(self.subject)
+        self._ratios = dip_ratios(self.subject)
         self._restart()
         rng = np.random.default_rng([self.seed, 0xD81F7])
         self._drift_f = rng.uniform(*DRIFT_HZ, (2, _N)) * 2 * math.pi
@@ -244,7 +110,7 @@ class MotionGenerator:
         pose = a + (b - a) * _min_jerk(tau)
         drift = (DRIFT_RAD * np.sin(self._drift_f * t + self._drift_p)).sum(axis=0)
         pose = np.clip(pose + drift, JOINT_LOWER, JOINT_UPPER)
-        return _derive(pose, self._ratios)
+        return derive_coupled(pose, self._ratios)
 
     # --- holding -----------------------------------------------------------------------------
 
@@ -297,10 +163,4 @@ class MotionGenerator:
         return np.array([self.pose_at(float(t)) for t in np.asarray(times_s, dtype=float)])
 
 
-__all__ = [
-    "MotionGenerator",
-    "NAMED_POSES",
-    "named_pose",
-    "random_pose",
-    "random_poses",
-]
+__all__ = ["MotionGenerator"]

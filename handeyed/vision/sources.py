@@ -1,7 +1,7 @@
 """Camera sources: OpenCV capture (device index, URL, video file), an image folder, and the
 synthetic camera tied to an emulated subject.
 
-Every source yields :class:`~handeyed.vision.synthetic.Frame` objects whose ``t_ns`` is the host
+Every source yields :class:`~handeyed.records.Frame` objects whose ``t_ns`` is the host
 wall clock (``time.time_ns()``) when the frame was read: the same clock as glove records, so a
 frame can be paired with the glove samples of its hold. Sources are context managers; ``read()``
 returns the next frame or raises :class:`~handeyed.errors.VisionError` (no more frames, device
@@ -18,7 +18,8 @@ from types import TracebackType
 import numpy as np
 
 from handeyed.errors import VisionError
-from handeyed.vision.synthetic import Frame, SyntheticCamera
+from handeyed.records import Frame
+from handeyed.vision.synthetic import SyntheticCamera
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 

@@ -10,34 +10,18 @@ free of marker colours, lighting gain, Gaussian sensor noise and a slight blur.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from handeyed import hand as hand_model
+from handeyed.records import Frame
 from handeyed.vision.layout import hand_geometry
-from handeyed.vision.render import Render, render_geometry
+from handeyed.vision.render import render_geometry
 from handeyed.vision.result import VisionResult
 from handeyed.vision.views import camera_for, get_view
 
 #: CyberGlove fabric (dark grey-blue) and the cuff, BGR.
 GLOVE_ALBEDO = {"*": (92, 84, 78), "cuff": (70, 66, 64)}
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class Frame:
-    """One camera frame: ``image`` H×W×3 uint8 BGR, ``t_ns`` on the glove records' clock
-    (``time.time_ns()``), the ``view`` it was taken in, and for synthetic frames ``truth``
-    (the 25 angles actually rendered, radians), ``prompt`` (the angles asked for) and
-    ``render`` (id and depth buffers, for scoring)."""
-
-    image: np.ndarray = field(repr=False)
-    t_ns: int
-    view: str
-    hand: str = "right"
-    truth: np.ndarray | None = field(default=None, repr=False)
-    prompt: np.ndarray | None = field(default=None, repr=False)
-    render: Render | None = field(default=None, repr=False)
 
 
 def _rotation(axis_angle: np.ndarray) -> np.ndarray:
