@@ -23,14 +23,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from handeyed.calibration.mapping import Mapper
-from handeyed.calibration.profile import Profile, save_profile
 from handeyed.config import Config, valid_profile_name
 from handeyed.errors import CalibrationError, DeviceError, HandeyedError
 from handeyed.filtering import JointKalman
 from handeyed.hand import JOINT_NAMES
 from handeyed.pipeline import Pipeline
-from handeyed.profiles import ProfileStore
+from handeyed.profile.format import Profile, save_profile
+from handeyed.profile.mapper import Mapper
+from handeyed.profile.store import ProfileStore
 from handeyed.records import LinkState, RawRecord
 from handeyed.systemd import Notifier
 

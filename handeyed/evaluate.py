@@ -32,14 +32,14 @@ import numpy as np
 
 from handeyed.calibration.capture import RecordTap, prompt_and_capture
 from handeyed.calibration.fit import profile_for_model
-from handeyed.calibration.mapping import Mapper
-from handeyed.calibration.profile import Profile
 from handeyed.calibration.refit import fit_session, with_fallback
 from handeyed.calibration.session import Session
 from handeyed.gloves import GLOVE_MODELS
 from handeyed.hand import JOINT_BY_NAME, JOINT_NAMES, JointGroup
 from handeyed.poses import pose_set
-from handeyed.profiles import ProfileStore
+from handeyed.profile.format import Profile
+from handeyed.profile.mapper import Mapper
+from handeyed.profile.store import ProfileStore
 from handeyed.records import CapturePose
 from handeyed.synthetic.user import SimulatedUser
 
@@ -213,8 +213,7 @@ def evaluate(
         generic, _ = ProfileStore(None, model).load("generic")
 
         def one_model(result_model: str, result: Any) -> Profile:
-            d = with_fallback(profile_for_model(result, result_model), generic)
-            return Profile.from_dict(d, source=f"{result_model} model")
+            return with_fallback(profile_for_model(result, result_model), generic)
 
         profiles = {
             "generic": generic,

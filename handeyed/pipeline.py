@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 
-from handeyed.calibration.mapping import Mapper
 from handeyed.filtering import JointKalman
 from handeyed.hand import JOINT_NAMES
+from handeyed.profile.mapper import Mapper
 from handeyed.records import RawRecord
 
 _ENC = json.JSONEncoder(allow_nan=False, separators=(",", ":"))

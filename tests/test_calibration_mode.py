@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from daemon_harness import Collector, DaemonProcess, client, gap_free, query, wait_status
 
-from handeyed.calibration.profile import Profile
 from handeyed.calibration.session import Session
 from handeyed.hand import JOINT_NAMES
+from handeyed.profile.format import Profile
 
 pytestmark = pytest.mark.slow
 PREFIX = "handeyed/right"
@@ -123,7 +123,7 @@ def test_evaluate_small_run_writes_the_contract_json(tmp_path):
 
 
 def test_quick_redo_refits_offsets_only(zenoh_endpoint, tmp_path):
-    from handeyed.profiles import shipped_dir
+    from handeyed.profile.store import shipped_dir
 
     generic = json.loads((shipped_dir() / "generic.json").read_text())
     # A profile whose flexion offsets are wrong by 8° (as after re-donning the glove).

@@ -23,7 +23,7 @@ from daemon_harness import (
 )
 
 from handeyed.hand import JOINT_LOWER, JOINT_NAMES, JOINT_UPPER
-from handeyed.profiles import shipped_dir
+from handeyed.profile.store import shipped_dir
 
 pytestmark = pytest.mark.slow
 

@@ -139,7 +139,7 @@ def test_poly_recovers_a_quadratic_cross_coupled_map():
 
 
 def test_feature_map_matches_the_profile_modules_expansion():
-    profile = pytest.importorskip("handeyed.calibration.profile")
+    profile = pytest.importorskip("handeyed.profile.format")
     x = np.arange(12.0).reshape(3, 4) + 1
     for features in ("linear", "quadratic"):
         ours = feature_map(x, features)
@@ -296,8 +296,8 @@ def _predict(entry: dict, counts: np.ndarray, sensors: tuple[str, ...]) -> np.nd
 
 
 def test_profile_validates_and_the_mapper_reproduces_the_fit(curved_fit):
-    profile_mod = pytest.importorskip("handeyed.calibration.profile")
-    from handeyed.calibration.mapping import Mapper
+    profile_mod = pytest.importorskip("handeyed.profile.format")
+    from handeyed.profile.mapper import Mapper
 
     data, truth, result = curved_fit
     prof = profile_mod.Profile.from_dict(result.profile, "fit")
@@ -311,8 +311,8 @@ def test_profile_validates_and_the_mapper_reproduces_the_fit(curved_fit):
     assert np.sqrt(np.mean(err**2)) < 2.0
     for model in ("paper", "ridge", "poly"):
         one = profile_for_model(result, model)
-        profile_mod.Profile.from_dict(one, model)
-        used = {e["model"] for e in one["joints"].values()}
+        assert isinstance(one, profile_mod.Profile)  # validated
+        used = {e.model for e in one.joints.values()}
         if model == "paper":
             assert used == {"linear", "linear2"}
         else:
@@ -390,3 +390,23 @@ def test_plot_report_writes_a_readable_png(tmp_path, curved_fit):
     assert img.std() > 20  # drawn, not blank
     with pytest.raises(CalibrationError, match="cannot write"):
         plot_report(result, data, tmp_path / "missing-dir" / "fit.png")
+
+
+def test_report_says_what_the_stream_does_with_unfitted_joints():
+    """Joints without labels keep the fallback map when the profile has one, else they are 0."""
+    import dataclasses
+
+    from handeyed.calibration.refit import with_fallback
+    from handeyed.calibration.report import format_report
+    from handeyed.profile import Profile, load_generic_profile
+
+    data, _ = synthetic_fit_data(80, seed=5)
+    angles = data.angles.copy()
+    angles[:, JOINT_INDEX["pinky_cmc"]] = np.nan  # no view labels it
+    result = fit_profile(dataclasses.replace(data, angles=angles))
+    assert "pinky_cmc" in dict(result.unfitted)
+    bare = format_report(result)
+    assert "pinky_cmc: " in bare and "published as 0.0" in bare.split("pinky_cmc: ")[1].splitlines()[0]
+    profile = with_fallback(Profile.from_dict(result.profile, "fit"), load_generic_profile("cg2-22"))
+    line = format_report(result, profile).split("pinky_cmc: ")[1].splitlines()[0]
+    assert "keeps the map of generic-cg2-22" in line and "published as 0" not in line

@@ -2,13 +2,13 @@
 
 import numpy as np
 
-from handeyed.calibration.profile import Profile
 from handeyed.calibration.session import Session
 from handeyed.cli import main
 from handeyed.emulator.subject import Subject
 from handeyed.gloves import GLOVE_MODELS
 from handeyed.hand import JOINT_NAMES
 from handeyed.poses import random_poses
+from handeyed.profile.format import Profile
 from handeyed.records import CapturePose
 
 
@@ -40,7 +40,7 @@ def test_fit_writes_a_valid_profile_that_beats_generic(tmp_path, capsys):
     profile = Profile.load(out)
     assert profile.id == "alice-1"
 
-    from handeyed.calibration.mapping import Mapper
+    from handeyed.profile.mapper import Mapper
 
     mapper = Mapper.from_profile(profile, model.sensors)
     rng = np.random.default_rng(99)

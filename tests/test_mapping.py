@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handeyed.calibration import Mapper, Profile, expand_features, feature_count
 from handeyed.errors import CalibrationError
 from handeyed.hand import (
     DIP_OF_PIP,
@@ -15,6 +14,7 @@ from handeyed.hand import (
     SENSORS_22,
     JointGroup,
 )
+from handeyed.profile import Mapper, Profile, expand_features, feature_count
 
 
 def random_profile(rng: np.random.Generator, sensors: tuple[str, ...], bits: int = 8) -> Profile:

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from handeyed.calibration.mapping import Mapper
 from handeyed.filtering import JointKalman
 from handeyed.hand import JOINT_NAMES, SENSORS_22
 from handeyed.pipeline import Pipeline
-from handeyed.profiles import ProfileStore
+from handeyed.profile.mapper import Mapper
+from handeyed.profile.store import ProfileStore
 from handeyed.records import RawRecord
 
 

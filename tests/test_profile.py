@@ -11,10 +11,10 @@ from types import MappingProxyType
 import numpy as np
 import pytest
 
-from handeyed.calibration import JointMap, Profile, expand_features, feature_count, save_profile
 from handeyed.errors import CalibrationError
 from handeyed.gloves import GLOVE_MODELS
 from handeyed.hand import JOINT_NAMES, SENSORS_18, SENSORS_22, paper_sensors
+from handeyed.profile import JointMap, Profile, expand_features, feature_count, save_profile
 
 
 def make_dict(model: str = "cg2-22") -> dict:

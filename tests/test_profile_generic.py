@@ -5,15 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from handeyed.calibration import Mapper
-from handeyed.calibration.generic import (
-    build_generic_profile,
-    generic_profile_path,
-    load_generic_profile,
-    main,
-)
 from handeyed.gloves import GLOVE_MODELS, glove_model
 from handeyed.hand import JOINT_NAMES
+from handeyed.profile import Mapper
+from handeyed.profile.store import load_generic_profile, shipped_generic_path
+from handeyed.synthetic.generic import build_generic_profile, main
 
 pytest.importorskip("handeyed.emulator.subject")
 
@@ -68,6 +64,6 @@ def test_regenerate_into_a_directory(tmp_path, capsys) -> None:
     written = tmp_path / "generic-cg2-18.json"
     assert written.read_text() == build_generic_profile("cg2-18").to_json()
     assert str(written) in capsys.readouterr().out
-    assert generic_profile_path("cg2-22").name == "generic.json"
+    assert shipped_generic_path("cg2-22").name == "generic.json"
     with pytest.raises(KeyError, match="unknown glove model"):
-        generic_profile_path("cg9")
+        shipped_generic_path("cg9")

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from handeyed.errors import CalibrationError
-from handeyed.profiles import ProfileStore, shipped_dir
+from handeyed.profile.store import ProfileStore, shipped_dir
 
 
 @pytest.mark.parametrize(

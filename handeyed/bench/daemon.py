@@ -121,7 +121,7 @@ def _write_profile(src: dict, path: Path, profile_id: str) -> None:
 
 
 def _daemon_run(report: Report) -> dict[str, Figure]:
-    from handeyed.profiles import shipped_dir
+    from handeyed.profile.store import shipped_dir
 
     port = _free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -499,11 +499,11 @@ def _records_bytes(n: int) -> tuple[bytes, np.ndarray]:
 
 
 def _pipeline_figures(report: Report) -> dict[str, Figure]:
-    from handeyed.calibration.mapping import Mapper
     from handeyed.filtering import JointKalman, reference_filter
     from handeyed.hand import JOINT_NAMES, SENSORS_22
     from handeyed.pipeline import Pipeline
-    from handeyed.profiles import ProfileStore
+    from handeyed.profile.mapper import Mapper
+    from handeyed.profile.store import ProfileStore
     from handeyed.protocol.commands import StartStream
     from handeyed.protocol.host import NEED_DATA, HostCodec
     from handeyed.records import RawRecord
@@ -541,7 +541,7 @@ def _pipeline_figures(report: Report) -> dict[str, Figure]:
         kf = reference_filter(len(JOINT_NAMES), 0.01, 50.0, 1e-4)
         joints = [(j, profile.joints.get(j)) for j in JOINT_NAMES]
         index = {s: i for i, s in enumerate(SENSORS_22)}
-        from handeyed.calibration.profile import expand_features
+        from handeyed.profile.format import expand_features
 
         t0 = time.perf_counter_ns()
         done = 0
@@ -585,12 +585,12 @@ def _pipeline_figures(report: Report) -> dict[str, Figure]:
 
 def _memory_growth(report: Report) -> dict[str, Figure]:
     """RSS growth over many records through the pipeline and a real Zenoh publisher."""
-    from handeyed.calibration.mapping import Mapper
     from handeyed.config import ZenohConfig
     from handeyed.filtering import JointKalman
     from handeyed.hand import JOINT_NAMES, SENSORS_22
     from handeyed.pipeline import Pipeline
-    from handeyed.profiles import ProfileStore
+    from handeyed.profile.mapper import Mapper
+    from handeyed.profile.store import ProfileStore
     from handeyed.records import RawRecord
     from handeyed.transport import ZenohTransport
 

@@ -104,10 +104,10 @@ def measure_filter(report: Report, n_steps: int = 2000, repeats: int = 5) -> dic
 def measure_mapper(report: Report, n_records: int = 5000, repeats: int = 5) -> dict[str, Figure]:
     """µs per record through :class:`Mapper` (generic cg2-22 profile and a poly-heavy one)
     against a per-joint Python loop over the same profile."""
-    from handeyed.calibration.generic import load_generic_profile
-    from handeyed.calibration.mapping import Mapper
-    from handeyed.calibration.profile import expand_features
     from handeyed.hand import JOINT_NAMES, SENSORS_22
+    from handeyed.profile.format import expand_features
+    from handeyed.profile.mapper import Mapper
+    from handeyed.profile.store import load_generic_profile
 
     profile = load_generic_profile("cg2-22")
     mapper = Mapper.from_profile(profile, SENSORS_22)

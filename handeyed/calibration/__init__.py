@@ -1,33 +1,5 @@
-"""Calibration: per-user profiles (sensor counts → joint angles) and the vectorised mapper.
+"""Calibration: sessions of prompted captures, the fitter, the fit report, calibration mode.
 
-The public surface is :class:`Profile` (a validated calibration file, DESIGN §4.4),
-:func:`save_profile` (atomic write) and :class:`Mapper` (the per-record hot path).
+It builds on :mod:`handeyed.profile` (what a fit produces) and :mod:`handeyed.vision` (what a
+capture measures); nothing on the hot path imports it.
 """
-
-from handeyed.calibration.mapping import Mapper
-from handeyed.calibration.profile import (
-    FEATURES,
-    FORMAT,
-    MODELS,
-    VERSION,
-    JointMap,
-    Profile,
-    expand_features,
-    feature_count,
-    ratio_joint,
-    save_profile,
-)
-
-__all__ = [
-    "FEATURES",
-    "FORMAT",
-    "MODELS",
-    "VERSION",
-    "JointMap",
-    "Mapper",
-    "Profile",
-    "expand_features",
-    "feature_count",
-    "ratio_joint",
-    "save_profile",
-]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import datetime as _dt
 import logging
+import os
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,8 @@ from handeyed.calibration.session import Session
 from handeyed.config import valid_profile_name
 from handeyed.errors import CalibrationError, HandeyedError
 from handeyed.poses import pose_set, redo_poses
+from handeyed.profile.format import Profile, save_profile
+from handeyed.profile.store import shipped_dir
 from handeyed.records import CapturePose
 from handeyed.synthetic.user import SimulatedUser
 
@@ -238,7 +241,7 @@ class CalibrationController:
                 if body.get("plot", True):
                     plot = session.directory / "fit.png"
                     await asyncio.to_thread(plot_report, fit.result, fit.data, plot)
-                report = format_report(fit.result)
+                report = format_report(fit.result, fit.profile)
                 (session.directory / "fit-report.txt").write_text(report + "\n")
             except CalibrationError as err:
                 raise CalibrationRefused(f"fit failed: {err}") from err
@@ -263,7 +266,6 @@ class CalibrationController:
     async def redo(self, body: dict[str, Any]) -> dict[str, Any]:
         """Quick re-don: capture the re-don poses, shift the offsets of ``subject``'s profile,
         save it atomically and activate it (see :mod:`handeyed.calibration.redo`)."""
-        from handeyed.calibration.profile import Profile, save_profile
         from handeyed.calibration.redo import refit_offsets
 
         subject = body.get("subject")
@@ -314,14 +316,10 @@ class CalibrationController:
 
 
 def _writable(directory: Path) -> bool:
-    from handeyed.profiles import shipped_dir
-
     try:
         if directory.resolve() == shipped_dir().resolve():
             return False
         directory.mkdir(parents=True, exist_ok=True)
     except OSError:
         return False
-    import os
-
     return os.access(directory, os.W_OK)

@@ -54,6 +54,7 @@ from handeyed.hand import (
     SENSORS_22,
     JointGroup,
 )
+from handeyed.profile.format import Profile
 
 __all__ = [
     "MODELS",
@@ -275,7 +276,9 @@ class JointFit:
 class FitResult:
     """Everything :func:`fit_profile` found.
 
-    ``profile`` the calibration file (dict) with the chosen model per joint; ``per_model``
+    ``profile`` the draft calibration file (JSON-ready dict) with the chosen model per joint
+    (:func:`handeyed.calibration.refit.fit_session` validates it into a
+    :class:`~handeyed.profile.Profile`); ``per_model``
     ``{model: {joint: JointFit}}`` for every model that could be fitted to each joint;
     ``chosen`` ``{joint: model}``; ``paper`` ``{joint: model}`` naming the ``per_model`` entry
     that stands for the paper's map (``linear``/``linear2`` per Table 2, or the fallback when its
@@ -697,8 +700,8 @@ def fit_profile(
     )  # fmt: skip
 
 
-def profile_for_model(result: FitResult, model: str) -> dict[str, Any]:
-    """A profile that uses ONE model for every joint (for evaluation), as a new dict.
+def profile_for_model(result: FitResult, model: str) -> Profile:
+    """A validated profile that uses ONE model for every joint (for evaluation).
 
     ``model`` is ``"paper"`` (the paper's ``linear``/``linear2`` per Table 2), ``"ridge"``,
     ``"poly"``, ``"linear"`` or ``"linear2"``; a joint that model could not be fitted to keeps
@@ -721,4 +724,4 @@ def profile_for_model(result: FitResult, model: str) -> dict[str, Any]:
     out["glove"] = dict(result.profile["glove"])
     out["dip_ratio"] = dict(result.profile["dip_ratio"])
     out["id"] = f"{result.profile['id']}-{model}"
-    return out
+    return Profile.from_dict(out, source=f"{model} model of {result.profile['id']}")

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from handeyed.calibration.profile import FEATURES, expand_features
 from handeyed.errors import CalibrationError
+from handeyed.profile.format import FEATURES, expand_features
 
 #: Feature maps named in the profile file.
 FEATURE_MAPS = tuple(FEATURES)
@@ -34,7 +34,7 @@ RCOND = 1e-10
 
 def feature_map(x: np.ndarray, features: str) -> np.ndarray:
     """``φ(x)`` of the profile file for counts ``x`` (``(n, k)``, or ``(n,)`` for one sensor):
-    ``(n, p)`` float. The definition is :func:`handeyed.calibration.profile.expand_features`;
+    ``(n, p)`` float. The definition is :func:`handeyed.profile.format.expand_features`;
     this only adds the fitter's input shapes and error type."""
     x = np.asarray(x, dtype=float)
     if x.ndim == 1:

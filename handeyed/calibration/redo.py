@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from handeyed.calibration.profile import Profile, expand_features
 from handeyed.errors import CalibrationError
+from handeyed.profile.format import Profile, expand_features
 from handeyed.records import Capture
 
 

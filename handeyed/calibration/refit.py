@@ -12,9 +12,10 @@ from pathlib import Path
 from typing import Any
 
 from handeyed.calibration.fit import FitData, FitResult, fit_profile
-from handeyed.calibration.profile import Profile, save_profile
 from handeyed.calibration.session import Session
 from handeyed.errors import CalibrationError
+from handeyed.profile.format import Profile, save_profile
+from handeyed.profile.store import shipped_generic_path
 
 DEFAULT_MODELS = ("linear", "linear2", "coupled", "ridge", "poly")
 
@@ -66,7 +67,13 @@ def fit_session(
     """
     data = session_fit_data(session, use_truth=use_truth)
     result = fit_profile(data, models=tuple(models), progress=progress)
-    profile_dict: dict[str, Any] = dict(result.profile)
+    draft: dict[str, Any] = dict(result.profile)
+    if profile_id:
+        draft["id"] = profile_id
+    elif not draft.get("id"):
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+        draft["id"] = f"{data.subject or 'profile'}-{stamp}"
+    profile = Profile.from_dict(draft, source=f"fit of {session.directory}")
     fallback_profile: Profile | None
     if isinstance(fallback, str):  # "generic": the shipped profile of this glove
         bits = int(session.meta["glove"].get("bits", 8))
@@ -74,34 +81,28 @@ def fit_session(
     else:
         fallback_profile = fallback
     if fallback_profile is not None:
-        profile_dict = with_fallback(profile_dict, fallback_profile)
-    if profile_id:
-        profile_dict["id"] = profile_id
-    elif not profile_dict.get("id"):
-        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
-        profile_dict["id"] = f"{data.subject or 'profile'}-{stamp}"
-    profile = Profile.from_dict(profile_dict, source=f"fit of {session.directory}")
+        profile = with_fallback(profile, fallback_profile)
     return SessionFit(data, result, profile)
 
 
 def _shipped_generic(glove_model: str, bits: int) -> Profile | None:
-    from handeyed.profiles import ProfileStore
-
     try:
-        return ProfileStore(None, glove_model, bits).load("generic")[0]
-    except CalibrationError:
+        return Profile.load(shipped_generic_path(glove_model, bits))
+    except (KeyError, CalibrationError):
         return None
 
 
-def with_fallback(profile: dict[str, Any], fallback: Profile) -> dict[str, Any]:
-    """``profile`` (dict) with the joints it lacks taken from ``fallback``."""
-    sensors = set(profile.get("glove", {}).get("sensors", []))
-    joints = dict(profile.get("joints", {}))
+def with_fallback(profile: Profile, fallback: Profile) -> Profile:
+    """``profile`` with the joints it lacks taken from ``fallback`` (each marked
+    ``"fit": {"source": fallback id}``), validated again."""
+    data = profile.to_dict()
+    sensors = set(profile.sensors)
+    joints = dict(data["joints"])
     for name, entry in fallback.to_dict()["joints"].items():
         if name in joints or not set(entry.get("sensors", [])) <= sensors:
             continue
         joints[name] = {**entry, "fit": {"source": str(fallback.id)}}
-    return {**profile, "joints": joints}
+    return Profile.from_dict({**data, "joints": joints}, source=f"{profile.id} + {fallback.id}")
 
 
 def write_profile(fit: SessionFit, path: str | Path) -> Path:

@@ -20,6 +20,7 @@ from handeyed.calibration.fit import FitData, FitResult, JointFit
 from handeyed.calibration.fit_models import feature_map
 from handeyed.errors import CalibrationError
 from handeyed.hand import DIP_OF_PIP, JOINT_BY_NAME, JOINT_INDEX, JOINT_NAMES, JointGroup
+from handeyed.profile.format import Profile
 
 _COLUMNS = ("linear", "linear2", "ridge", "poly")
 
@@ -29,8 +30,24 @@ def _cv(result: FitResult, joint: str, model: str) -> str:
     return f"{fit.cv_rmse_deg:6.2f}" if fit is not None else "     -"
 
 
-def format_report(result: FitResult) -> str:
-    """A readable fit report: per-joint table, exclusions, dead sensors, notes, DIP ratios."""
+def _fate(joint: str, profile: Profile | None) -> str:
+    """What the published stream does with a joint the fit could not label."""
+    entry = profile.joints.get(joint) if profile is not None else None
+    if entry is not None:
+        source = (entry.fit or {}).get("source")
+        return f"keeps the map of {source}" if source else "keeps its map"
+    if joint in DIP_OF_PIP:
+        return f"follows {DIP_OF_PIP[joint]} (DIP/PIP ratio)"
+    return "published as 0.0"
+
+
+def format_report(result: FitResult, profile: Profile | None = None) -> str:
+    """A readable fit report: per-joint table, exclusions, dead sensors, notes, DIP ratios.
+
+    ``profile`` is the profile written from ``result`` (e.g. with the generic map kept for the
+    joints the session could not label); the report then says what each unfitted joint does.
+    Without it, unfitted joints are reported as the bare fit leaves them.
+    """
     p = result.profile
     glove = p["glove"]
     lines = [
@@ -71,7 +88,10 @@ def format_report(result: FitResult) -> str:
             [f"{s}: {why}" for s, why in result.dead_sensors],
         ),
         ("Fallbacks", [f"{j}: {note}" for j, note in result.notes.items() if "dead" in note]),
-        ("Not fitted (published as 0)", [f"{j}: {why}" for j, why in result.unfitted]),
+        (
+            "Not fitted",
+            [f"{j}: {why}; {_fate(j, profile)}" for j, why in result.unfitted],
+        ),
     ]
     for title, items in sections:
         lines += ["", f"{title}: {'none' if not items else len(items)}"]

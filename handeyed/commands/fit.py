@@ -58,7 +58,7 @@ def main(args: argparse.Namespace) -> int:
     )
     if sys.stderr.isatty():
         print(file=sys.stderr)
-    print(format_report(fit.result))
+    print(format_report(fit.result, fit.profile))
     out = write_profile(fit, args.output)
     print(f"\nwrote {out} (id {fit.profile.id})")
     if args.plot:

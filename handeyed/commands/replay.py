@@ -65,9 +65,9 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError("the recording holds no messages", source=args.recording)
     remap = None
     if args.profile:
-        from handeyed.calibration.mapping import Mapper
-        from handeyed.calibration.profile import Profile
         from handeyed.hand import JOINT_NAMES
+        from handeyed.profile.format import Profile
+        from handeyed.profile.mapper import Mapper
 
         profile = Profile.load(args.profile)
         mapper = Mapper.from_profile(profile, profile.sensors)

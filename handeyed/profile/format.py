@@ -98,7 +98,7 @@ def expand_features(features: str, x: np.ndarray) -> np.ndarray:
     """φ(x): the feature vector(s) of counts ``x`` of shape ``(..., n)`` → ``(..., F)``.
 
     This is the reference definition of the feature maps (the fitter builds its design matrix
-    with it; the :class:`~handeyed.calibration.mapping.Mapper` computes the same numbers
+    with it; the :class:`~handeyed.profile.mapper.Mapper` computes the same numbers
     vectorised over all joints at once).
     """
     x = np.asarray(x, dtype=float)

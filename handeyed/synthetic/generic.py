@@ -8,8 +8,8 @@ one-to-two, eq 12–15) fitted by least squares to the *average* synthetic subje
 
 The shipped files live in ``handeyed/data/profiles/`` (``generic.json`` for the cg2-22,
 ``generic-cg2-18.json``, ``generic-cg3.json``); regenerate them with
-``python -m handeyed.calibration.generic``. Loading them (:func:`load_generic_profile`) does not
-import the emulator.
+``python -m handeyed.synthetic.generic``. Loading them
+(:func:`handeyed.profile.store.load_generic_profile`) does not import the emulator.
 """
 
 from __future__ import annotations
@@ -23,28 +23,16 @@ from types import MappingProxyType
 
 import numpy as np
 
-from handeyed.calibration.profile import JointMap, Profile, ratio_joint, save_profile
 from handeyed.gloves import GLOVE_MODELS, glove_model
 from handeyed.hand import DEFAULT_DIP_RATIO, JOINT_INDEX, JOINT_NAMES, LONG_FINGERS, paper_sensors
+from handeyed.profile.format import JointMap, Profile, ratio_joint, save_profile
+from handeyed.profile.store import shipped_generic_path
 
 #: Fixed so that the generated files are reproducible byte for byte on one machine.
 SEED = 20240501
 N_POSES = 4000
 N_HELD_OUT = 1000
 CREATED = "2024-05-01T00:00:00+00:00"
-
-
-def generic_profile_path(model_name: str = "cg2-22") -> Path:
-    """Path of the shipped generic profile of ``model_name`` at its native resolution (the
-    file :class:`~handeyed.profiles.ProfileStore` resolves ``generic`` to)."""
-    from handeyed.profiles import shipped_generic_path
-
-    return shipped_generic_path(model_name, glove_model(model_name).bits)  # KeyError: unknown
-
-
-def load_generic_profile(model_name: str = "cg2-22") -> Profile:
-    """The shipped generic profile of ``model_name``, validated."""
-    return Profile.load(generic_profile_path(model_name))
 
 
 def _fit_least_squares(x: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
@@ -125,9 +113,9 @@ def build_generic_profile(model_name: str = "cg2-22") -> Profile:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Regenerate the shipped generic profiles (``python -m handeyed.calibration.generic``)."""
+    """Regenerate the shipped generic profiles (``python -m handeyed.synthetic.generic``)."""
     parser = argparse.ArgumentParser(
-        prog="python -m handeyed.calibration.generic", description=main.__doc__
+        prog="python -m handeyed.synthetic.generic", description=main.__doc__
     )
     parser.add_argument(
         "-o",
@@ -140,7 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     for name in args.models:
         profile = build_generic_profile(name)
-        shipped = generic_profile_path(name)
+        shipped = shipped_generic_path(name)
         directory = args.output or shipped.parent
         directory.mkdir(parents=True, exist_ok=True)
         path = directory / shipped.name

@@ -1,6 +1,6 @@
 """The per-record hot path: raw counts → all 25 joint angles with a few numpy operations.
 
-A :class:`Mapper` compiles a :class:`~handeyed.calibration.profile.Profile` against the live
+A :class:`Mapper` compiles a :class:`~handeyed.profile.format.Profile` against the live
 glove's record order into one matrix ``W`` (25 × F) and a feature plan, so that mapping a record
 is: fill ``φ = [1, x_0 … x_{S-1}, x_a·x_b for the products any joint needs]``, ``angles = W @ φ``
 with the gains folded into the rows of ``W``. A DIP joint that follows its PIP joint
@@ -15,9 +15,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from handeyed.calibration.profile import JointMap, Profile, quadratic_pairs
 from handeyed.errors import CalibrationError
 from handeyed.hand import DIP_OF_PIP, JOINT_BY_NAME, JOINT_INDEX, JOINT_NAMES
+from handeyed.profile.format import JointMap, Profile, quadratic_pairs
 
 _N_JOINTS = len(JOINT_NAMES)
 

@@ -14,20 +14,15 @@ from collections.abc import AsyncIterator
 from importlib import resources
 from pathlib import Path
 
-from handeyed.calibration.profile import Profile
 from handeyed.config import valid_profile_name
 from handeyed.errors import CalibrationError
+from handeyed.gloves import glove_model
+from handeyed.profile.format import Profile
 
 log = logging.getLogger(__name__)
 
-#: Shipped generic profile per (glove model, record resolution in bits): ``generic`` resolves to
-#: one of these. A CyberGlove III polled with 8-bit ``G`` records uses the 22-sensor 8-bit map.
-GENERIC_FILES = {
-    ("cg2-22", 8): "generic.json",
-    ("cg2-18", 8): "generic-cg2-18.json",
-    ("cg3", 8): "generic.json",
-    ("cg3", 12): "generic-cg3.json",
-}
+#: The shipped generic profile of a glove model without a file for the resolution asked for.
+_DEFAULT_GENERIC = "generic.json"
 
 
 def shipped_dir() -> Path:
@@ -35,9 +30,19 @@ def shipped_dir() -> Path:
     return Path(str(resources.files("handeyed") / "data" / "profiles"))
 
 
-def shipped_generic_path(glove_model: str, bits: int) -> Path:
-    """The shipped generic profile for this glove at this record resolution (8 or 12 bits)."""
-    return shipped_dir() / GENERIC_FILES.get((glove_model, bits), "generic.json")
+def shipped_generic_path(model: str, bits: int | None = None) -> Path:
+    """The shipped generic profile for glove ``model`` at this record resolution (8 or 12 bits;
+    default the model's native one), as the glove-model registry names it.
+
+    ``KeyError`` names the known models when ``model`` is not one of them.
+    """
+    gm = glove_model(model)
+    return shipped_dir() / gm.generic.get(gm.bits if bits is None else bits, _DEFAULT_GENERIC)
+
+
+def load_generic_profile(model: str = "cg2-22") -> Profile:
+    """The shipped generic profile of glove ``model`` at its native resolution, validated."""
+    return Profile.load(shipped_generic_path(model))
 
 
 class ProfileStore:
