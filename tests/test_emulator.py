@@ -72,7 +72,8 @@ CG2_22_TABLE = [
     (b"?U", b"?U\x00\x00"),
     (b"?D", b"?D\x00\x00"),
     (b"?W", b"?W\x00\x00"),
-    (b"?T", b"?T\x04\x80\x00\x01\x00"),  # 1152 × 1: 100 Hz, big-endian
+    # 1280 × 1: 90 Hz, big-endian (100 Hz is more than 22 filtered sensors allow, §5)
+    (b"?T", b"?T\x05\x00\x00\x01\x00"),
     (b"?V", b"?V\x02\x0a\x01\x01\x00"),
     # status byte (bit 7, glove in, light), then filter|J|right|valid, then nothing.
     (b"?P", b"?P\x85\xd8\x00\x00"),
@@ -166,6 +167,20 @@ def test_too_short_a_period_appends_es(cg2_22) -> None:
     ser.write(b"\x03")
     ser.read_until(b"\x03\x00", 4096)
     assert all(len(r) == 26 and r.endswith(b"es\x00") for r in records)
+
+
+@pytest.mark.parametrize("model", ["cg2-18", "cg2-22", "cg3"])
+def test_plain_s_on_a_fresh_glove_streams_without_errors(subject: Subject, model: str) -> None:
+    """A host that sends S without setting T gets the power-up period, which the glove keeps
+    with its power-up filter on: no record says "e s" (protocol notes §5, §7)."""
+    with session(model, subject) as (_, ser):
+        ser.write(b"S")
+        records = [read_to_nul(ser) for _ in range(5)]
+        ser.write(b"\x03")
+        ser.read_until(b"\x03\x00", 4096)
+    n = 18 if model == "cg2-18" else 22
+    assert all(len(r) == n + 2 and r[:1] == b"S" for r in records), records
+    assert not any(r.endswith(b"es\x00") for r in records)
 
 
 def test_stream_ignores_commands_until_stopped(cg2_22) -> None:

@@ -398,3 +398,112 @@ def test_local_misuse_raises():
 
 def test_record16_builder_matches_literal():
     assert encode_record16(TC, V16) == REC16
+
+
+# --- the codec owns seq ---------------------------------------------------------------------------
+
+
+def _timestamped_stream(codec: HostCodec, period_ticks: int) -> None:
+    """Acknowledge D 1 and a T period, then start the 8-bit stream."""
+    codec.send(SetFlag("D", True))
+    codec.send(SetPeriod(period_ticks, 1))
+    codec.send(StartStream())
+    codec.receive_data(b"D\x00T\x00", 1)
+    assert [type(e) for e in drain(codec)] == [Reply, Reply]
+
+
+def test_stream_seq_follows_the_device_clock_across_line_loss():
+    codec = HostCodec(22)
+    _timestamped_stream(codec, 1152)
+    ticks = [0, 1152, 2304, 5 * 1152, 6 * 1152]  # records 3 and 4 never arrive
+    for k, t in enumerate(ticks):
+        codec.receive_data(encode_record8("S", V22, ticks=t), 10 + k)
+    records = [e for e in drain(codec) if isinstance(e, RawRecord)]
+    assert [r.seq for r in records] == [0, 1, 2, 5, 6]
+    assert codec.lost_records == 2
+
+
+def test_stream_seq_from_ticks_ignores_the_damage_estimate():
+    codec = HostCodec(22)
+    _timestamped_stream(codec, 1152)
+    codec.receive_data(encode_record8("S", V22, ticks=0), 1)
+    # a record's worth of junk, then the record right after it on the glove's clock
+    codec.receive_data(b"\xff" * 29 + encode_record8("S", V22, ticks=1152), 2)
+    events = drain(codec)
+    assert [e.seq for e in events if isinstance(e, RawRecord)] == [0, 1]
+    assert codec.lost_records == 0 and codec.resyncs == 1
+
+
+def test_tick_counter_wrap_is_one_period():
+    codec = HostCodec(22)
+    _timestamped_stream(codec, 1152)
+    codec.receive_data(encode_record8("S", V22, ticks=(1 << 32) - 1000), 1)
+    codec.receive_data(encode_record8("S", V22, ticks=152), 2)
+    assert [e.seq for e in drain(codec) if isinstance(e, RawRecord)] == [0, 1]
+
+
+def test_stream16_seq_follows_timecodes_and_a_repeat_is_no_loss():
+    codec = HostCodec(22, high_res=True)
+    codec.send(StreamSettings("3010111"))  # ×3 multiplier, USB divider 1: 90 Hz
+    codec.send(StartStream16())
+    codec.receive_data(b"1E3010111\x00" + b"1S", 1)
+    frames = ["10:03:21:18:0S", "10:03:21:18:1S", "10:03:21:18:1S", "10:03:21:19:1S"]
+    for k, tc in enumerate(frames):
+        codec.receive_data(encode_record16(tc, V16), 2 + k)
+    records = [e for e in drain(codec) if isinstance(e, RawRecord)]
+    # the repeat takes the next seq; 18:1 -> 19:1 is three samples, two of them lost
+    assert [r.seq for r in records] == [0, 1, 2, 5]
+    assert codec.lost_records == 2
+
+
+def test_stream16_without_known_rates_counts_one_per_record():
+    codec = HostCodec(22, high_res=True, streaming=True)
+    for k, tc in enumerate(["10:03:21:18:0S", "10:03:22:00:0S"]):
+        codec.receive_data(encode_record16(tc, V16), k)
+    assert [e.seq for e in drain(codec) if isinstance(e, RawRecord)] == [0, 1]
+
+
+def test_reset_keeps_seq_and_numbers_the_first_record_from_elapsed_time():
+    codec = HostCodec(22)
+    codec.period_ns = 10_000_000  # 100 Hz polls
+    codec.send(Poll())
+    codec.receive_data(REC_G, 1_000_000_000)
+    assert drain(codec)[0].seq == 0
+    codec.send(Poll())  # in flight when the port goes away
+    codec.receive_data(REC_G[:5], 1_005_000_000)
+    codec.reset()
+    assert codec.pending == () and codec.buffered == 0
+    codec.send(Poll())
+    codec.receive_data(REC_G, 1_500_000_000)  # 0.5 s later: 50 periods
+    assert drain(codec)[0].seq == 50
+    assert codec.lost_records == 49 and codec.records == 2
+    # and the next one follows it by counting again
+    codec.send(Poll())
+    codec.receive_data(REC_G, 1_510_000_000)
+    assert drain(codec)[0].seq == 51
+
+
+def test_reset_forgets_settings_learnt_from_the_glove():
+    codec = HostCodec(22)
+    codec.send(SetCount(5))
+    codec.receive_data(b"N\x00", 1)
+    drain(codec)
+    codec.reset()
+    codec.send(Poll())
+    codec.receive_data(REC_G, 2)  # a reopened glove sends all 22 again
+    assert norm(drain(codec)) == [rec(V22)]
+
+
+def test_stale_input_after_reset_is_not_counted_as_damage():
+    codec = HostCodec(22)
+    codec.reset(stale_input=True)
+    codec.send(Stop())
+    # the tail of a stream an earlier host left running, then the stop's echo
+    codec.receive_data(REC_S[7:] + REC_S + b"\x03\x00", 1)
+    events = drain(codec)
+    assert isinstance(events[-1], Reply) and events[-1].command == Stop()
+    assert codec.resyncs == 0 and codec.dropped_bytes == 0 and codec.stale_bytes > 0
+    codec.send(Poll())
+    codec.receive_data(b"\xff" + REC_G, 2)  # after the first reply, junk counts again
+    drain(codec)
+    assert codec.resyncs == 1 and codec.dropped_bytes == 1

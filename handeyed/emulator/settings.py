@@ -6,6 +6,7 @@ glove takes to sample, what ``?P`` reports) are plain functions of plain data.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from handeyed.gloves import (
@@ -42,7 +43,7 @@ class GloveSettings:
     sync: bool = False  # Y
     mask: int = 0  # software mask M; 0 means "not set yet": use the hardware mask
     count: int = 0  # N; 0 means "not set yet": all enabled sensors
-    w1: int = 1152  # T: default period 100 Hz (undocumented power-up value; §11)
+    w1: int = 0  # T: 0 means "not set yet": the power-up period (see power_up_period_ticks)
     w2: int = 1
     baud_code: int = 0
     # CG III level one (16-bit stream): multiplier × 30 fps / USB divider.
@@ -55,6 +56,8 @@ class GloveSettings:
             self.mask = self.model.hardware_mask
         if not self.count:
             self.count = self.model.n_sensors
+        if not self.w1:
+            self.w1 = power_up_period_ticks(self.model)
 
     # -- what a record carries --
 
@@ -146,3 +149,18 @@ _FLAG_FIELDS = {
     "Z": "analog_off",
     "Y": "sync",
 }
+
+
+def power_up_period_ticks(model: GloveModel) -> int:
+    """The ``T`` period (w1, with w2 = 1) a fresh glove streams ``S`` records at, ticks.
+
+    Undocumented for the real glove (protocol notes §11). The emulator uses 100 Hz (1152 ticks)
+    where the glove can keep it with its power-up digital filter on, even with timestamp and
+    status bytes added, and otherwise the next multiple of 128 ticks that it can keep (90 Hz for
+    22 sensors), so that a host which sends a plain ``S`` gets no ``e s`` errors.
+    """
+    n = model.n_sensors
+    longest = 1 + n + 5 + 1 + 1  # head, values, timestamp, status, NUL
+    need_ns = n * SAMPLE_NS_PER_SENSOR_FILTERED + longest * BITS_PER_BYTE * 1e9 / BAUD
+    need_ticks = math.ceil(need_ns * BAUD / 1e9)
+    return 1152 if need_ticks <= 1152 else -(-need_ticks // 128) * 128

@@ -16,6 +16,7 @@ import struct
 from dataclasses import dataclass
 
 from handeyed.errors import ProtocolUsageError
+from handeyed.gloves import CG3_BASE_FPS
 
 #: Device timestamp counter frequency: one tick is 1/115200 s (8.68 µs).
 TICKS_PER_SECOND = 115200
@@ -118,3 +119,11 @@ def timecode_prefix_ok(data: bytes | bytearray, start: int, end: int) -> bool:
 def values16_ok(values: tuple[int, ...]) -> bool:
     """True if every 16-bit value fits in 12 bits (0 is allowed: a dead channel reads 0)."""
     return max(values) <= RECORD16_MAX_VALUE
+
+
+def timecode_index(timecode: str, multiplier: int) -> int:
+    """Sub-frame index since midnight of a ``HH:MM:SS:FF:nS`` timecode (30 fps frames of
+    ``multiplier`` samples each)."""
+    hh, mm, ss, ff, n = timecode[0:2], timecode[3:5], timecode[6:8], timecode[9:11], timecode[12]
+    frames = ((int(hh) * 60 + int(mm)) * 60 + int(ss)) * CG3_BASE_FPS + int(ff)
+    return frames * multiplier + int(n)

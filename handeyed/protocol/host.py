@@ -6,7 +6,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from handeyed.errors import ProtocolUsageError
-from handeyed.gloves import MASK_18, MASK_22
+from handeyed.gloves import CG3_BASE_FPS, MASK_18, MASK_22
 from handeyed.protocol.commands import (
     QUERY_PAYLOAD_LENGTH,
     QUERY_TEXT_LETTERS,
@@ -51,10 +51,13 @@ from handeyed.protocol.frames import (
     TIMESTAMP_LENGTH,
     Layout8,
     decode_timestamp,
+    timecode_index,
     timecode_prefix_ok,
 )
 from handeyed.records import RawRecord
 
+#: The glove's 32-bit timestamp counter wraps after about 10.36 h.
+_TICKS_WRAP = 1 << 32
 # Match results: a complete frame, a valid prefix (wait for more bytes), or not this frame.
 _OK, _NEED, _BAD = 0, 1, 2
 #: Text replies longer than this without a NUL are treated as junk, so a stream of garbage
@@ -94,13 +97,17 @@ class _Pending:
 
 @dataclass(slots=True)
 class _Settings:
-    """The glove settings the host has seen acknowledged (they shape 8-bit records)."""
+    """The glove settings the host has seen acknowledged (they shape 8-bit records and say how
+    far apart consecutive stream records are on the glove's own clock)."""
 
     n_sensors: int
     count: int | None = None  # N; None = every enabled sensor
     mask: int = field(default=0xFFFFFF)
     timestamp: bool = False
     status: bool = False
+    period_ticks: int | None = None  # T: device ticks between 8-bit stream records
+    multiplier: int | None = None  # CG III level one: samples per 30 fps frame
+    divider: int | None = None  # CG III level one: USB divider (every d-th sample is sent)
 
     @property
     def hardware_mask(self) -> int:
@@ -110,6 +117,47 @@ class _Settings:
         enabled = bin(self.mask & self.hardware_mask).count("1")
         n = enabled if self.count is None else min(self.count, enabled)
         return Layout8(max(n, 1), self.timestamp, self.status)
+
+
+@dataclass(slots=True)
+class _SeqState:
+    """Record numbering (see :class:`HostCodec`): what the last record was and what is known
+    to have been lost since."""
+
+    next: int = 0  # seq of the next record if it follows the last without a gap on its clock
+    last: int | None = None  # seq of the last record
+    position: int | None = None  # its place on the glove's clock (ticks, timecode index)
+    t_ns: int = 0  # its host time
+    resumed: bool = False  # a reset happened since: number the next record from elapsed time
+    lost: int = 0  # the sum of the gaps
+
+    def assign(self, t_ns: int, period_ns: int | None, position: int | None = None,
+               step: int = 1, wrap: int = 1) -> int:  # fmt: skip
+        """The seq of a record decoded now, at ``position`` on the glove's clock if known."""
+        last = self.last
+        seq = self.next
+        if last is not None:
+            if position is not None and self.position is not None:
+                seq = last + max(1, round(((position - self.position) % wrap) / step))
+            elif self.resumed and period_ns and self.t_ns:
+                seq = max(seq, last + max(1, round((t_ns - self.t_ns) / period_ns)))
+            self.lost += seq - last - 1
+        else:
+            self.lost += seq
+        self.last, self.next, self.position, self.t_ns = seq, seq + 1, position, t_ns
+        self.resumed = False
+        return seq
+
+    def resume(self) -> None:
+        """A new connection: positions on the glove's clock no longer compare."""
+        self.position = None
+        self.resumed = self.last is not None
+
+    def snapshot(self) -> tuple[int, int | None, int | None, int, bool, int]:
+        return self.next, self.last, self.position, self.t_ns, self.resumed, self.lost
+
+    def restore(self, state: tuple[int, int | None, int | None, int, bool, int]) -> None:
+        self.next, self.last, self.position, self.t_ns, self.resumed, self.lost = state
 
 
 def _error_forms(code_byte: int) -> tuple[bytes, ...]:
@@ -173,10 +221,24 @@ class HostCodec:
     Inherent ambiguity: inside a damaged 8-bit record, a head byte exactly one record length
     before the next NUL validates as a record (a 1-in-256 chance per damaged record).
 
-    ``seq`` of a record is gap-free as far as the host can tell: +1 per decoded record, plus
-    round(discarded bytes / record length) for a damaged stream region, plus 1 for each poll
-    whose reply was lost (damaged, or given up with :meth:`abandon_oldest`). ``t_ns`` of a record
-    is the ``t_ns`` of the chunk that completed it.
+    ``seq``. The codec alone numbers records, so that a gap in ``seq`` is exactly a record the
+    glove made and the host never got (counted in :attr:`lost_records`):
+
+    * in an 8-bit stream with device timestamps whose ``T`` period the codec saw acknowledged,
+      and in a CG III 16-bit stream whose level-one rates it saw acknowledged, from the glove's
+      own clock: consecutive records are round(Δticks / period) (or Δtimecode / divider) apart,
+      so records lost on the line show as gaps of the right size, and a repeated timecode (real
+      CG III streams repeat some) is not a loss;
+    * otherwise +1 per decoded record, plus round(discarded bytes / record length) for a damaged
+      stream region, plus 1 for each poll whose reply was lost (damaged, or given up with
+      :meth:`abandon_oldest`);
+    * after :meth:`reset` (a new connection), the first record lies round(Δt / ``period_ns``)
+      records after the last one before it, ``period_ns`` being the record period the host asked
+      for: the records of the time spent disconnected are gaps. A poll slot the host itself
+      skipped is not a gap (the glove never made that record).
+
+    ``seq`` never repeats or goes back. ``t_ns`` of a record is the ``t_ns`` of the chunk that
+    completed it.
     """
 
     def __init__(self, n_sensors: int = 22, high_res: bool = False, *, streaming: bool = False):
@@ -189,14 +251,21 @@ class HostCodec:
         self._base = 0  # absolute stream offset of _buf[0]
         self._chunks: deque[tuple[int, int]] = deque()  # (absolute end offset, t_ns)
         self._pending: deque[_Pending] = deque()
-        self._seq = 0
         self._scan: int | None = None  # absolute offset where the resync scan resumes
+        self._seq = _SeqState()
+        #: The record period the host asked for (poll or stream), ns; numbers the first record
+        #: after a :meth:`reset`. ``None``: unknown (that record then follows the last one).
+        self.period_ns: int | None = None
         #: Records decoded.
         self.records = 0
         #: Bytes discarded while resynchronising.
         self.dropped_bytes = 0
         #: Discarded runs (``FrameDropped`` events).
         self.resyncs = 0
+        #: Bytes discarded as leftovers of an earlier session (after ``reset(stale_input=True)``,
+        #: before the first reply): not the glove's fault, so not in ``dropped_bytes``.
+        self.stale_bytes = 0
+        self._stale = False
         if streaming:
             if high_res:
                 self._pending.append(_Pending(StartStream16(), _STREAM16, echoed=True))
@@ -232,8 +301,33 @@ class HostCodec:
 
     @property
     def next_seq(self) -> int:
-        """The ``seq`` the next decoded record will carry (gaps included)."""
-        return self._seq
+        """The ``seq`` the next decoded record will carry if it follows without a gap on the
+        glove's clock (known losses included)."""
+        return self._seq.next
+
+    @property
+    def lost_records(self) -> int:
+        """Records the glove made that never arrived: the sum of the gaps in ``seq``."""
+        return self._seq.lost
+
+    def reset(self, *, stale_input: bool = False) -> None:
+        """A new connection (the port reopened, the glove restarted): forget the buffered
+        bytes, the awaited replies and the settings learnt; keep the counters and ``seq``.
+
+        The first record after a reset is numbered from the elapsed time (see the class
+        docstring), so ``seq`` runs on across reconnects. With ``stale_input`` the bytes
+        discarded before the next reply are an earlier session's leftovers (a glove found
+        streaming): counted in :attr:`stale_bytes`, not as resyncs.
+        """
+        self._buf.clear()
+        self._pos = 0
+        self._base = 0
+        self._chunks.clear()
+        self._pending.clear()
+        self._scan = None
+        self._settings = _Settings(self._settings.n_sensors)
+        self._seq.resume()
+        self._stale = stale_input
 
     def send(self, cmd: Command) -> bytes:
         """The bytes to write for ``cmd``; registers the reply it expects.
@@ -275,6 +369,7 @@ class HostCodec:
                 if status == _OK:
                     self._consume(length)
                     if event is not None:
+                        self._stale = False
                         return event
                     continue  # a silent step (a stream ended by its stop)
                 if status == _NEED:
@@ -295,7 +390,7 @@ class HostCodec:
         p = self._pending.popleft()
         self._scan = None
         if p.kind in (_RECORD8, _ASCII_RECORD, _RECORD16):
-            self._seq += 1
+            self._seq.next += 1
         return p.command
 
     # --- expectations --------------------------------------------------------------------------
@@ -507,15 +602,20 @@ class HostCodec:
             v1s = v1
         if layout.status:
             status = buf[v1s]
+        t_ns = self._t_ns_at(q + 1)
+        step = self._settings.period_ticks
+        if head == 0x53 and ticks is not None and step:
+            seq = self._seq.assign(t_ns, self.period_ns, ticks, step, _TICKS_WRAP)
+        else:
+            seq = self._seq.assign(t_ns, self.period_ns)
         record = RawRecord(
-            seq=self._seq,
-            t_ns=self._t_ns_at(q + 1),
+            seq=seq,
+            t_ns=t_ns,
             sensors=tuple(buf[v0:v1]),
             device_ticks=ticks,
             status=status,
             errors=tuple(errors),
         )
-        self._seq += 1
         self.records += 1
         return _OK, q + 1 - pos, record
 
@@ -534,13 +634,16 @@ class HostCodec:
         values = RECORD16_VALUES.unpack_from(buf, pos + TIMECODE_LENGTH)
         if max(values) > RECORD16_MAX_VALUE:
             return _BAD, 0, None
-        record = RawRecord(
-            seq=self._seq,
-            t_ns=self._t_ns_at(pos + RECORD16_LENGTH),
-            sensors=values,
-            timecode=buf[pos : pos + TIMECODE_LENGTH].decode("ascii"),
-        )
-        self._seq += 1
+        timecode = buf[pos : pos + TIMECODE_LENGTH].decode("ascii")
+        t_ns = self._t_ns_at(pos + RECORD16_LENGTH)
+        s = self._settings
+        if s.multiplier and s.divider and self._pending and self._pending[0].kind == _STREAM16:
+            position = timecode_index(timecode, s.multiplier)
+            wrap = 86400 * CG3_BASE_FPS * s.multiplier
+            seq = self._seq.assign(t_ns, self.period_ns, position, s.divider, wrap)
+        else:
+            seq = self._seq.assign(t_ns, self.period_ns)
+        record = RawRecord(seq=seq, t_ns=t_ns, sensors=values, timecode=timecode)
         self.records += 1
         return _OK, RECORD16_LENGTH, record
 
@@ -587,13 +690,13 @@ class HostCodec:
         if max(values) > 255:
             return _BAD, 0, None
         self._pending.remove(p)
+        t_ns = self._t_ns_at(nul + 1)
         record = RawRecord(
-            seq=self._seq,
-            t_ns=self._t_ns_at(nul + 1),
+            seq=self._seq.assign(t_ns, self.period_ns),
+            t_ns=t_ns,
             sensors=values[:n],
             status=values[n] if len(values) > n else None,
         )
-        self._seq += 1
         self.records += 1
         return _OK, nul + 1 - pos, record
 
@@ -615,6 +718,15 @@ class HostCodec:
             case SetParameters(flags=flags):
                 s.status = bool(flags[1] & 0x04)
                 s.timestamp = bool(flags[1] & 0x20)
+            case SetPeriod(w1=w1, w2=w2):
+                s.period_ticks = w1 * w2 or None  # w2 = 0: "as fast as possible", no period
+            case StreamSettings(digits=digits):
+                s.multiplier, s.divider = int(digits[0]) or None, int(digits[5]) or None
+            case LevelOne(text=text) if len(text) == 2 and text[0] in "mu":
+                if text[0] == "m":
+                    s.multiplier = ord(text[1]) or None
+                else:
+                    s.divider = ord(text[1]) or None
             case Restart():
                 self._settings = _Settings(s.n_sensors)
             case Query(letter=letter) if len(payload) == (p.length or -1):
@@ -683,13 +795,13 @@ class HostCodec:
             length = RECORD16_LENGTH if head.kind == _STREAM16 else self._settings.layout().length
             # round(n / length) with halves rounding down, so junk shorter than half a record
             # shows no gap
-            self._seq += (2 * n + length - 1) // (2 * length)
+            self._seq.next += (2 * n + length - 1) // (2 * length)
             reason = "bad 16-bit record" if head.kind == _STREAM16 else "bad S record"
         elif first and self._buf[start : start + 1] == first:
             lost = head.command
             self._pending.popleft()
             if head.kind in (_RECORD8, _ASCII_RECORD, _RECORD16):
-                self._seq += 1
+                self._seq.next += 1
             reason = f"damaged reply to {lost!r}"
         else:
             reason = f"junk while awaiting the reply to {head.command!r}"
@@ -699,17 +811,24 @@ class HostCodec:
 
     def _probe(self, pos: int, end: int) -> tuple[int, int, Event | None]:
         """Like :meth:`_match` but without side effects (for the resync scan)."""
-        saved = (self._seq, self.records, list(self._pending), [p.echoed for p in self._pending])
+        saved = (
+            self._seq.snapshot(), self.records, list(self._pending),
+            [p.echoed for p in self._pending],
+        )  # fmt: skip
         try:
             return self._match(pos, end)
         finally:
-            self._seq, self.records = saved[0], saved[1]
+            self._seq.restore(saved[0])
+            self.records = saved[1]
             self._pending = deque(saved[2])
             for p, echoed in zip(self._pending, saved[3], strict=True):
                 p.echoed = echoed
 
     def _drop(self, n: int, reason: str, command: Command | None) -> FrameDropped:
         self._consume(n)
+        if self._stale:
+            self.stale_bytes += n
+            return FrameDropped(n, f"stale input ({reason})", command)
         self.dropped_bytes += n
         self.resyncs += 1
         return FrameDropped(n, reason, command)
