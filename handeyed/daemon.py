@@ -166,7 +166,7 @@ class Daemon:
                 self.request_exit()
 
     async def startup(self) -> None:
-        from handeyed.driver import GloveDriver  # the serial stack is only needed to run
+        from handeyed.glove import GloveDriver  # the serial stack is only needed to run
         from handeyed.transport import build_zenoh_config, check_exposure
 
         cfg = self.config

@@ -26,6 +26,11 @@ class DeviceInitError(DeviceError):
     """The port could not be opened, or the glove did not identify itself during the probe."""
 
 
+class DeviceUnsupported(DeviceInitError):
+    """The glove answered, but is not what the configuration asks for (model, sensor count)
+    or cannot do it (a mode it lacks). Retrying cannot help: the configuration must change."""
+
+
 class DeviceIOError(DeviceError, OSError):
     """Reading from or writing to an open port failed (unplugged, EIO, closed)."""
 

@@ -134,8 +134,8 @@ async def run_captures(
     progress: Progress,
 ) -> int:
     """The emulated glove + driver + simulated user + synthetic camera, one capture per pose."""
-    from handeyed.driver import GloveDriver
     from handeyed.emulator.glove import EmulatedGlove
+    from handeyed.glove import GloveDriver
     from handeyed.vision.sources import SyntheticSource
 
     rng = np.random.default_rng(seed)

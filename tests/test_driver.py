@@ -1,4 +1,10 @@
-"""The asyncio driver against the emulated glove over a real pty: flow, faults, probe, CLI."""
+"""The driver against the emulated glove over a real pty: what only a pty shows.
+
+Records flowing through pyserial-asyncio-fast for every model and mode, the port vanishing and
+coming back under its symlink, probing, a silent device, and the CLI. The driver's timing and
+fault handling (deadlines, timeouts, stalls, unplug, backoff, resync and seq accounting) are
+tested exactly on the virtual port and clock in ``test_driver_virtual.py``.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +12,6 @@ import asyncio
 import contextlib
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -17,19 +22,13 @@ from pathlib import Path
 import pytest
 
 from handeyed.cli import main as cli_main
-from handeyed.driver import (
-    GloveDriver,
-    achievable_rate_hz,
-    period_words,
-    probe,
-    stream16_settings,
-    timecode_index,
-)
 from handeyed.emulator.glove import EmulatedGlove
 from handeyed.emulator.motion import MotionGenerator
 from handeyed.emulator.subject import Subject
 from handeyed.errors import ConfigError, DeviceInitError, DeviceTimeout
-from handeyed.gloves import glove_model
+from handeyed.glove import GloveDriver, period_words, probe, stream16_settings
+from handeyed.gloves import achievable_rate_hz, glove_model
+from handeyed.protocol.frames import timecode_index
 from handeyed.records import LinkState, RawRecord
 
 SUBJECT = Subject.default()
@@ -83,19 +82,6 @@ async def take(records: AsyncIterator[RawRecord], n: int, timeout: float = 10.0)
     return out
 
 
-async def take_after(
-    records: AsyncIterator[RawRecord], t_ns: int, n: int, timeout: float = 10.0
-) -> list[RawRecord]:
-    """The next ``n`` records whose last byte was read after ``t_ns`` (earlier ones skipped)."""
-    out: list[RawRecord] = []
-    async with asyncio.timeout(timeout):
-        while len(out) < n:
-            record = await anext(records)
-            if record.t_ns > t_ns:
-                out.append(record)
-    return out
-
-
 def check_records(records: list[RawRecord], model: str, mode: str) -> None:
     gm = glove_model(model)
     top = 4094 if mode == "stream16" else 255
@@ -140,90 +126,6 @@ async def test_records_flow(model: str, mode: str) -> None:
         if mode != "poll":
             assert stats.dropped == 0  # a stream on an idle pty loses nothing
         assert watch.states[-1] is LinkState.CLOSED
-
-
-async def test_stream_sequence_follows_device_clock() -> None:
-    with emulated("cg2-22") as glove:
-        async with driving(glove.path, mode="stream", rate_hz=50.0) as (driver, _, records):
-            got = await take(records, 10)
-            dropped_ns = time.time_ns()
-            glove.drop_next_bytes(29 * 2)  # two whole records lost on the line
-            # Records still queued from before the loss (a loaded machine) come first: keep
-            # reading, all of them, until five arrived after it.
-            after: list[RawRecord] = []
-            async with asyncio.timeout(10):
-                while sum(r.t_ns > dropped_ns for r in after) < 5:
-                    after.append(await anext(records))
-            assert driver.stats.dropped == 2
-        ticks = [r.device_ticks or 0 for r in got]
-        assert {b - a for a, b in zip(ticks, ticks[1:], strict=False)} == {2304}  # 115200 / 50
-        # Exactly one jump, of three: the two lost records, nothing else missing or repeated.
-        seqs = [got[-1].seq, *(r.seq for r in after)]
-        steps = [b - a for a, b in zip(seqs, seqs[1:], strict=False)]
-        assert sorted(steps) == [1] * (len(steps) - 1) + [3]
-
-
-async def test_garbage_is_resynced_and_counted() -> None:
-    for mode in ("poll", "stream"):
-        with emulated("cg2-22") as glove:
-            async with driving(glove.path, mode=mode) as (driver, _, records):
-                await take(records, 5)
-                injected_ns = time.time_ns()
-                glove.inject(b"\x00junk\xffS\x01\x02")
-                glove.inject(b"G\x05\x05")  # a truncated record
-                # Records read before the junk may still be queued (a loaded machine): take
-                # ten that the line delivered after it, so the junk has surely been parsed.
-                after = await take_after(records, injected_ns, 10)
-                assert driver.stats.resyncs >= 1
-                assert driver.stats.dropped_bytes >= 5
-                assert driver.state is LinkState.STREAMING
-            check_records(after, "cg2-22", mode)
-
-
-async def test_random_junk_never_stops_the_flow() -> None:
-    rng = random.Random(5)
-    for model, mode in (("cg2-22", "stream"), ("cg3", "stream16"), ("cg2-18", "poll")):
-        with emulated(model) as glove:
-            async with driving(glove.path, mode=mode) as (driver, _, records):
-                await take(records, 3)
-                for _ in range(8):
-                    junk = bytes(rng.choice(b"\x00\r\nSG:0123456789e\xff") for _ in range(20))
-                    glove.inject(junk)
-                    glove.drop_next_bytes(rng.randrange(1, 30))
-                    await take(records, 2)
-                after = await take_after(records, time.time_ns(), 10)  # the junk is all parsed
-                assert driver.stats.resyncs >= 1
-                assert driver.state is LinkState.STREAMING
-            check_records(after, model, mode)
-
-
-async def test_stall_then_recovery() -> None:
-    for mode in ("poll", "stream"):
-        with emulated("cg2-22") as glove:
-            kw = {"mode": mode, "reply_timeout_s": 0.2}
-            async with driving(glove.path, **kw) as (driver, watch, records):
-                await take(records, 3)
-                glove.stall(0.6)
-                await watch.until(LinkState.STALLED)
-                await watch.until(LinkState.STREAMING)
-                after = await take(records, 5)
-                assert driver.stats.timeouts >= 1
-                assert driver.stats.reconnects == 0
-            check_records(after, "cg2-22", mode)
-
-
-async def test_unplugged_glove_is_reported() -> None:
-    with emulated("cg2-22") as glove:
-        async with driving(glove.path, mode="poll") as (driver, watch, records):
-            await take(records, 3)
-            glove.unplug()
-            await watch.until(LinkState.STALLED)
-            assert not driver.stats.glove_connected
-            glove.replug()
-            await watch.until(LinkState.STREAMING)
-            after = await take(records, 5)
-            assert driver.stats.glove_connected and driver.stats.unplugged_records >= 1
-    assert all("g" not in r.errors for r in after)
 
 
 async def test_disconnect_and_reconnect(tmp_path: Path) -> None:

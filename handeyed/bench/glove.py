@@ -83,7 +83,7 @@ def _latencies_us(
 
 
 async def _driver_stream_latency() -> list[float]:
-    from handeyed.driver import GloveDriver
+    from handeyed.glove import GloveDriver
 
     with _open_glove() as glove:
         driver = GloveDriver(glove.path, rate_hz=RATE_HZ, mode="stream", digital_filter=False)
@@ -124,7 +124,7 @@ def _pyserial_stream_latency() -> list[float]:
 
 
 async def _driver_poll() -> tuple[float, list[float]]:
-    from handeyed.driver import GloveDriver
+    from handeyed.glove import GloveDriver
 
     with _open_glove() as glove:
         driver = GloveDriver(glove.path, rate_hz=RATE_HZ, mode="poll")

@@ -25,8 +25,8 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def main(args: argparse.Namespace) -> int:
     import asyncio
 
-    from handeyed.driver import probe
     from handeyed.errors import ConfigError
+    from handeyed.glove import probe
 
     if not args.timeout > 0:
         raise ConfigError(

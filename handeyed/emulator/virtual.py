@@ -1,0 +1,174 @@
+"""The emulated glove on an in-process line: a null modem on the event loop, no pty, no thread.
+
+:class:`VirtualGlove` is a :class:`~handeyed.emulator.device.GloveDevice` served by timers on
+the running asyncio loop. A host opens a :class:`VirtualLine` to it (the ``virtual`` port of
+:mod:`handeyed.glove.ports` does), writes command bytes and gets the glove's bytes back when the
+paced line would deliver them. On a :class:`~handeyed.clock.VirtualTimeLoop` the whole link runs
+on virtual time: a test of stalls, timeouts and reconnects is exact and independent of how busy
+the machine is.
+
+Everything runs on the loop's thread; the test hooks may also be called from another thread.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+
+from handeyed.clock import SYSTEM_CLOCK, Clock
+from handeyed.emulator.device import TRUTH_CAPACITY, GloveDevice
+from handeyed.emulator.motion import MotionGenerator
+from handeyed.emulator.subject import Subject
+from handeyed.errors import DeviceInitError, DeviceIOError
+
+__all__ = ["VirtualGlove", "VirtualLine"]
+
+
+class VirtualLine:
+    """The host's end of the null modem to a :class:`VirtualGlove`.
+
+    ``write`` sends command bytes to the glove; the glove's bytes go to the ``on_data`` given
+    at :meth:`VirtualGlove.open_line`. ``lost`` resolves when the line is closed or the port
+    disappears (:meth:`VirtualGlove.disconnect`).
+    """
+
+    def __init__(self, glove: VirtualGlove, on_data: Callable[[bytes], None]) -> None:
+        self._glove = glove
+        self._on_data = on_data
+        self.lost: asyncio.Future[None] = glove.loop.create_future()
+
+    @property
+    def closed(self) -> bool:
+        return self.lost.done()
+
+    def write(self, data: bytes) -> None:
+        if self.closed:
+            raise DeviceIOError("virtual glove: the line is closed")
+        self._glove._from_host(data)
+
+    def close(self) -> None:
+        self._glove._detach(self)
+
+    def _deliver(self, data: bytes) -> None:
+        if not self.closed:
+            self._on_data(data)
+
+    def _end(self) -> None:
+        if not self.lost.done():
+            self.lost.set_result(None)
+
+
+class VirtualGlove(GloveDevice):
+    """An emulated glove served on the running event loop (create it inside a coroutine).
+
+    ``clock`` defaults to the loop's own (a :class:`~handeyed.clock.VirtualTimeLoop` has one),
+    else the system clock. The other arguments are
+    :class:`~handeyed.emulator.device.GloveDevice`'s. Use as an async-free context manager or
+    call :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        model: str = "cg2-22",
+        subject: Subject | None = None,
+        *,
+        motion: MotionGenerator | None = None,
+        paced: bool = True,
+        seed: int = 0,
+        truth_capacity: int = TRUTH_CAPACITY,
+        clock: Clock | None = None,
+    ) -> None:
+        self.loop = asyncio.get_running_loop()
+        clock = clock or getattr(self.loop, "clock", SYSTEM_CLOCK)
+        super().__init__(model, subject, motion=motion, paced=paced, seed=seed,
+                         truth_capacity=truth_capacity, clock=clock)  # fmt: skip
+        self._present = True
+        self._closed = False
+        self._line: VirtualLine | None = None
+        self._timer: asyncio.TimerHandle | None = None
+
+    @property
+    def port(self) -> str:
+        """A name for messages (there is no device path)."""
+        return f"virtual:{self.model.name}"
+
+    def open_line(self, on_data: Callable[[bytes], None]) -> VirtualLine:
+        """Open the host's end (one host at a time); ``DeviceInitError`` while disconnected."""
+        if self._closed or not self._present:
+            raise DeviceInitError(f"{self.port}: no such port (the glove is disconnected)")
+        if self._line is not None and not self._line.closed:
+            raise DeviceInitError(f"{self.port}: the port is already open")
+        self._line = VirtualLine(self, on_data)
+        return self._line
+
+    def close(self) -> None:
+        """Stop serving; an open line is lost. Idempotent."""
+        self._closed = True
+        self._present = False
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        if self._line is not None:
+            self._line._end()
+            self._line = None
+
+    def __enter__(self) -> VirtualGlove:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- test hooks ------------------------------------------------------------------------------
+
+    def disconnect(self) -> None:
+        """The port disappears (the line is lost, streams stop) until :meth:`reconnect`."""
+        with self._lock:
+            self._present = False
+            self._line_lost()
+        if self._line is not None:
+            self._line._end()
+            self._line = None
+
+    def reconnect(self) -> None:
+        """The port is back; a host may open it again."""
+        if not self._closed:
+            self._present = True
+            self._wake()
+
+    # -- the transport ---------------------------------------------------------------------------
+
+    def _from_host(self, data: bytes) -> None:
+        self.receive(data)
+        self._reschedule()
+
+    def _detach(self, line: VirtualLine) -> None:
+        line._end()
+        if self._line is line:
+            self._line = None
+
+    def _write(self, data: bytes) -> int:
+        if self._line is None:
+            return 0
+        self._line._deliver(data)
+        return len(data)
+
+    def _link_up(self) -> bool:
+        return self._present
+
+    def _wake(self) -> None:
+        self.loop.call_soon_threadsafe(self._reschedule)
+
+    def _reschedule(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        if self._closed:
+            return
+        due_ns = self.next_wakeup_ns()
+        if due_ns is not None:
+            self._timer = self.loop.call_at(due_ns / 1e9, self._on_timer)
+
+    def _on_timer(self) -> None:
+        self._timer = None
+        self.service()
+        self._reschedule()

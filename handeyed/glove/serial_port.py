@@ -1,0 +1,79 @@
+"""The ``serial`` port: a serial device, USB-serial adapter or pty, via pyserial-asyncio-fast.
+
+pyserial-asyncio-fast opens and closes the port off the event loop and reads it with the loop's
+reader, so nothing here blocks. Stale bytes waiting in the input buffer from before the open
+(a glove still streaming to a host that went away) are discarded once at open: only
+``reset_input_buffer`` after open, never after a write (on a pty that would also discard the
+command just written, protocol notes §10.8a).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+
+from handeyed.clock import Clock
+from handeyed.errors import DeviceInitError, DeviceIOError
+from handeyed.glove.ports import DataCallback, Port
+from handeyed.gloves import BAUD
+
+
+class _SerialLink(asyncio.Protocol):
+    """One open serial port: stamps what arrives with the wall clock and hands it on."""
+
+    def __init__(self, on_data: DataCallback, clock: Clock, name: str) -> None:
+        self._on_data = on_data
+        self._time_ns = clock.time_ns
+        self._name = name
+        self.transport: asyncio.Transport | None = None
+        self.lost: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def data_received(self, data: bytes) -> None:
+        self._on_data(data, self._time_ns())
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if not self.lost.done():
+            self.lost.set_result(None)
+
+    def write(self, data: bytes) -> None:
+        t = self.transport
+        if t is None or t.is_closing() or self.lost.done():
+            raise DeviceIOError(f"{self._name}: port is not open")
+        t.write(data)
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+        elif not self.lost.done():
+            self.lost.set_result(None)
+
+
+class SerialPort(Port):
+    """A serial device at ``path`` (or a pyserial URL), 8N1 at ``baud``."""
+
+    def __init__(self, path: str, baud: int = BAUD) -> None:
+        self.name = path
+        self.path = path
+        self.baud = baud
+
+    async def open(self, on_data: DataCallback, clock: Clock) -> _SerialLink:
+        import serial
+        import serial_asyncio_fast
+
+        loop = asyncio.get_running_loop()
+        try:
+            transport, link = await serial_asyncio_fast.create_serial_connection(
+                loop, lambda: _SerialLink(on_data, clock, self.name), self.path, baudrate=self.baud
+            )
+        except (serial.SerialException, OSError, ValueError) as err:
+            raise DeviceInitError(f"{self.name}: cannot open the serial port: {err}") from err
+        assert isinstance(link, _SerialLink)
+        link.transport = transport  # connection_made may only run on the next loop iteration
+        device = getattr(transport, "serial", None)
+        if device is not None:
+            with contextlib.suppress(Exception):
+                device.reset_input_buffer()
+        return link
