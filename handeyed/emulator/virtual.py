@@ -21,7 +21,7 @@ from handeyed.emulator.motion import MotionGenerator
 from handeyed.emulator.subject import Subject
 from handeyed.errors import DeviceInitError, DeviceIOError
 
-__all__ = ["VirtualGlove", "VirtualLine"]
+__all__ = ["LoopDevice", "VirtualGlove", "VirtualLine"]
 
 
 class VirtualLine:
@@ -32,7 +32,7 @@ class VirtualLine:
     disappears (:meth:`VirtualGlove.disconnect`).
     """
 
-    def __init__(self, glove: VirtualGlove, on_data: Callable[[bytes], None]) -> None:
+    def __init__(self, glove: LoopDevice, on_data: Callable[[bytes], None]) -> None:
         self._glove = glove
         self._on_data = on_data
         self.lost: asyncio.Future[None] = glove.loop.create_future()
@@ -58,39 +58,29 @@ class VirtualLine:
             self.lost.set_result(None)
 
 
-class VirtualGlove(GloveDevice):
-    """An emulated glove served on the running event loop (create it inside a coroutine).
+class LoopDevice:
+    """A device served by timers on the running loop, behind one :class:`VirtualLine`.
 
-    ``clock`` defaults to the loop's own (a :class:`~handeyed.clock.VirtualTimeLoop` has one),
-    else the system clock. The other arguments are
-    :class:`~handeyed.emulator.device.GloveDevice`'s. Use as an async-free context manager or
-    call :meth:`close`.
+    A subclass supplies the device: ``receive(data)`` (host bytes, now), ``service()`` (do what
+    is due now), ``next_wakeup_ns()`` (when :meth:`service` next has work, on ``clock``'s
+    monotonic ns) and ``_line_lost()`` (the port vanished); it sends with :meth:`_write`.
+    Create it inside a coroutine (it binds the running loop).
     """
 
-    def __init__(
-        self,
-        model: str = "cg2-22",
-        subject: Subject | None = None,
-        *,
-        motion: MotionGenerator | None = None,
-        paced: bool = True,
-        seed: int = 0,
-        truth_capacity: int = TRUTH_CAPACITY,
-        clock: Clock | None = None,
-    ) -> None:
-        self.loop = asyncio.get_running_loop()
-        clock = clock or getattr(self.loop, "clock", SYSTEM_CLOCK)
-        super().__init__(model, subject, motion=motion, paced=paced, seed=seed,
-                         truth_capacity=truth_capacity, clock=clock)  # fmt: skip
+    loop: asyncio.AbstractEventLoop
+
+    def _init_line(self) -> None:
         self._present = True
         self._closed = False
         self._line: VirtualLine | None = None
         self._timer: asyncio.TimerHandle | None = None
 
-    @property
-    def port(self) -> str:
-        """A name for messages (there is no device path)."""
-        return f"virtual:{self.model.name}"
+    # What the device supplies (annotations only, so they never shadow the device's own).
+    port: str
+    receive: Callable[[bytes], None]
+    service: Callable[[], None]
+    next_wakeup_ns: Callable[[], int | None]
+    _line_lost: Callable[[], None]
 
     def open_line(self, on_data: Callable[[bytes], None]) -> VirtualLine:
         """Open the host's end (one host at a time); ``DeviceInitError`` while disconnected."""
@@ -112,19 +102,16 @@ class VirtualGlove(GloveDevice):
             self._line._end()
             self._line = None
 
-    def __enter__(self) -> VirtualGlove:
+    def __enter__(self) -> LoopDevice:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # -- test hooks ------------------------------------------------------------------------------
-
     def disconnect(self) -> None:
         """The port disappears (the line is lost, streams stop) until :meth:`reconnect`."""
-        with self._lock:
-            self._present = False
-            self._line_lost()
+        self._present = False
+        self._line_lost()
         if self._line is not None:
             self._line._end()
             self._line = None
@@ -135,7 +122,7 @@ class VirtualGlove(GloveDevice):
             self._present = True
             self._wake()
 
-    # -- the transport ---------------------------------------------------------------------------
+    # -- the line ---------------------------------------------------------------------------------
 
     def _from_host(self, data: bytes) -> None:
         self.receive(data)
@@ -147,6 +134,7 @@ class VirtualGlove(GloveDevice):
             self._line = None
 
     def _write(self, data: bytes) -> int:
+        """Send ``data`` to the host now; returns the bytes taken (0 with no host attached)."""
         if self._line is None:
             return 0
         self._line._deliver(data)
@@ -172,3 +160,38 @@ class VirtualGlove(GloveDevice):
         self._timer = None
         self.service()
         self._reschedule()
+
+
+class VirtualGlove(LoopDevice, GloveDevice):
+    """An emulated glove served on the running event loop (create it inside a coroutine).
+
+    ``clock`` defaults to the loop's own (a :class:`~handeyed.clock.VirtualTimeLoop` has one),
+    else the system clock. The other arguments are
+    :class:`~handeyed.emulator.device.GloveDevice`'s. Use as a context manager or call
+    :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        model: str = "cg2-22",
+        subject: Subject | None = None,
+        *,
+        motion: MotionGenerator | None = None,
+        paced: bool = True,
+        seed: int = 0,
+        truth_capacity: int = TRUTH_CAPACITY,
+        clock: Clock | None = None,
+    ) -> None:
+        self.loop = asyncio.get_running_loop()
+        clock = clock or getattr(self.loop, "clock", SYSTEM_CLOCK)
+        GloveDevice.__init__(self, model, subject, motion=motion, paced=paced, seed=seed,
+                             truth_capacity=truth_capacity, clock=clock)  # fmt: skip
+        self._init_line()
+
+    @property
+    def port(self) -> str:
+        return f"virtual:{self.model.name}"
+
+    def disconnect(self) -> None:
+        with self._lock:
+            super().disconnect()

@@ -54,6 +54,9 @@ class Port(abc.ABC):
     async def open(self, on_data: DataCallback, clock: Clock) -> Link:
         """Open a connection; ``DeviceInitError`` when the port cannot be opened."""
 
+    def close(self) -> None:  # noqa: B027 - most ports hold nothing between connections
+        """Release what the port holds between connections (default: nothing)."""
+
 
 #: Interface name → ``module:class`` of its Port (imported when chosen).
 INTERFACES: Mapping[str, str] = MappingProxyType(
