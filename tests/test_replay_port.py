@@ -55,7 +55,7 @@ def test_a_stream_replay_sends_every_record_once_at_recorded_timing(tmp_path):
     # seq starts at 0 on the live link; its gaps are the recording's, exactly
     assert [r.seq for r in got] == [s - seqs[0] for s in seqs]
     assert driver.stats.dropped == 3
-    assert {b.t_ns - a.t_ns for a, b in zip(got, got[1:]) if b.seq == a.seq + 1} == {10_000_000}
+    assert {b.t_ns - a.t_ns for a, b in zip(got, got[1:], strict=False) if b.seq == a.seq + 1} == {10_000_000}
 
 
 def test_a_polled_replay_answers_with_the_newest_record_due(tmp_path):
