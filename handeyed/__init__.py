@@ -6,6 +6,7 @@ The public API is what this module exports; everything else is internal.
 from handeyed.errors import (
     CalibrationError,
     ConfigError,
+    ControlRefused,
     DeviceError,
     DeviceInitError,
     DeviceIOError,
@@ -29,6 +30,7 @@ __version__ = "0.1.0"
 __all__ = [
     "CalibrationError",
     "ConfigError",
+    "ControlRefused",
     "DeviceError",
     "DeviceIOError",
     "DeviceInitError",

@@ -19,10 +19,11 @@ import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 from handeyed.errors import ConfigError
-from handeyed.gloves import AUTO, BAUD_RATES, MODEL_NAMES, MODES, NOMINAL_RATE_HZ
+from handeyed.gloves import AUTO, BAUD_RATES, INTERFACES, MODEL_NAMES, MODES, NOMINAL_RATE_HZ
 
 GLOVE_MODELS = (AUTO, *MODEL_NAMES)
 GLOVE_MODES = MODES
@@ -30,12 +31,19 @@ ZENOH_MODES = ("peer", "client", "router")
 _PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")
 _NAMESPACE = re.compile(r"^[A-Za-z0-9_-]+(/[A-Za-z0-9_-]+)*$")
+_OUTPUT_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 
 
 @dataclass(frozen=True, slots=True)
 class GloveConfig:
-    """``[glove]``: the serial link. ``rate_hz`` is records per second (poll or stream rate)."""
+    """``[glove]``: the glove link. ``rate_hz`` is records per second (poll or stream rate).
 
+    ``interface`` is how the glove is reached (:data:`handeyed.gloves.INTERFACES`): ``serial``
+    (``port`` is the device), ``replay`` (``port`` is a recording played back as a glove) or
+    ``virtual`` (the emulated glove in-process, with ``run --emulate``).
+    """
+
+    interface: str = "serial"
     port: str = "/dev/ttyUSB0"
     model: str = "auto"
     baud: int = 115200
@@ -102,6 +110,25 @@ class CameraConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class OutputConfig:
+    """One ``[outputs.NAME]`` table: a sink (:mod:`handeyed.sinks`).
+
+    ``enabled`` (default true for a table that is there), ``sink`` the class when it is not a
+    built-in one (``"module:Class"``), ``options`` the table's other keys, which the sink's own
+    ``Options`` checks when the daemon is built.
+    """
+
+    name: str
+    enabled: bool = True
+    sink: str = ""
+    options: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+
+
+#: The outputs of a configuration that names none: the Zenoh JSON streams.
+DEFAULT_OUTPUTS = (OutputConfig("zenoh"),)
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     glove: GloveConfig = field(default_factory=GloveConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
@@ -109,6 +136,7 @@ class Config:
     zenoh: ZenohConfig = field(default_factory=ZenohConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
+    outputs: tuple[OutputConfig, ...] = DEFAULT_OUTPUTS
     #: Where the file came from (for messages), or None for pure defaults.
     source: str | None = None
 
@@ -154,12 +182,53 @@ def _coerce(value: Any, hint: Any, *, source: str, key: str) -> Any:
     raise ConfigError(f"unsupported type {hint}", source=source, key=key)  # pragma: no cover
 
 
+def parse_table(cls: type, table: Mapping[str, Any], *, source: str, key: str) -> Any:
+    """A ``cls`` (a dataclass of typed fields) from a config table; ConfigError names
+    ``key.field`` for an unknown key or a wrong type."""
+    hints = _field_types(cls)
+    values = {}
+    for name, value in table.items():
+        dotted = f"{key}.{name}"
+        if name not in hints:
+            known = ", ".join(hints) or "none"
+            raise ConfigError(f"unknown key (known: {known})", source=source, key=dotted)
+        values[name] = _coerce(value, hints[name], source=source, key=dotted)
+    return cls(**values)
+
+
+def _outputs(
+    value: Any, base: tuple[OutputConfig, ...], *, source: str
+) -> tuple[OutputConfig, ...]:
+    """``[outputs.NAME]`` tables over ``base`` (a table replaces the output of its name)."""
+    if not isinstance(value, Mapping):
+        raise ConfigError("expected a table of [outputs.NAME] tables", source=source, key="outputs")
+    merged = {o.name: o for o in base}
+    for name, table in value.items():
+        key = f"outputs.{name}"
+        if not _OUTPUT_NAME.match(name):
+            raise ConfigError("not an output name (letters, digits, _ -)", source=source, key=key)
+        if not isinstance(table, Mapping):
+            raise ConfigError("expected a table", source=source, key=key)
+        options = {k: v for k, v in table.items() if k not in ("enabled", "sink")}
+        previous = merged.get(name)
+        enabled = _coerce(table.get("enabled", True), bool, source=source, key=f"{key}.enabled")
+        sink = _coerce(table.get("sink", ""), str, source=source, key=f"{key}.sink")
+        if previous is not None and set(table) <= {"enabled"}:
+            options = dict(previous.options)  # only switched on or off: keep its settings
+            sink = previous.sink
+        merged[name] = OutputConfig(name, enabled, sink, MappingProxyType(options))
+    return tuple(merged.values())
+
+
 def _build(data: Mapping[str, Any], *, source: str, base: Config | None = None) -> Config:
     base = base or Config()
     sections: dict[str, Any] = {}
     for name, value in data.items():
+        if name == "outputs":
+            sections[name] = _outputs(value, base.outputs, source=source)
+            continue
         if name not in _SECTION_TYPES:
-            known = ", ".join(_SECTION_TYPES)
+            known = ", ".join([*_SECTION_TYPES, "outputs"])
             raise ConfigError(f"unknown section (known: {known})", source=source, key=name)
         if not isinstance(value, Mapping):
             raise ConfigError("expected a table", source=source, key=name)
@@ -185,6 +254,8 @@ def validate(config: Config, *, source: str) -> Config:
         raise ConfigError(reason, source=source, key=key)
 
     g = config.glove
+    if g.interface not in INTERFACES:
+        fail("glove.interface", f"must be one of {', '.join(INTERFACES)}, got {g.interface!r}")
     if g.model not in GLOVE_MODELS:
         fail("glove.model", f"must be one of {', '.join(GLOVE_MODELS)}, got {g.model!r}")
     if g.mode not in GLOVE_MODES:
@@ -287,6 +358,11 @@ def from_environment(config: Config, environ: Mapping[str, str]) -> Config:
             var = f"HANDEYED_{section}_{key}".upper()
             if var in environ:
                 data.setdefault(section, {})[key] = _env_value(environ[var], hint)
+    for output in config.outputs:  # HANDEYED_OUTPUTS_<NAME>_ENABLED switches an output
+        var = f"HANDEYED_OUTPUTS_{output.name}_ENABLED".upper().replace("-", "_")
+        if var in environ:
+            value = _env_value(environ[var], bool)
+            data.setdefault("outputs", {})[output.name] = {"enabled": value}
     if not data:
         return config
     return _build(data, source="environment", base=config)

@@ -97,3 +97,8 @@ class VisionError(HandeyedError):
 
 class TransportError(HandeyedError):
     """The Zenoh session could not be opened or used."""
+
+
+class ControlRefused(HandeyedError):
+    """A control request that cannot be carried out now: a bad payload, or the wrong moment
+    (the reply, on any transport, says why). The daemon keeps running."""

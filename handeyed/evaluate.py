@@ -34,6 +34,7 @@ from handeyed.calibration.capture import RecordTap, prompt_and_capture
 from handeyed.calibration.fit import profile_for_model
 from handeyed.calibration.refit import fit_session, with_fallback
 from handeyed.calibration.session import Session
+from handeyed.glove import GloveDriver
 from handeyed.gloves import GLOVE_MODELS
 from handeyed.hand import JOINT_BY_NAME, JOINT_NAMES, JointGroup
 from handeyed.poses import pose_set
@@ -41,7 +42,7 @@ from handeyed.profile.format import Profile
 from handeyed.profile.mapper import Mapper
 from handeyed.profile.store import ProfileStore
 from handeyed.records import CapturePose
-from handeyed.synthetic.user import SimulatedUser
+from handeyed.synthetic.world import SyntheticWorld
 
 GROUPS = ("flexion", "abduction", "thumb", "dip")
 MODELS = ("generic", "paper", "ridge", "poly", "best", "oracle")
@@ -125,53 +126,48 @@ def vision_label_error(session: Session) -> dict[str, Any]:
 
 
 async def run_captures(
-    subject: Any,
-    model: str,
+    world: SyntheticWorld,
     poses: list[CapturePose],
     session: Session,
     *,
     seed: int,
     progress: Progress,
 ) -> int:
-    """The emulated glove + driver + simulated user + synthetic camera, one capture per pose."""
-    from handeyed.emulator.glove import EmulatedGlove
-    from handeyed.glove import GloveDriver
-    from handeyed.vision.sources import SyntheticSource
-
+    """The world's emulated glove read by the real driver, its simulated user and synthetic
+    camera: one capture per pose."""
     rng = np.random.default_rng(seed)
-    with EmulatedGlove(model, subject, seed=seed) as glove:
-        glove.start()
-        driver = GloveDriver(glove.path, model=model, rate_hz=100.0, mode="poll")
-        await driver.start()
-        tap = RecordTap()
+    driver = GloveDriver(world.port(), model=world.model, rate_hz=100.0, mode="poll")
+    await driver.start()
+    tap = RecordTap()
 
-        async def feed() -> None:
-            async for record in driver.records():
-                tap.push(record)
+    async def feed() -> None:
+        async for record in driver.records():
+            tap.push(record)
 
-        feeder = asyncio.create_task(feed())
-        user = SimulatedUser(glove, rng)
-        # The simulated user holds its imperfect pose on the glove: the camera adds none.
-        camera = SyntheticSource(glove.pose_at, seed=seed, hand=subject.hand,
-                                 hand_length_mm=subject.hand_length_mm, finger_deg=0.0)  # fmt: skip
-        done = 0
-        try:
-            for i, pose in enumerate(poses, 1):
-                outcome = await prompt_and_capture(pose, prompter=user, tap=tap, camera=camera,
-                                                   session=session, hand=subject.hand,
-                                                   keep_truth=True)  # fmt: skip
-                done += 1
-                note = (
-                    f"vision: {outcome.vision_error}"
-                    if outcome.vision_error
-                    else (f"{len(outcome.measured)} joints measured")
-                )
-                progress(f"  capture {i}/{len(poses)} {pose.name} ({pose.view}): {note}")
-        finally:
-            feeder.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await feeder
-            await driver.close()
+    feeder = asyncio.create_task(feed())
+    user = world.user(rng)
+    # The simulated user holds its imperfect pose on the glove: the camera adds none.
+    camera = world.camera(finger_deg=0.0)
+    done = 0
+    try:
+        for i, pose in enumerate(poses, 1):
+            outcome = await prompt_and_capture(pose, prompter=user, tap=tap, camera=camera,
+                                               session=session, hand=world.subject.hand,
+                                               keep_truth=True)  # fmt: skip
+            done += 1
+            note = (
+                f"vision: {outcome.vision_error}"
+                if outcome.vision_error
+                else (f"{len(outcome.measured)} joints measured")
+            )
+            progress(f"  capture {i}/{len(poses)} {pose.name} ({pose.view}): {note}")
+    finally:
+        feeder.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await feeder
+        await driver.close()
+        user.release()
+        camera.close()
     return done
 
 
@@ -205,8 +201,8 @@ def evaluate(
             poses=prompts,
         )  # fmt: skip
         progress(f"calibrating {subject.name} on an emulated {model}: {len(prompts)} prompts")
-        n_caps = asyncio.run(run_captures(subject, model, prompts, session, seed=seed,
-                                          progress=progress))  # fmt: skip
+        world = stack.enter_context(SyntheticWorld(subject, model=model, seed=seed))
+        n_caps = asyncio.run(run_captures(world, prompts, session, seed=seed, progress=progress))
         progress("fitting (vision labels, and the true angles for the oracle) …")
         fit = fit_session(session)
         oracle = fit_session(session, use_truth=True)

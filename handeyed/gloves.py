@@ -34,6 +34,9 @@ NOMINAL_RATE_HZ = 100.0
 MODES = ("poll", "stream", "stream16")
 #: ``[glove] model`` may also say ``auto``: ask the glove.
 AUTO = "auto"
+#: How a glove can be reached (``[glove] interface``): a serial device, an emulated glove
+#: in-process, or a recording played back as a glove (:mod:`handeyed.glove.ports`).
+INTERFACES = ("serial", "virtual", "replay")
 
 MASK_18 = 0x7BBB3F
 MASK_22 = 0x7FFF7F

@@ -89,12 +89,6 @@ def zenoh_endpoint() -> str:
 
 def zenoh_client_config(endpoint: str):
     """A Zenoh client config that connects to ``endpoint`` only (no scouting)."""
-    import json
+    from handeyed.transport.session import client_config
 
-    import zenoh
-
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    return conf
+    return client_config([endpoint])

@@ -11,20 +11,23 @@ import threading
 import time
 from pathlib import Path
 
-import zenoh
-from conftest import zenoh_client_config
+from handeyed.transport.session import Session, get, open_client, subscribe
+
+__all__ = ["Collector", "DaemonProcess", "client", "copy_profile", "gap_free", "query",
+           "subscribe", "wait_status"]
 
 
 class Collector:
-    """Collects JSON samples from one key on Zenoh's thread (copy only, never block)."""
+    """Collects JSON samples from one key on Zenoh's thread (copy only, never block); give it
+    to ``subscribe(session, key, collector)``."""
 
     def __init__(self) -> None:
         self.samples: list[dict] = []
         self.lock = threading.Lock()
         self.arrived = threading.Condition(self.lock)
 
-    def __call__(self, sample: zenoh.Sample) -> None:
-        msg = json.loads(sample.payload.to_bytes())
+    def __call__(self, payload: bytes) -> None:
+        msg = json.loads(payload)
         msg["_rx_ns"] = time.time_ns()
         with self.arrived:
             self.samples.append(msg)
@@ -89,20 +92,12 @@ def gap_free(samples: list[dict]) -> bool:
     return all(b == a + 1 for a, b in zip(seqs, seqs[1:], strict=False))
 
 
-def query(session: zenoh.Session, key: str, payload: bytes | str | None = None, timeout: float = 5.0):
+def query(session: Session, key: str, payload: bytes | str | None = None, timeout: float = 5.0):
     """``[("ok"|"err", decoded JSON)]`` for a get on ``key``."""
-    if isinstance(payload, str):
-        payload = payload.encode()
-    out = []
-    for reply in session.get(key, payload=payload, timeout=timeout):
-        if reply.ok is not None:
-            out.append(("ok", json.loads(reply.ok.payload.to_bytes())))
-        else:
-            out.append(("err", json.loads(reply.err.payload.to_bytes())))
-    return out
+    return [("ok" if ok else "err", json.loads(body)) for ok, body in get(session, key, payload, timeout=timeout)]
 
 
-def wait_status(session: zenoh.Session, key: str, predicate, timeout: float = 20.0) -> dict:
+def wait_status(session: Session, key: str, predicate, timeout: float = 20.0) -> dict:
     """Poll the status queryable until ``predicate(status)`` holds."""
     deadline = time.monotonic() + timeout
     last = None
@@ -116,16 +111,9 @@ def wait_status(session: zenoh.Session, key: str, predicate, timeout: float = 20
     raise AssertionError(f"status never satisfied the condition; last: {last}")
 
 
-def client(endpoint: str, timeout: float = 30.0) -> zenoh.Session:
+def client(endpoint: str, timeout: float = 30.0) -> Session:
     """A client session to the daemon, retrying while the daemon starts up."""
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return zenoh.open(zenoh_client_config(endpoint))
-        except zenoh.ZError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.1)
+    return open_client([endpoint], wait_s=timeout)
 
 
 def copy_profile(src: Path, dst: Path, **changes: object) -> dict:

@@ -8,7 +8,7 @@ import sys
 
 import numpy as np
 import pytest
-from daemon_harness import Collector, DaemonProcess, client, gap_free, query, wait_status
+from daemon_harness import Collector, DaemonProcess, client, gap_free, query, subscribe, wait_status
 
 from handeyed.calibration.session import Session
 from handeyed.hand import JOINT_NAMES
@@ -23,7 +23,7 @@ def test_calibrate_fit_activate_while_streaming(zenoh_endpoint, tmp_path):
     with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path)) as daemon:
         with client(zenoh_endpoint) as session:
             wait_status(session, f"{PREFIX}/status", lambda s: s["state"] == "running")
-            session.declare_subscriber(f"{PREFIX}/joints", joints)
+            subscribe(session, f"{PREFIX}/joints", joints)
             run = subprocess.run(
                 [sys.executable, "-m", "handeyed", "calibrate", "--subject", "carol", "--quick",
                  "--connect", zenoh_endpoint, "--prompts", str(tmp_path / "prompts")],

@@ -19,6 +19,7 @@ from daemon_harness import (
     copy_profile,
     gap_free,
     query,
+    subscribe,
     wait_status,
 )
 
@@ -36,8 +37,8 @@ def test_streams_calibrated_angles(zenoh_endpoint, tmp_path):
     with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path)) as daemon:
         with client(zenoh_endpoint) as session:
             status = wait_status(session, f"{PREFIX}/status", lambda s: s["state"] == "running")
-            session.declare_subscriber(f"{PREFIX}/joints", joints)
-            session.declare_subscriber(f"{PREFIX}/raw", raw)
+            subscribe(session, f"{PREFIX}/joints", joints)
+            subscribe(session, f"{PREFIX}/raw", raw)
             samples = joints.wait_for(lambda s: len(s) >= 150, timeout=20)
             raw.wait_for(lambda s: len(s) >= 50, timeout=10)
             status = query(session, f"{PREFIX}/status")[0][1]
@@ -77,7 +78,7 @@ def test_hot_reload_good_and_bad_files_without_losing_records(zenoh_endpoint, tm
                        "--profile", "alice") as daemon:
         with client(zenoh_endpoint) as session:
             wait_status(session, f"{PREFIX}/status", lambda s: s["state"] == "running")
-            session.declare_subscriber(f"{PREFIX}/joints", joints)
+            subscribe(session, f"{PREFIX}/joints", joints)
             joints.wait_for(lambda s: len(s) >= 20 and s[-1]["calibration"] == "alice-v1")
 
             # A good new version is picked up from the directory watch.
@@ -135,7 +136,7 @@ def test_control_payloads(zenoh_endpoint, tmp_path):
     with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path)) as daemon:
         with client(zenoh_endpoint) as session:
             wait_status(session, f"{PREFIX}/status", lambda s: s["state"] == "running")
-            session.declare_subscriber(f"{PREFIX}/joints", joints)
+            subscribe(session, f"{PREFIX}/joints", joints)
             for verb, payload in BAD_CONTROL:
                 replies = query(session, f"{PREFIX}/{verb}", payload)
                 assert len(replies) == 1 and replies[0][0] == "err", (verb, payload, replies)

@@ -16,14 +16,16 @@ import threading
 import time
 
 import pytest
-import zenoh
 from conftest import free_tcp_port, zenoh_client_config
 
+from handeyed.compose import EmulateSpec, build_daemon
 from handeyed.config import Config, ZenohConfig, validate
-from handeyed.daemon import Daemon, EmulateSpec
 from handeyed.systemd import Notifier
+from handeyed.transport.session import get, on_liveliness, open_session, session_config, subscribe
 
 pytestmark = pytest.mark.slow
+#: What the liveliness events were recorded as (the sample kinds).
+KIND = {True: "SampleKind.PUT", False: "SampleKind.DELETE"}
 
 
 class Stream:
@@ -31,8 +33,8 @@ class Stream:
         self.msgs: list[dict] = []
         self.lock = threading.Lock()
 
-    def __call__(self, sample: zenoh.Sample) -> None:
-        msg = json.loads(sample.payload.to_bytes())
+    def __call__(self, payload: bytes) -> None:
+        msg = json.loads(payload)
         with self.lock:
             self.msgs.append(msg)
 
@@ -64,7 +66,7 @@ def config_for(zenoh_cfg: ZenohConfig, tmp_path) -> Config:
 
 async def test_glove_unplugged_and_back(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    daemon = Daemon(
+    daemon = build_daemon(
         config_for(ZenohConfig(listen=(endpoint,)), tmp_path),
         emulate=EmulateSpec("cg2-22"),
         install_signal_handlers=False,
@@ -74,21 +76,20 @@ async def test_glove_unplugged_and_back(tmp_path):
     alive_events: list[str] = []
     try:
         await asyncio.wait_for(daemon.started.wait(), 20)
-        with zenoh.open(zenoh_client_config(endpoint)) as session:
-            session.declare_subscriber("handeyed/right/joints", joints)
-            session.liveliness().declare_subscriber(
-                "handeyed/right/alive", lambda s: alive_events.append(str(s.kind)), history=True
-            )
+        with open_session(zenoh_client_config(endpoint)) as session:
+            subscribe(session, "handeyed/right/joints", joints)
+            on_liveliness(session, "handeyed/right/alive",
+                          lambda key, alive: alive_events.append(KIND[alive]))  # fmt: skip
             await until(lambda: joints.count() >= 30, what="records flowing")
             await until(lambda: alive_events[-1:] == ["SampleKind.PUT"], what="token declared")
 
-            daemon._emulator.disconnect()  # the USB adapter is pulled: the pty goes away
+            daemon.world.glove.disconnect()  # the USB adapter is pulled: the pty goes away
             await until(lambda: alive_events[-1:] == ["SampleKind.DELETE"], what="token dropped")
             n_gone = joints.count()
             await asyncio.sleep(0.3)
             assert joints.count() - n_gone <= 2  # nothing flows while it is gone
 
-            daemon._emulator.reconnect()
+            daemon.world.glove.reconnect()
             await until(lambda: joints.count() >= n_gone + 30, what="stream resumed")
             await until(lambda: alive_events[-1:] == ["SampleKind.PUT"], what="token back")
             status = daemon.status()
@@ -97,9 +98,9 @@ async def test_glove_unplugged_and_back(tmp_path):
             assert seqs == sorted(set(seqs))  # increasing, never repeated
             assert status["dropped"] > 0  # the outage shows as a seq gap
 
-            daemon._emulator.unplug()  # the glove leaves its box: records say "e g"
+            daemon.world.glove.unplug()  # the glove leaves its box: records say "e g"
             await until(lambda: alive_events[-1:] == ["SampleKind.DELETE"], what="unplug seen")
-            daemon._emulator.replug()
+            daemon.world.glove.replug()
             await until(lambda: alive_events[-1:] == ["SampleKind.PUT"], what="replug seen")
     finally:
         daemon.request_exit()
@@ -109,12 +110,8 @@ async def test_glove_unplugged_and_back(tmp_path):
 
 async def test_client_mode_through_a_router(tmp_path):
     router_ep = f"tcp/127.0.0.1:{free_tcp_port()}"
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"router"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("listen/endpoints", json.dumps([router_ep]))
-    with zenoh.open(conf):
-        daemon = Daemon(
+    with open_session(session_config("router", listen=[router_ep])):
+        daemon = build_daemon(
             config_for(ZenohConfig(mode="client", listen=(), connect=(router_ep,)), tmp_path),
             emulate=EmulateSpec("cg2-18"),
             install_signal_handlers=False,
@@ -123,13 +120,11 @@ async def test_client_mode_through_a_router(tmp_path):
         joints = Stream()
         try:
             await asyncio.wait_for(daemon.started.wait(), 20)
-            with zenoh.open(zenoh_client_config(router_ep)) as session:
-                session.declare_subscriber("handeyed/right/joints", joints)
+            with open_session(zenoh_client_config(router_ep)) as session:
+                subscribe(session, "handeyed/right/joints", joints)
                 await until(lambda: joints.count() >= 20, what="records via the router")
-                replies = await asyncio.to_thread(
-                    lambda: list(session.get("handeyed/right/status", timeout=5))
-                )
-                status = json.loads(replies[0].ok.payload.to_bytes())
+                replies = await asyncio.to_thread(get, session, "handeyed/right/status", timeout=5)
+                status = json.loads(replies[0][1])
                 assert status["glove"]["model"] == "cg2-18"
             msg = joints.msgs[-1]
             assert msg["calibration"] == "generic-cg2-18"
@@ -150,7 +145,7 @@ async def test_systemd_ready_reload_watchdog_stopping(tmp_path):
     import os
 
     env = {"NOTIFY_SOCKET": str(path), "WATCHDOG_USEC": "100000", "WATCHDOG_PID": str(os.getpid())}
-    daemon = Daemon(
+    daemon = build_daemon(
         config_for(ZenohConfig(listen=(endpoint,)), tmp_path),
         emulate=EmulateSpec("cg2-22"),
         notifier=Notifier(environ=env),

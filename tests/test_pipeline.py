@@ -1,4 +1,4 @@
-"""The per-record pipeline: mapping, smoothing and the two payloads."""
+"""The per-record pipeline (mapping, smoothing → a JointSample) and the two JSON payloads."""
 
 import json
 import math
@@ -11,7 +11,8 @@ from handeyed.hand import JOINT_NAMES, SENSORS_22
 from handeyed.pipeline import Pipeline
 from handeyed.profile.mapper import Mapper
 from handeyed.profile.store import ProfileStore
-from handeyed.records import RawRecord
+from handeyed.records import JointSample, RawRecord
+from handeyed.transport.payloads import JointsEncoder, encode_raw
 
 
 @pytest.fixture
@@ -21,18 +22,20 @@ def generic():
 
 def test_payloads_follow_the_schema_and_round_trip_floats(generic):
     pipe = Pipeline(Mapper.from_profile(generic, SENSORS_22), JointKalman(25, 0.01, 50.0, 1e-4), "left")
+    encoder = JointsEncoder("left")
     rng = np.random.default_rng(0)
     for seq in range(200):
         rec = RawRecord(seq=seq, t_ns=1_700_000_000_000_000_000 + seq, sensors=tuple(rng.integers(1, 256, 22).tolist()),
                         device_ticks=seq * 1152, status=0x85)
-        joints, raw = pipe.process(rec)
-        j = json.loads(joints)
+        sample = pipe.process(rec)
+        assert isinstance(sample, JointSample) and (sample.seq, sample.t_ns) == (seq, rec.t_ns)
+        j = json.loads(encoder.encode(sample))
         assert list(j) == ["seq", "t_ns", "glove", "calibration", "filtered", "angles"]
         assert j["seq"] == seq and j["glove"] == "left" and j["filtered"] is True
         assert j["calibration"] == generic.id
         # Every float survives the text form exactly.
-        assert [j["angles"][n] for n in JOINT_NAMES] == pipe.last_angles.tolist()
-        r = json.loads(raw)
+        assert [j["angles"][n] for n in JOINT_NAMES] == sample.angles.tolist()
+        r = json.loads(encode_raw(rec, "left"))
         assert r == {"seq": seq, "t_ns": rec.t_ns, "glove": "left", "sensors": list(rec.sensors),
                      "device_ticks": seq * 1152, "status": 0x85}
 
@@ -40,10 +43,10 @@ def test_payloads_follow_the_schema_and_round_trip_floats(generic):
 def test_non_finite_angles_become_null_and_unfiltered_says_so(generic):
     pipe = Pipeline(Mapper.from_profile(generic, SENSORS_22), None, "right")
     rec = RawRecord(seq=1, t_ns=2, sensors=(100,) * 22)
-    angles = pipe.map(rec).copy()
-    angles[3] = math.nan
-    angles[4] = math.inf
-    j = json.loads(pipe.encode_joints(rec, angles))
+    sample = pipe.process(rec)
+    sample.angles[3] = math.nan
+    sample.angles[4] = math.inf
+    j = json.loads(JointsEncoder("right").encode(sample))
     assert j["filtered"] is False
     assert j["angles"][JOINT_NAMES[3]] is None and j["angles"][JOINT_NAMES[4]] is None
 
@@ -51,8 +54,18 @@ def test_non_finite_angles_become_null_and_unfiltered_says_so(generic):
 def test_swapping_the_mapper_changes_the_next_record(generic):
     pipe = Pipeline(Mapper.from_profile(generic, SENSORS_22), None, "right")
     rec = RawRecord(seq=1, t_ns=2, sensors=(120,) * 22)
-    before = json.loads(pipe.process(rec)[0])
+    before = pipe.process(rec).as_dict()
     trimmed = Mapper.from_profile(generic.with_gain("index_mcp", 2.0), SENSORS_22)
     pipe.mapper = trimmed
-    after = json.loads(pipe.process(rec)[0])
-    assert after["angles"]["index_mcp"] == pytest.approx(2 * before["angles"]["index_mcp"])
+    after = pipe.process(rec)
+    assert after.as_dict()["index_mcp"] == pytest.approx(2 * before["index_mcp"])
+    assert after.calibration == trimmed.profile_id
+
+
+def test_each_sample_owns_its_angles(generic):
+    """Sinks on other threads keep samples: the next record must not overwrite them."""
+    pipe = Pipeline(Mapper.from_profile(generic, SENSORS_22), JointKalman(25, 0.01, 50.0, 1e-4), "right")
+    first = pipe.process(RawRecord(seq=0, t_ns=0, sensors=(60,) * 22))
+    kept = first.angles.copy()
+    pipe.process(RawRecord(seq=1, t_ns=1, sensors=(200,) * 22))
+    assert first.angles is not kept and np.array_equal(first.angles, kept)

@@ -6,11 +6,11 @@ import sys
 import threading
 
 import pytest
-import zenoh
-from conftest import free_tcp_port, zenoh_client_config
+from conftest import free_tcp_port
 from daemon_harness import DaemonProcess
 
 from handeyed.recording import RecordingError, RecordingReader, RecordingWriter
+from handeyed.transport.session import open_client, subscribe
 
 
 def test_writer_reader_round_trip_and_torn_tail(tmp_path):
@@ -57,24 +57,14 @@ def test_record_then_replay(zenoh_endpoint, tmp_path):
     got: list[dict] = []
     done = threading.Event()
 
-    def on_sample(sample):
-        got.append(json.loads(sample.payload.to_bytes()))
+    def on_sample(payload):
+        got.append(json.loads(payload))
         if len(got) >= 20:
             done.set()
 
     try:
-        import time
-
-        deadline = time.monotonic() + 20
-        while True:
-            try:
-                session = zenoh.open(zenoh_client_config(endpoint))
-                break
-            except zenoh.ZError:
-                assert time.monotonic() < deadline
-                time.sleep(0.1)
-        with session:
-            session.declare_subscriber("handeyed/right/raw", on_sample)
+        with open_client([endpoint], wait_s=20) as session:
+            subscribe(session, "handeyed/right/raw", on_sample)
             assert done.wait(20)
     finally:
         replay.terminate()

@@ -1,49 +1,60 @@
-"""The Zenoh transport on real loopback sessions: publish, queryables, liveliness, exposure."""
+"""The Zenoh session module on real loopback sessions: publish, queryables, liveliness,
+exposure; and the key expressions and payload decoder every part shares."""
 
 import asyncio
 import json
 import threading
 
 import pytest
-import zenoh
 from conftest import zenoh_client_config
 from daemon_harness import query
 
 from handeyed.config import ZenohConfig
-from handeyed.errors import ConfigError
-from handeyed.transport import QueryRefused, ZenohTransport, build_zenoh_config, check_exposure
+from handeyed.errors import ConfigError, ControlRefused
+from handeyed.transport.keys import Keys
+from handeyed.transport.payloads import PayloadError, decode
+from handeyed.transport.session import (
+    ZenohSession,
+    build_zenoh_config,
+    check_exposure,
+    liveliness_keys,
+    on_liveliness,
+    open_session,
+    subscribe,
+)
 
 
 async def test_publish_query_liveliness(zenoh_endpoint):
     cfg = ZenohConfig(listen=(zenoh_endpoint,))
-    transport = ZenohTransport(cfg, "right")
-    transport.open()
+    zenoh = ZenohSession(cfg)
+    zenoh.open()
+    keys = Keys("handeyed", "right")
     received: list[bytes] = []
     got = threading.Event()
     alive_events: list[str] = []
 
-    def on_sample(sample):
-        received.append(sample.payload.to_bytes())
+    def on_sample(payload):
+        received.append(payload)
         if len(received) >= 3:
             got.set()
 
     async def slow_handler(params, payload):
         await asyncio.sleep(0.01)  # the handler runs on the loop and may await
         if payload == b"bad":
-            raise QueryRefused("bad payload")
+            raise ControlRefused("bad payload")
         if payload == b"boom":
             raise RuntimeError("bug")
         return {"params": params, "payload": payload.decode()}
 
-    transport.declare_queryable("control/echo", slow_handler)
-    with zenoh.open(zenoh_client_config(zenoh_endpoint)) as client:
-        client.declare_subscriber("handeyed/right/joints", on_sample)
-        client.liveliness().declare_subscriber(
-            "handeyed/right/alive", lambda s: alive_events.append(str(s.kind)), history=True
-        )
+    zenoh.declare_queryable(keys.control("echo"), slow_handler)
+    publisher = zenoh.stream_publisher(keys.joints)
+    with open_session(zenoh_client_config(zenoh_endpoint)) as client:
+        subscribe(client, keys.joints, on_sample)
+        on_liveliness(client, keys.alive,
+                      lambda key, alive: alive_events.append("PUT" if alive else "DELETE"))  # fmt: skip
         await asyncio.sleep(0.3)
         for i in range(50):
-            transport.publish_joints(json.dumps({"seq": i}).encode())
+            publisher.put(json.dumps({"seq": i}).encode())
             await asyncio.sleep(0.005)
             if got.is_set():
                 break
@@ -56,29 +67,26 @@ async def test_publish_query_liveliness(zenoh_endpoint):
         assert refused == [("err", {"error": "bad payload"})]
         crashed = await asyncio.to_thread(query, client, "handeyed/right/control/echo", b"boom")
         assert crashed[0][0] == "err" and "internal error" in crashed[0][1]["error"]
-        assert transport.query_errors == 2
+        assert zenoh.query_errors == 2
 
-        transport.set_alive(True)
-        transport.set_alive(True)  # idempotent
+        token = zenoh.token(keys.alive)
         await asyncio.sleep(0.3)
-        tokens = await asyncio.to_thread(
-            lambda: [str(r.ok.key_expr) for r in client.liveliness().get("handeyed/right/alive", timeout=2)]
-        )
+        tokens = await asyncio.to_thread(liveliness_keys, client, Keys.alive_pattern())
         assert tokens == ["handeyed/right/alive"]
-        transport.set_alive(False)
+        token.undeclare()
         await asyncio.sleep(0.3)
-        assert "SampleKind.PUT" in alive_events[0] and "DELETE" in alive_events[-1]
-    await transport.close()
-    await transport.close()  # twice is fine
+        assert alive_events[0] == "PUT" and alive_events[-1] == "DELETE"
+    await zenoh.close()
+    await zenoh.close()  # twice is fine
 
 
 def test_exposure_refused_without_security():
     cfg = ZenohConfig(listen=("tcp/0.0.0.0:7447",))
     with pytest.raises(ConfigError, match="non-loopback"):
-        check_exposure(cfg, build_zenoh_config(cfg), control_enabled=True)
-    check_exposure(cfg, build_zenoh_config(cfg), control_enabled=False)  # no control: fine
+        check_exposure(cfg, control_enabled=True)
+    check_exposure(cfg, control_enabled=False)  # no control: fine
     opted = ZenohConfig(listen=("tcp/0.0.0.0:7447",), allow_remote_control=True)
-    check_exposure(opted, build_zenoh_config(opted), control_enabled=True)
+    check_exposure(opted, control_enabled=True)
 
 
 def test_exposure_allowed_with_access_control(tmp_path):
@@ -86,8 +94,7 @@ def test_exposure_allowed_with_access_control(tmp_path):
     path.write_text('{ mode: "peer", listen: { endpoints: ["tcp/0.0.0.0:7447"] },'
                     ' access_control: { enabled: true, default_permission: "deny" } }')
     cfg = ZenohConfig(config_file=str(path))
-    conf = build_zenoh_config(cfg)
-    check_exposure(cfg, conf, control_enabled=True)
+    check_exposure(cfg, control_enabled=True)
 
 
 def test_bad_native_config_names_the_file(tmp_path):
@@ -95,3 +102,21 @@ def test_bad_native_config_names_the_file(tmp_path):
     path.write_text("{ mode: ")
     with pytest.raises(ConfigError, match="zenoh.json5"):
         build_zenoh_config(ZenohConfig(config_file=str(path)))
+
+
+def test_keys_of_a_glove_and_back_from_its_token():
+    keys = Keys("lab/hands", "left")
+    assert keys.joints == "lab/hands/left/joints" and keys.raw == "lab/hands/left/raw"
+    assert keys.query("status") == "lab/hands/left/status"
+    assert keys.query("calibrate/start") == "lab/hands/left/control/calibrate/start"
+    assert Keys.from_alive(keys.alive) == keys
+    assert Keys.alive_pattern("lab/hands") == "lab/hands/*/alive"
+
+
+@pytest.mark.parametrize(("payload", "error"), [
+    (b"\xff", "not JSON"), (b"[1]", "JSON object"), (b"3", "JSON object"), (b'{"a":', "not JSON"),
+])  # fmt: skip
+def test_decode_refuses_what_is_not_a_json_object(payload, error):
+    with pytest.raises(PayloadError, match=error):
+        decode(payload)
+    assert decode(b"") == decode(b"null") == {} and decode('{"a": 1}') == {"a": 1}

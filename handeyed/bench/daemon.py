@@ -61,24 +61,17 @@ def _rss_mb(pid: int) -> float:
 
 
 def _client(endpoint: str, timeout: float = 30.0):  # -> zenoh.Session
-    import zenoh
+    from handeyed.transport.session import open_client
 
-    from handeyed.transport import client_config
-
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return zenoh.open(client_config([endpoint]))
-        except zenoh.ZError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.1)
+    return open_client([endpoint], wait_s=timeout)
 
 
 def _status(session, prefix: str) -> dict | None:
-    for reply in session.get(f"{prefix}/status", timeout=2.0):
-        if reply.ok is not None:
-            return json.loads(reply.ok.payload.to_bytes())
+    from handeyed.transport.session import get
+
+    for ok, payload in get(session, f"{prefix}/status", timeout=2.0):
+        if ok:
+            return json.loads(payload)
     return None
 
 
@@ -99,9 +92,9 @@ class _Joints:
         self.rows: list[tuple[int, int, int, str]] = []  # rx_ns, t_ns, seq, calibration
         self.lock = threading.Lock()
 
-    def __call__(self, sample) -> None:
+    def __call__(self, payload: bytes) -> None:
         rx = time.time_ns()
-        msg = json.loads(sample.payload.to_bytes())
+        msg = json.loads(payload)
         with self.lock:
             self.rows.append((rx, msg["t_ns"], msg["seq"], msg["calibration"]))
 
@@ -122,6 +115,7 @@ def _write_profile(src: dict, path: Path, profile_id: str) -> None:
 
 def _daemon_run(report: Report) -> dict[str, Figure]:
     from handeyed.profile.store import shipped_dir
+    from handeyed.transport.session import subscribe
 
     port = _free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -152,7 +146,7 @@ def _daemon_run(report: Report) -> dict[str, Figure]:
             try:
                 joints = _Joints()
                 _wait_running(session, prefix)
-                session.declare_subscriber(f"{prefix}/joints", joints)
+                subscribe(session, f"{prefix}/joints", joints)
                 time.sleep(1.0)  # warm-up, discarded
                 start = len(joints.snapshot())
                 report(f"  end-to-end latency at {RATE_HZ:.0f} Hz for {LATENCY_S:.0f} s …")
@@ -351,13 +345,10 @@ print(json.dumps(stamps))
 
 
 _IDLE_LOOP = """
-import asyncio, json, sys, time
-import zenoh
+import asyncio, sys, time
+from handeyed.transport.session import open_session, session_config
 async def main():
-    conf = zenoh.Config()
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("listen/endpoints", json.dumps([sys.argv[1]]))
-    session = zenoh.open(conf)
+    session = open_session(session_config("peer", listen=[sys.argv[1]]))
     loop = asyncio.get_running_loop()
     t0 = loop.time(); c0 = time.process_time(); n = int(float(sys.argv[2]) * 100)
     for k in range(n):
@@ -507,6 +498,7 @@ def _pipeline_figures(report: Report) -> dict[str, Figure]:
     from handeyed.protocol.commands import StartStream
     from handeyed.protocol.host import NEED_DATA, HostCodec
     from handeyed.records import RawRecord
+    from handeyed.transport.payloads import JointsEncoder, encode_raw
 
     n = 20000
     report(f"  pipeline: parse + map + Kalman + encode, {n} records …")
@@ -530,10 +522,12 @@ def _pipeline_figures(report: Report) -> dict[str, Figure]:
     def ours() -> float:
         mapper = Mapper.from_profile(profile, SENSORS_22)
         pipe = Pipeline(mapper, JointKalman(len(JOINT_NAMES), 0.01, 50.0, 1e-4), "right")
+        encoder = JointsEncoder("right")
         t0 = time.perf_counter_ns()
         done = 0
         for ev in parsed(n):
-            pipe.process(ev)
+            encoder.encode(pipe.process(ev))  # what the Zenoh sink publishes for each record
+            encode_raw(ev, "right")
             done += 1
         return (time.perf_counter_ns() - t0) / 1e3 / done
 
@@ -584,29 +578,36 @@ def _pipeline_figures(report: Report) -> dict[str, Figure]:
 
 
 def _memory_growth(report: Report) -> dict[str, Figure]:
-    """RSS growth over many records through the pipeline and a real Zenoh publisher."""
+    """RSS growth over many records through the pipeline and the Zenoh sink (a real session)."""
     from handeyed.config import ZenohConfig
     from handeyed.filtering import JointKalman
+    from handeyed.glove import GloveInfo
     from handeyed.hand import JOINT_NAMES, SENSORS_22
     from handeyed.pipeline import Pipeline
     from handeyed.profile.mapper import Mapper
     from handeyed.profile.store import ProfileStore
     from handeyed.records import RawRecord
-    from handeyed.transport import ZenohTransport
+    from handeyed.sinks import SinkContext, SinkSet
+    from handeyed.sinks.zenoh_json import ZenohJsonSink
+    from handeyed.transport.keys import Keys
+    from handeyed.transport.session import ZenohSession
 
     _, counts = _records_bytes(2000)
     profile, _ = ProfileStore(None, "cg2-22").load("generic")
     pipe = Pipeline(
         Mapper.from_profile(profile, SENSORS_22),
         JointKalman(len(JOINT_NAMES), 0.01, 50.0, 1e-4),
-        "right",
+        "bench",
     )
     rows = [tuple(int(v) for v in row) for row in counts]
-    report(f"  memory: {STRESS_RECORDS} records through pipeline + Zenoh publisher …")
+    glove = GloveInfo("cg2-22", 22, SENSORS_22, "right", "2.10", 3, "bench", "bench")
+    report(f"  memory: {STRESS_RECORDS} records through pipeline + Zenoh sink …")
 
     async def run() -> tuple[float, float]:
-        transport = ZenohTransport(ZenohConfig(listen=(f"tcp/127.0.0.1:{_free_port()}",)), "bench")
-        transport.open()
+        zenoh = ZenohSession(ZenohConfig(listen=(f"tcp/127.0.0.1:{_free_port()}",)))
+        zenoh.open()
+        sinks = SinkSet([ZenohJsonSink("zenoh")])
+        sinks.open(SinkContext(glove, Keys("handeyed", "bench"), filtered=True, zenoh=zenoh))
         try:
             rss0 = 0.0
             warm = min(20000, STRESS_RECORDS // 5)
@@ -614,14 +615,13 @@ def _memory_growth(report: Report) -> dict[str, Figure]:
                 if k == warm:
                     rss0 = _rss_mb(os.getpid())
                 rec = RawRecord(seq=k, t_ns=k, sensors=rows[k % len(rows)])
-                joints, raw = pipe.process(rec)
-                transport.publish_joints(joints)
-                transport.publish_raw(raw)
+                sinks.on_record(pipe.process(rec), rec)
                 if k % 5000 == 0:
                     await asyncio.sleep(0)
             return rss0, _rss_mb(os.getpid())
         finally:
-            await transport.close()
+            sinks.close()
+            await zenoh.close()
 
     rss0, rss1 = asyncio.run(run())
     return {

@@ -1,12 +1,14 @@
 """Calibration mode inside the daemon: start → capture … → fit → activate (or cancel).
 
-Driven over Zenoh (``control/calibrate/<verb>``) by ``handeyed calibrate`` or any client. The
-live stream keeps flowing throughout: the controller only reads the records the stream hands
-it (:class:`~handeyed.calibration.capture.RecordTap`), and everything slow (frames, vision,
-disk, the fit) runs in worker threads. Each capture is durable in the session directory before
-it is acknowledged; a session can be resumed after a crash. The fitted profile is written
-atomically into the profile directory and activated through the daemon's normal reload, so the
-swap loses no record.
+Driven through the control service (``calibrate/<verb>``; over Zenoh
+``control/calibrate/<verb>``) by ``handeyed calibrate`` or any client; a refusal is a
+:class:`~handeyed.errors.ControlRefused`. The live stream keeps flowing throughout: the
+controller only reads the records its tap on the stream hands it
+(:attr:`CalibrationController.sink`), and everything slow (frames, vision, disk, the fit)
+runs in worker threads. Each capture is durable in the session directory before it is
+acknowledged; a session can be resumed after a crash. The fitted profile is written
+atomically into the profile directory and activated through the daemon's normal reload, so
+the swap loses no record.
 """
 
 from __future__ import annotations
@@ -17,34 +19,34 @@ import logging
 import os
 from collections.abc import Awaitable, Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from handeyed.calibration.capture import RecordTap, prompt_and_capture
+from handeyed.calibration.capture import Prompter, RecordTap, prompt_and_capture
 from handeyed.calibration.session import Session
 from handeyed.config import valid_profile_name
-from handeyed.errors import CalibrationError, HandeyedError
+from handeyed.errors import CalibrationError, ConfigError, ControlRefused, VisionError
 from handeyed.poses import pose_set, redo_poses
 from handeyed.profile.format import Profile, save_profile
 from handeyed.profile.store import shipped_dir
-from handeyed.records import CapturePose
-from handeyed.synthetic.user import SimulatedUser
+from handeyed.records import CapturePose, RawRecord
+from handeyed.sinks.base import Sink
+
+if TYPE_CHECKING:
+    from handeyed.vision.sources import CameraSource
 
 log = logging.getLogger(__name__)
-
-
-class CalibrationRefused(HandeyedError):
-    """A calibration command that cannot be carried out now (the reply says why)."""
 
 
 class CalibrationController:
     """One calibration session at a time, for one glove.
 
     ``profile_dir`` must be writable (the fitted profile goes there); ``sessions_dir`` holds the
-    session directories. ``emulator`` is the emulated glove when there is one: its subject then
-    follows the prompts, and ``camera = "synthetic"`` renders it. ``activate(name)`` is the
-    daemon's reload-by-name.
+    session directories. ``camera()`` opens the camera for a session (the daemon's camera
+    source, or the synthetic world's camera); ``prompter`` presents each prompt (the synthetic
+    world's simulated user forms it on the emulated hand; ``None``: the client prompts the
+    person). ``keep_truth`` stores a synthetic frame's truth with each capture (evaluation).
+    ``activate(name)`` is the daemon's reload-by-name. :attr:`sink` is the controller's tap on
+    the stream (a sink the daemon adds to its outputs).
     """
 
     def __init__(
@@ -54,32 +56,34 @@ class CalibrationController:
         sessions_dir: Path,
         glove: Any,
         bits: int,
-        camera: str,
+        camera: Callable[[], CameraSource],
         activate: Callable[[str], Awaitable[dict[str, Any]]],
-        emulator: Any = None,
-        seed: int | None = None,
+        prompter: Prompter | None = None,
+        camera_name: str = "",
+        keep_truth: bool = False,
     ) -> None:
         self.profile_dir = profile_dir
         self.sessions_dir = sessions_dir
         self.glove = glove
         self.bits = bits
-        self.camera = camera
+        self.open_camera = camera
+        self.camera_name = camera_name
         self.activate_profile = activate
-        self.emulator = emulator
-        self.rng = np.random.default_rng(seed)
+        self.prompter = prompter
+        self.keep_truth = keep_truth
         self.tap: RecordTap | None = None
         self.session: Session | None = None
         self.subject = ""
         self.poses: list[CapturePose] = []
         self.state = "idle"
-        self._camera: Any = None
-        self._user: SimulatedUser | None = None
+        self._camera: CameraSource | None = None
         self._busy = asyncio.Lock()
         self.last_fit: dict[str, Any] | None = None
+        self.sink = _SessionTap(self)
 
     # --- the stream side -----------------------------------------------------------------------
 
-    def on_record(self, record: Any) -> None:
+    def on_record(self, record: RawRecord) -> None:
         """Called by the stream for every record (a deque append while a session runs)."""
         if self.tap is not None:
             self.tap.push(record)
@@ -102,14 +106,14 @@ class CalibrationController:
     async def start(self, body: dict[str, Any]) -> dict[str, Any]:
         subject = body.get("subject")
         if not isinstance(subject, str) or not valid_profile_name(subject):
-            raise CalibrationRefused(f"'subject' must be a profile name, got {subject!r}")
+            raise ControlRefused(f"'subject' must be a profile name, got {subject!r}")
         unknown = set(body) - {"subject", "quick", "resume"}
         if unknown:
-            raise CalibrationRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
+            raise ControlRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
         if self.state != "idle":
-            raise CalibrationRefused(f"a session for {self.subject!r} is open; cancel it first")
+            raise ControlRefused(f"a session for {self.subject!r} is open; cancel it first")
         if not _writable(self.profile_dir):
-            raise CalibrationRefused(
+            raise ControlRefused(
                 f"calibration needs a writable calibration.profile_dir (now {self.profile_dir})"
             )
         directory = self.sessions_dir / subject
@@ -133,47 +137,27 @@ class CalibrationController:
             subject=subject,
             glove={"model": self.glove.model, "sensors": list(self.glove.sensors),
                    "hand": self.glove.hand, "bits": self.bits},
-            camera={"source": self.camera},
+            camera={"source": self.camera_name},
             poses=poses,
         )  # fmt: skip
 
     def _open(self, session: Session, subject: str, poses: list[CapturePose]) -> None:
-        """Make ``session`` the open one: camera, simulated user, record tap."""
+        """Make ``session`` the open one: camera and record tap."""
         self._camera = self._open_camera()
-        self._user = SimulatedUser(self.emulator, self.rng) if self.emulator is not None else None
         self.session, self.subject, self.poses = session, subject, poses
         self.tap = RecordTap()
         self.state = "capturing"
         log.info("calibration session for %s in %s (%d poses)", subject, session.directory,
                  len(poses))  # fmt: skip
 
-    def _open_camera(self) -> Any:
-        from handeyed.errors import VisionError
+    def _open_camera(self) -> CameraSource:
         from handeyed.vision import require_vision
 
         try:
             require_vision()
-        except VisionError as err:
-            raise CalibrationRefused(str(err)) from None
-        if self.camera == "synthetic":
-            if self.emulator is None:
-                raise CalibrationRefused(
-                    "camera.source is 'synthetic', which needs the emulated glove (run --emulate); "
-                    "set camera.source to a device, URL, video file or image folder"
-                )
-            from handeyed.vision.sources import SyntheticSource
-
-            subject = self.emulator.subject
-            # The simulated user already holds its imperfect pose: the camera adds none.
-            return SyntheticSource(
-                self.emulator.pose_at,
-                hand=subject.hand,
-                hand_length_mm=subject.hand_length_mm,
-                finger_deg=0.0,
-            )
-        from handeyed.vision.sources import open_source
-
-        return open_source(self.camera)
+            return self.open_camera()
+        except (VisionError, ConfigError) as err:
+            raise ControlRefused(str(err)) from None
 
     def _next_pose(self) -> CapturePose | None:
         done = self.session.captured_poses() if self.session else set()
@@ -181,10 +165,10 @@ class CalibrationController:
 
     async def capture(self, body: dict[str, Any]) -> dict[str, Any]:
         if self.state != "capturing" or self.session is None or self.tap is None:
-            raise CalibrationRefused("no calibration session: start one first")
+            raise ControlRefused("no calibration session: start one first")
         unknown = set(body) - {"pose", "timeout_s"}
         if unknown:
-            raise CalibrationRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
+            raise ControlRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
         name = body.get("pose")
         timeout_s = body.get("timeout_s", 15.0)
         if (
@@ -192,27 +176,27 @@ class CalibrationController:
             or not isinstance(timeout_s, int | float)
             or not (0 < timeout_s <= 120)
         ):
-            raise CalibrationRefused("'timeout_s' must be a number of seconds in (0, 120]")
+            raise ControlRefused("'timeout_s' must be a number of seconds in (0, 120]")
         if name is None:
             pose = self._next_pose()
             if pose is None:
-                raise CalibrationRefused("every pose is captured: fit now")
+                raise ControlRefused("every pose is captured: fit now")
         else:
             pose = next((p for p in self.poses if p.name == name), None)
             if pose is None:
-                raise CalibrationRefused(f"unknown pose {name!r}")
+                raise ControlRefused(f"unknown pose {name!r}")
         if self._busy.locked():
-            raise CalibrationRefused("a capture or fit is already running")
+            raise ControlRefused("a capture or fit is already running")
         async with self._busy:
             try:
                 outcome = await prompt_and_capture(
-                    pose, prompter=self._user, tap=self.tap, camera=self._camera,
+                    pose, prompter=self.prompter, tap=self.tap, camera=self._camera,
                     session=self.session,
                     hand=self.glove.hand, bits=self.bits, timeout_s=float(timeout_s),
-                    keep_truth=self.emulator is not None,
+                    keep_truth=self.keep_truth,
                 )  # fmt: skip
             except CalibrationError as err:
-                raise CalibrationRefused(str(err)) from err
+                raise ControlRefused(str(err)) from err
         log.info("captured %s (%s): %d joints measured", pose.name, pose.view,
                  len(outcome.measured))  # fmt: skip
         return {**outcome.as_json(), "progress": self.status()}
@@ -222,12 +206,12 @@ class CalibrationController:
         from handeyed.calibration.report import format_report, plot_report
 
         if self.session is None:
-            raise CalibrationRefused("no calibration session: start one first")
+            raise ControlRefused("no calibration session: start one first")
         if self._busy.locked():
-            raise CalibrationRefused("a capture or fit is already running")
+            raise ControlRefused("a capture or fit is already running")
         unknown = set(body) - {"plot"}
         if unknown:
-            raise CalibrationRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
+            raise ControlRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
         session, subject = self.session, self.subject
         async with self._busy:
             self.state = "fitting"
@@ -244,7 +228,7 @@ class CalibrationController:
                 report = format_report(fit.result, fit.profile)
                 (session.directory / "fit-report.txt").write_text(report + "\n")
             except CalibrationError as err:
-                raise CalibrationRefused(f"fit failed: {err}") from err
+                raise ControlRefused(f"fit failed: {err}") from err
             finally:
                 self.state = "capturing"
         self.last_fit = {"profile": subject, "id": fit.profile.id, "path": str(path),
@@ -255,12 +239,12 @@ class CalibrationController:
 
     async def activate(self, body: dict[str, Any]) -> dict[str, Any]:
         if not self.last_fit:
-            raise CalibrationRefused("nothing fitted yet: fit first")
+            raise ControlRefused("nothing fitted yet: fit first")
         if body:
-            raise CalibrationRefused("activate takes no fields")
+            raise ControlRefused("activate takes no fields")
         result = await self.activate_profile(self.last_fit["profile"])
         if not result.get("ok"):
-            raise CalibrationRefused(str(result.get("error")))
+            raise ControlRefused(str(result.get("error")))
         return result
 
     async def redo(self, body: dict[str, Any]) -> dict[str, Any]:
@@ -270,18 +254,18 @@ class CalibrationController:
 
         subject = body.get("subject")
         if not isinstance(subject, str) or not valid_profile_name(subject):
-            raise CalibrationRefused(f"'subject' must be a profile name, got {subject!r}")
+            raise ControlRefused(f"'subject' must be a profile name, got {subject!r}")
         if set(body) - {"subject", "timeout_s"}:
-            raise CalibrationRefused(
+            raise ControlRefused(
                 f"unknown field(s): {', '.join(sorted(set(body) - {'subject', 'timeout_s'}))}"
             )
         if self.state != "idle":
-            raise CalibrationRefused(f"a session for {self.subject!r} is open; cancel it first")
+            raise ControlRefused(f"a session for {self.subject!r} is open; cancel it first")
         path = self.profile_dir / f"{subject}.json"
         try:
             profile = Profile.load(path)
         except CalibrationError as err:
-            raise CalibrationRefused(f"no profile to re-don: {err}") from err
+            raise ControlRefused(f"no profile to re-don: {err}") from err
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
         poses = redo_poses()
         session = self._new_session(self.sessions_dir / f"{subject}-redo-{stamp}", subject, poses)
@@ -294,23 +278,23 @@ class CalibrationController:
             await asyncio.to_thread(save_profile, new, path)
             self.last_fit = {"profile": subject, "id": new.id, "path": str(path), "plot": None}
         except CalibrationError as err:
-            raise CalibrationRefused(f"re-don failed: {err}") from err
+            raise ControlRefused(f"re-don failed: {err}") from err
         finally:
             await self.cancel({})
         activated = await self.activate_profile(subject)
         if not activated.get("ok"):
-            raise CalibrationRefused(str(activated.get("error")))
+            raise ControlRefused(str(activated.get("error")))
         return {"ok": True, "id": new.id, "path": str(path), "shifts_deg": shifts,
                 "active": activated.get("active")}  # fmt: skip
 
     async def cancel(self, body: dict[str, Any]) -> dict[str, Any]:
         """End the session (its captures stay on disk; start with resume to go on)."""
         was = self.status()
-        if self._user is not None:
-            self._user.release()
+        if self.prompter is not None:
+            self.prompter.release()
         if self._camera is not None:
             self._camera.close()
-        self.session, self.tap, self._camera, self._user = None, None, None, None
+        self.session, self.tap, self._camera = None, None, None
         self.poses, self.subject, self.state = [], "", "idle"
         return {"ok": True, "ended": was}
 
@@ -323,3 +307,19 @@ def _writable(directory: Path) -> bool:
     except OSError:
         return False
     return os.access(directory, os.W_OK)
+
+
+class _SessionTap(Sink):
+    """The controller's tap on the stream: every raw record, while a session runs."""
+
+    blocking = False
+
+    def __init__(self, controller: CalibrationController) -> None:
+        super().__init__("calibration")
+        self.controller = controller
+
+    def on_raw(self, record: RawRecord) -> None:
+        self.controller.on_record(record)
+
+    def status(self) -> dict[str, Any]:
+        return {"session": self.controller.state}

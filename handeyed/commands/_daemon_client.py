@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import argparse
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+from handeyed.transport.keys import DEFAULT_ENDPOINT, DEFAULT_NAMESPACE, Keys
 
 
 def add_daemon_arguments(p: argparse.ArgumentParser) -> None:
     """``--glove``, ``--namespace`` and ``--connect`` (repeatable)."""
     p.add_argument("--glove", default="right", help="glove key segment (default right)")
-    p.add_argument("--namespace", default="handeyed", help="key namespace (default handeyed)")
+    p.add_argument(
+        "--namespace",
+        default=DEFAULT_NAMESPACE,
+        help=f"key namespace (default {DEFAULT_NAMESPACE})",
+    )
     p.add_argument(
         "--connect",
         action="append",
@@ -23,6 +27,6 @@ def endpoints(args: argparse.Namespace) -> list[str]:
     return list(args.connect or [DEFAULT_ENDPOINT])
 
 
-def prefix(args: argparse.Namespace) -> str:
-    """``<namespace>/<glove>``, the start of every key of that glove."""
-    return f"{args.namespace}/{args.glove}"
+def keys(args: argparse.Namespace) -> Keys:
+    """The keys of the glove the command talks to (``<namespace>/<glove>/…``)."""
+    return Keys(args.namespace, args.glove)

@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, prefix
+from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, keys
+from handeyed.transport.keys import Keys
 
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -46,31 +47,35 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 class _Remote:
-    def __init__(self, session: Any, prefix: str) -> None:
+    """Calibration mode of a daemon over Zenoh (``control/calibrate/<verb>``)."""
+
+    def __init__(self, session: Any, keys: Keys) -> None:
         self.session = session
-        self.prefix = prefix
+        self.keys = keys
 
     def call(self, verb: str, body: dict[str, Any] | None = None, timeout: float = 10.0) -> dict:
         from handeyed.errors import CalibrationError, TransportError
+        from handeyed.transport.payloads import decode
+        from handeyed.transport.session import get
 
-        key = f"{self.prefix}/control/calibrate/{verb}"
-        payload = json.dumps(body or {}).encode()
-        for reply in self.session.get(key, payload=payload, timeout=timeout):
-            if reply.ok is not None:
-                return dict(json.loads(reply.ok.payload.to_bytes()))
-            raise CalibrationError(json.loads(reply.err.payload.to_bytes()).get("error", "refused"))
+        key = self.keys.control(f"calibrate/{verb}")
+        for ok, payload in get(self.session, key, json.dumps(body or {}), timeout=timeout):
+            reply = decode(payload, key)
+            if ok:
+                return reply
+            raise CalibrationError(str(reply.get("error", "refused")))
         raise TransportError(f"no answer on {key} (is the daemon running with control enabled?)")
 
 
 def main(args: argparse.Namespace) -> int:
-    from handeyed.transport import open_client
+    from handeyed.transport.session import open_client
 
     where = endpoints(args)
     prompts_dir = Path(args.prompts) if args.prompts else None
     if prompts_dir:
         prompts_dir.mkdir(parents=True, exist_ok=True)
     with open_client(where, wait_s=10.0) as session:
-        remote = _Remote(session, prefix(args))
+        remote = _Remote(session, keys(args))
         if args.redo:
             print("re-don: hold a flat hand, seen from the little-finger side, then from the back")
             out = remote.call("redo", {"subject": args.subject, "timeout_s": args.timeout},

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import queue
 import signal
 import sys
 import threading
 import time
 
-from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, prefix
+from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, keys
 
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -33,11 +32,10 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def main(args: argparse.Namespace) -> int:
-    import zenoh
-
     from handeyed.errors import ConfigError
     from handeyed.recording import STREAMS, RecordingWriter
-    from handeyed.transport import open_client
+    from handeyed.transport.payloads import decode
+    from handeyed.transport.session import open_client, subscribe
 
     streams = [s.strip() for s in args.streams.split(",") if s.strip()]
     bad = [s for s in streams if s not in STREAMS]
@@ -52,21 +50,23 @@ def main(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
 
     def subscriber(stream: str):
-        def on_sample(sample: zenoh.Sample) -> None:  # zenoh's thread: copy and hand over
-            inbox.put((stream, time.time_ns(), sample.payload.to_bytes()))
+        def on_payload(payload: bytes) -> None:  # zenoh's thread: stamp and hand over
+            inbox.put((stream, time.time_ns(), payload))
 
-        return on_sample
+        return on_payload
 
-    keys = [f"{prefix(args)}/{s}" for s in streams]
+    glove = keys(args)
+    stream_keys = [glove.key(s) for s in streams]
     started = time.monotonic()
     last_report = started
     with (
         open_client(where, wait_s=10.0) as session,
-        RecordingWriter(args.output, source=",".join(where), keys=keys) as writer,
+        RecordingWriter(args.output, source=",".join(where), keys=stream_keys) as writer,
     ):
-        for stream, key in zip(streams, keys, strict=True):
-            session.declare_subscriber(key, subscriber(stream))
-        print(f"recording {', '.join(keys)} to {args.output} (Ctrl-C to stop)", file=sys.stderr)
+        for stream, key in zip(streams, stream_keys, strict=True):
+            subscribe(session, key, subscriber(stream))
+        print(f"recording {', '.join(stream_keys)} to {args.output} (Ctrl-C to stop)",
+              file=sys.stderr)  # fmt: skip
         while not stop.is_set():
             if args.duration and time.monotonic() - started >= args.duration:
                 break
@@ -76,7 +76,7 @@ def main(args: argparse.Namespace) -> int:
                 stream, rx_ns, payload = inbox.get(timeout=0.1)
             except queue.Empty:
                 continue
-            writer.write(stream, json.loads(payload), rx_ns)
+            writer.write(stream, decode(payload, stream), rx_ns)
             now = time.monotonic()
             if now - last_report >= 1.0:
                 print(f"  {writer.count} messages", file=sys.stderr, flush=True)

@@ -8,6 +8,7 @@ import signal
 import sys
 import threading
 import time
+from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -47,10 +48,10 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def main(args: argparse.Namespace) -> int:
-    import zenoh
-
     from handeyed.errors import ConfigError
     from handeyed.recording import RecordingReader
+    from handeyed.transport.keys import Keys
+    from handeyed.transport.session import open_session, session_config, stream_publisher
 
     if not args.speed > 0:
         raise ConfigError(f"must be > 0, got {args.speed}", key="--speed")
@@ -65,49 +66,36 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError("the recording holds no messages", source=args.recording)
     remap = None
     if args.profile:
-        from handeyed.hand import JOINT_NAMES
-        from handeyed.profile.format import Profile
-        from handeyed.profile.mapper import Mapper
+        from handeyed.profile import Mapper, Profile
+        from handeyed.records import JointSample
+        from handeyed.transport.payloads import JointsEncoder
 
         profile = Profile.load(args.profile)
         mapper = Mapper.from_profile(profile, profile.sensors)
         messages = [m for m in messages if m.stream == "raw"]
 
-        def remap(msg: dict) -> dict:
-            angles = mapper.map(msg["sensors"])
-            return {
-                "seq": msg["seq"],
-                "t_ns": msg["t_ns"],
-                "glove": msg.get("glove"),
-                "calibration": mapper.profile_id,
-                "filtered": False,
-                "angles": dict(zip(JOINT_NAMES, angles.tolist(), strict=True)),
-            }
+        def remap(msg: dict, glove: str) -> bytes:
+            sample = JointSample(
+                seq=msg["seq"], t_ns=msg["t_ns"], glove=glove, calibration=mapper.profile_id,
+                filtered=False, names=mapper.names, angles=mapper.map(msg["sensors"]),
+            )  # fmt: skip
+            return JointsEncoder(glove).encode(sample)
 
-    conf = zenoh.Config()
-    conf.insert_json5("scouting/multicast/enabled", "false")
     if args.connect:
-        conf.insert_json5("mode", '"client"')
-        conf.insert_json5("connect/endpoints", json.dumps(args.connect))
+        conf = session_config("client", connect=args.connect)
     else:
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("listen/endpoints", json.dumps(args.listen or ["tcp/127.0.0.1:7447"]))
+        conf = session_config("peer", listen=args.listen or ["tcp/127.0.0.1:7447"])
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     sent = 0
-    with zenoh.open(conf) as session:
-        pubs: dict[str, zenoh.Publisher] = {}
+    with open_session(conf) as session:
+        pubs: dict[str, Any] = {}
 
-        def publisher(stream: str, glove: str) -> zenoh.Publisher:
-            key = f"{args.namespace}/{glove}/{stream}"
+        def publisher(stream: str, glove: str) -> Any:
+            key = Keys(args.namespace, glove).key(stream)
             if key not in pubs:
-                pubs[key] = session.declare_publisher(
-                    key,
-                    encoding=zenoh.Encoding.APPLICATION_JSON,
-                    congestion_control=zenoh.CongestionControl.DROP,
-                    express=True,
-                )
+                pubs[key] = stream_publisher(session, key)
             return pubs[key]
 
         print(f"replaying {len(messages)} messages from {args.recording}", file=sys.stderr)
@@ -121,7 +109,7 @@ def main(args: argparse.Namespace) -> int:
                     break
                 glove = args.glove or m.msg.get("glove") or "right"
                 if remap is not None:
-                    publisher("joints", glove).put(json.dumps(remap(m.msg)).encode())
+                    publisher("joints", glove).put(remap(m.msg, glove))
                 publisher(m.stream, glove).put(json.dumps(m.msg).encode())
                 sent += 1
             if not args.loop:

@@ -36,6 +36,12 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="with --emulate: the emulated glove model (default cg2-22); else glove.model",
     )
     p.add_argument("--port", help="serial port (overrides glove.port)")
+    p.add_argument(
+        "--replay",
+        metavar="RECORDING",
+        help="play a recording (handeyed record) back as the glove, through the live pipeline "
+        "and every output (glove.interface = replay, glove.mode = stream)",
+    )
     p.add_argument("--rate", type=float, metavar="HZ", help="records per second (glove.rate_hz)")
     p.add_argument("--mode", choices=["poll", "stream", "stream16"], help="glove.mode")
     p.add_argument(
@@ -74,6 +80,9 @@ def build_config(args: argparse.Namespace):  # -> Config
         overrides["filter.enabled"] = False
     if args.model and args.emulate is None:
         overrides["glove.model"] = args.model
+    if args.replay:
+        overrides.update({"glove.interface": "replay", "glove.port": args.replay,
+                          "glove.mode": "stream"})  # fmt: skip
     config = cfgmod.apply_overrides(cfgmod.load(args.config), overrides)
     if args.emulate is not None:
         # The emulator makes its own pty: the configured port is not used.
@@ -82,12 +91,12 @@ def build_config(args: argparse.Namespace):  # -> Config
 
 
 def main(args: argparse.Namespace) -> int:
-    from handeyed.daemon import Daemon, EmulateSpec
+    from handeyed.compose import EmulateSpec, build_daemon
 
     config = build_config(args)
     emulate = None
     if args.emulate is not None:
         emulate = EmulateSpec(model=args.model or "cg2-22", subject_path=args.emulate or None)
-    daemon = Daemon(config, emulate=emulate)
+    daemon = build_daemon(config, emulate=emulate)
     asyncio.run(daemon.run())
     return 0

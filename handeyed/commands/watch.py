@@ -9,7 +9,7 @@ import math
 import sys
 import time
 
-from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, prefix
+from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, keys
 
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -64,31 +64,30 @@ def _table(msg: dict, raw: bool, rate_hz: float) -> str:
 def main(args: argparse.Namespace) -> int:
     import queue
 
-    import zenoh
-
     from handeyed.errors import DeviceTimeout
-    from handeyed.transport import open_client
+    from handeyed.transport.payloads import decode
+    from handeyed.transport.session import open_client, subscribe
 
     where = endpoints(args)
-    key = f"{prefix(args)}/{'raw' if args.raw else 'joints'}"
+    key = keys(args).raw if args.raw else keys(args).joints
     inbox: queue.Queue[bytes] = queue.Queue(maxsize=64)
 
-    def on_sample(sample: zenoh.Sample) -> None:  # zenoh's thread: copy and hand over
+    def on_payload(payload: bytes) -> None:  # zenoh's thread: hand over
         with contextlib.suppress(queue.Full):
-            inbox.put_nowait(sample.payload.to_bytes())
+            inbox.put_nowait(payload)
 
     tty = sys.stdout.isatty() and not args.plain
     seen = 0
     stamps: list[float] = []
     with open_client(where, wait_s=args.timeout or None) as session:
-        session.declare_subscriber(key, on_sample)
+        subscribe(session, key, on_payload)
         print(f"watching {key} via {', '.join(where)} (Ctrl-C to stop)", file=sys.stderr)
         while not args.count or seen < args.count:
             try:
                 payload = inbox.get(timeout=args.timeout or None)
             except queue.Empty:
                 raise DeviceTimeout(f"nothing on {key} for {args.timeout} s") from None
-            msg = json.loads(payload)
+            msg = decode(payload, key)
             seen += 1
             now = time.monotonic()
             stamps = [t for t in stamps if now - t < 1.0] + [now]

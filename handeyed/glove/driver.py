@@ -239,7 +239,7 @@ class GloveDriver:
         self.timestamps = timestamps or mode == "stream"
         self.clock = clock
         self.backoff = backoff
-        self._on_state = on_state
+        self.on_state = on_state
         self._state = LinkState.CLOSED
         self._info: GloveInfo | None = None
         self._codec = HostCodec()
@@ -589,9 +589,9 @@ class GloveDriver:
             return
         self._state = state
         log.debug("%s: link %s", self.name, state.value)
-        if self._on_state is not None:
+        if self.on_state is not None:
             try:
-                self._on_state(state)
+                self.on_state(state)
             except Exception:  # a bad callback must not break the link
                 log.exception("on_state callback failed")
 

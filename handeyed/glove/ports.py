@@ -26,6 +26,7 @@ from typing import Any, Protocol
 
 from handeyed.clock import Clock
 from handeyed.errors import ConfigError
+from handeyed.gloves import INTERFACES as INTERFACE_NAMES
 
 #: The glove's bytes, and the host wall clock (ns) when they were read.
 DataCallback = Callable[[bytes, int], None]
@@ -58,14 +59,14 @@ class Port(abc.ABC):
         """Release what the port holds between connections (default: nothing)."""
 
 
-#: Interface name → ``module:class`` of its Port (imported when chosen).
-INTERFACES: Mapping[str, str] = MappingProxyType(
-    {
-        "serial": "handeyed.glove.serial_port:SerialPort",
-        "virtual": "handeyed.glove.virtual_port:VirtualPort",
-        "replay": "handeyed.glove.replay:ReplayPort",
-    }
-)
+_BACKENDS = {
+    "serial": "handeyed.glove.serial_port:SerialPort",
+    "virtual": "handeyed.glove.virtual_port:VirtualPort",
+    "replay": "handeyed.glove.replay:ReplayPort",
+}
+#: Interface name (:data:`handeyed.gloves.INTERFACES`) → ``module:class`` of its Port,
+#: imported when chosen.
+INTERFACES: Mapping[str, str] = MappingProxyType({n: _BACKENDS[n] for n in INTERFACE_NAMES})
 
 
 def port_class(interface: str) -> type[Port]:

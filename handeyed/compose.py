@@ -1,0 +1,118 @@
+"""The composition root: one place that turns a configuration into a running daemon's parts.
+
+:func:`build_daemon` checks everything it can before touching the glove (network exposure, every
+``[outputs.NAME]`` table), then builds: the glove source (a :class:`~handeyed.glove.GloveDriver`
+over the configured port, or over the synthetic world's emulated glove with ``--emulate``), the
+sinks, the Zenoh session, and calibration mode with its camera and prompter. The daemon only
+wires what it is given; nothing else knows about both ends.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from handeyed.config import Config
+from handeyed.daemon import Daemon
+from handeyed.errors import ConfigError, VisionError
+from handeyed.glove import GloveDriver, GloveInfo, Port, make_port
+from handeyed.profile.store import shipped_dir
+from handeyed.sinks import build_sinks
+from handeyed.synthetic.world import SyntheticWorld
+from handeyed.systemd import Notifier
+from handeyed.transport.session import ZenohSession, check_exposure
+
+
+@dataclass(frozen=True, slots=True)
+class EmulateSpec:
+    """``--emulate``: an emulated glove of ``model`` worn by the subject in ``subject_path``
+    (None: the average subject), read through the real driver."""
+
+    model: str = "cg2-22"
+    subject_path: str | None = None
+    seed: int | None = None
+
+
+def build_daemon(
+    config: Config,
+    *,
+    emulate: EmulateSpec | None = None,
+    notifier: Notifier | None = None,
+    install_signal_handlers: bool = True,
+) -> Daemon:
+    """The daemon for ``config`` (ConfigError, naming the key, for anything that cannot work)."""
+    source = config.source or "defaults"
+    check_exposure(config.zenoh, config.control.enabled)  # before touching the glove
+    sinks = build_sinks(config.outputs, source=source)
+    world = None
+    if emulate is not None:
+        link = "virtual" if config.glove.interface == "virtual" else "pty"
+        world = SyntheticWorld.from_file(emulate.subject_path, model=emulate.model,
+                                         seed=emulate.seed, link=link)  # fmt: skip
+    port = world.port() if world is not None else glove_port(config)
+    g = config.glove
+    driver = GloveDriver(port, model=g.model, rate_hz=g.rate_hz, mode=g.mode, baud=g.baud,
+                         reply_timeout_s=g.reply_timeout_s)  # fmt: skip
+    return Daemon(
+        config,
+        driver=driver,
+        sinks=sinks,
+        zenoh=ZenohSession(config.zenoh, control_enabled=config.control.enabled),
+        calibration=calibration_factory(config, world) if config.control.enabled else None,
+        world=world,
+        notifier=notifier,
+        install_signal_handlers=install_signal_handlers,
+    )
+
+
+def glove_port(config: Config) -> Port:
+    """The port ``[glove]`` names (a serial device, or a recording played back as a glove)."""
+    g = config.glove
+    if g.interface == "virtual":
+        raise ConfigError("the virtual glove is the emulated one: use handeyed run --emulate",
+                          source=config.source, key="glove.interface")  # fmt: skip
+    if g.interface == "replay":
+        return make_port("replay", g.port)
+    return make_port("serial", g.port, g.baud)
+
+
+Activate = Callable[[str], Awaitable[dict[str, Any]]]
+
+
+def calibration_factory(
+    config: Config, world: SyntheticWorld | None
+) -> Callable[[GloveInfo, int, Activate], Any]:
+    """What makes calibration mode once the glove is known: the camera is the world's
+    synthetic camera (its simulated user forms the prompts) or ``[camera] source``."""
+    cal = config.calibration
+    profile_dir = Path(cal.profile_dir).expanduser() if cal.profile_dir else shipped_dir()
+    sessions = Path(cal.session_dir).expanduser() if cal.session_dir else profile_dir / "sessions"
+    spec = config.camera.source
+
+    def camera() -> Any:
+        if world is not None:
+            return world.camera()
+        if spec == "synthetic":
+            raise VisionError(
+                "camera.source is 'synthetic', which needs the emulated glove (run --emulate); "
+                "set camera.source to a device, URL, video file or image folder"
+            )
+        from handeyed.vision.sources import open_source
+
+        return open_source(spec)
+
+    def make(glove: GloveInfo, bits: int, activate: Activate) -> Any:
+        from handeyed.calibration.controller import CalibrationController
+
+        prompter = world.user(np.random.default_rng()) if world is not None else None
+        return CalibrationController(
+            profile_dir=profile_dir, sessions_dir=sessions, glove=glove, bits=bits,
+            camera=camera, camera_name="synthetic" if world is not None else spec,
+            activate=activate, prompter=prompter, keep_truth=world is not None,
+        )  # fmt: skip
+
+    return make

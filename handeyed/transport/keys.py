@@ -1,0 +1,71 @@
+"""Every Zenoh key expression handeyed uses (DESIGN §4.2), from one place.
+
+Keys live under ``<namespace>/<glove>/``: ``joints`` and ``raw`` (publishers), ``status`` and
+``calibration`` (queryables), ``control/<verb>`` (queryables), ``alive`` (the liveliness token
+held while frames flow). ``<glove>`` defaults to the glove's hand (``right`` or ``left``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+DEFAULT_NAMESPACE = "handeyed"
+#: Where a client looks for a daemon unless told otherwise (the daemon's default listen).
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+@dataclass(frozen=True, slots=True)
+class Keys:
+    """The key expressions of one glove: ``Keys("handeyed", "right").joints`` is
+    ``handeyed/right/joints``."""
+
+    namespace: str = DEFAULT_NAMESPACE
+    glove: str = "right"
+
+    @property
+    def prefix(self) -> str:
+        """``<namespace>/<glove>``, the start of every key of this glove."""
+        return f"{self.namespace}/{self.glove}"
+
+    def key(self, suffix: str) -> str:
+        return f"{self.prefix}/{suffix}"
+
+    @property
+    def joints(self) -> str:
+        return self.key("joints")
+
+    @property
+    def raw(self) -> str:
+        return self.key("raw")
+
+    @property
+    def status(self) -> str:
+        return self.key("status")
+
+    @property
+    def calibration(self) -> str:
+        return self.key("calibration")
+
+    @property
+    def alive(self) -> str:
+        return self.key("alive")
+
+    def control(self, verb: str) -> str:
+        """``control/<verb>`` (``verb`` may have a slash: ``calibrate/start``)."""
+        return self.key(f"control/{verb}")
+
+    def query(self, name: str) -> str:
+        """The queryable key of a control-service name: ``status``, ``calibration`` as they are,
+        every verb under ``control/``."""
+        return self.key(name) if name in ("status", "calibration") else self.control(name)
+
+    @staticmethod
+    def alive_pattern(namespace: str = DEFAULT_NAMESPACE) -> str:
+        """The key expression matching every glove's liveliness token."""
+        return f"{namespace}/*/alive"
+
+    @staticmethod
+    def from_alive(key: str) -> Keys:
+        """The keys of the glove whose liveliness token is ``key`` (``ns/glove/alive``)."""
+        namespace, _, rest = key.rpartition("/alive")[0].rpartition("/")
+        return Keys(namespace, rest)

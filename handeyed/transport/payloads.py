@@ -1,0 +1,108 @@
+"""The JSON payloads of the ``joints`` and ``raw`` streams (DESIGN §4.2): encoders and a decoder.
+
+``joints``: ``{"seq", "t_ns", "glove", "calibration", "filtered", "angles": {name: radians}}``;
+``raw``: ``{"seq", "t_ns", "glove", "sensors": [counts], "device_ticks", "status"}``. Non-finite
+angles (a profile that extrapolates badly, a NaN from the filter) are sent as ``null`` so the
+payload stays valid JSON. Encoding is on the per-record hot path, so the joints payload is a
+precompiled template: its keys never change, only the numbers are formatted.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+from handeyed.errors import HandeyedError
+from handeyed.hand import JOINT_NAMES
+from handeyed.records import JointSample, RawRecord
+
+_ENC = json.JSONEncoder(allow_nan=False, separators=(",", ":"))
+#: The content type of every payload.
+CONTENT_TYPE = "application/json"
+
+
+class PayloadError(HandeyedError):
+    """A payload that is not the JSON object it should be."""
+
+
+class JointsEncoder:
+    """Encodes :class:`~handeyed.records.JointSample` values of one glove as ``joints``
+    payloads (UTF-8 JSON bytes), with the angles in ``names`` order (default
+    :data:`handeyed.hand.JOINT_NAMES`)."""
+
+    def __init__(self, glove: str, names: tuple[str, ...] = JOINT_NAMES) -> None:
+        self.glove = glove
+        self.names = names
+        # repr of a float is its shortest round-tripping form, as json's
+        angles = ",".join(f"{json.dumps(n)}:%r" for n in names)
+        self._head = '{"seq":%d,"t_ns":%d,"glove":' + json.dumps(glove) + ',"calibration":'
+        self._tails = {
+            filtered: ',"filtered":' + ("true" if filtered else "false") + ',"angles":{'
+            + angles + "}}"
+            for filtered in (False, True)
+        }  # fmt: skip
+
+    def encode(self, sample: JointSample) -> bytes:
+        values = sample.angles.tolist()
+        if all(map(math.isfinite, values)):
+            head = self._head % (sample.seq, sample.t_ns)
+            tail = self._tails[sample.filtered] % tuple(values)
+            return (head + json.dumps(sample.calibration) + tail).encode()
+        cleaned = [v if math.isfinite(v) else None for v in values]
+        return _ENC.encode(
+            {
+                "seq": sample.seq,
+                "t_ns": sample.t_ns,
+                "glove": self.glove,
+                "calibration": sample.calibration,
+                "filtered": sample.filtered,
+                "angles": dict(zip(self.names, cleaned, strict=True)),
+            }
+        ).encode()
+
+
+def encode_raw(record: RawRecord, glove: str) -> bytes:
+    """The ``raw`` payload of ``record`` (UTF-8 JSON bytes)."""
+    return _ENC.encode(
+        {
+            "seq": record.seq,
+            "t_ns": record.t_ns,
+            "glove": glove,
+            "sensors": list(record.sensors),
+            "device_ticks": record.device_ticks,
+            "status": record.status,
+        }
+    ).encode()
+
+
+def decode(payload: bytes | str, what: str = "payload") -> dict[str, Any]:
+    """A payload's JSON object; :class:`PayloadError` names ``what`` when it is not one.
+
+    Empty payloads (and ``null``) are the empty object: a query without a body.
+    """
+    text = payload.decode("utf-8", "replace") if isinstance(payload, bytes) else payload
+    if not text.strip() or text.strip() == "null":
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise PayloadError(f"{what} is not JSON: {err}") from None
+    if not isinstance(value, dict):
+        raise PayloadError(f"{what} must be a JSON object, got {type(value).__name__}")
+    return value
+
+
+def encode(value: Any) -> bytes:
+    """A JSON reply body (NaN and infinity become ``null``, keys as given)."""
+    return json.dumps(_finite(value)).encode()
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value

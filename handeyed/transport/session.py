@@ -1,0 +1,318 @@
+"""Zenoh sessions: the only module of handeyed that imports ``zenoh``.
+
+For the daemon, :class:`ZenohSession` is its one session: stream publishers, liveliness
+tokens, and :meth:`ZenohSession.serve`, the adapter that answers the control service's
+queryables. For everything else (the client commands, the bench, the tests) there are session
+configs and small client helpers: :func:`open_client`, :func:`subscribe`, :func:`get`,
+:func:`liveliness_keys`.
+
+Zenoh calls its callbacks on its own threads; they do nothing but hand the query over to the
+event loop with ``call_soon_threadsafe`` (never block, never call Zenoh there). Publishing
+happens on the loop thread: ``put`` with ``CongestionControl.DROP`` waits at most ~1 ms before
+dropping, so it never stalls the loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import time
+from collections.abc import Awaitable, Callable, Iterable
+from typing import Any, Protocol
+
+import zenoh
+
+from handeyed.config import ZenohConfig, is_loopback_endpoint
+from handeyed.errors import ConfigError, ControlRefused, TransportError
+from handeyed.transport import payloads
+from handeyed.transport.keys import Keys
+
+log = logging.getLogger(__name__)
+
+JSON = zenoh.Encoding.APPLICATION_JSON
+Session = zenoh.Session
+
+#: A query handler runs on the loop; it gets the query's parameters (str) and payload (bytes,
+#: empty when none) and returns a JSON-able reply (or raw bytes), or raises ControlRefused.
+QueryHandler = Callable[[str, bytes], Awaitable[Any] | Any]
+
+
+class Service(Protocol):
+    """What :meth:`ZenohSession.serve` answers (see :class:`handeyed.control.ControlService`)."""
+
+    @property
+    def names(self) -> tuple[str, ...]: ...
+
+    async def handle(self, name: str, payload: bytes, parameters: str = "") -> Any: ...
+
+
+# --- configs ------------------------------------------------------------------------------------
+
+
+def build_zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
+    """A ``zenoh.Config`` from ``[zenoh]``.
+
+    Without ``config_file``: mode, listen and connect as given, multicast scouting off. With a
+    native JSON5 file: the file is the base; ``mode``/``listen``/``connect`` override it only
+    where they differ from handeyed's defaults, so a file's router list is kept.
+    """
+    defaults = ZenohConfig()
+    if cfg.config_file:
+        try:
+            conf = zenoh.Config.from_file(cfg.config_file)
+        except Exception as err:  # zenoh raises ZError with the parser's message
+            raise ConfigError(f"not a valid Zenoh config: {err}", source=cfg.config_file) from err
+        overrides = {
+            "mode": (cfg.mode, defaults.mode),
+            "listen/endpoints": (list(cfg.listen), list(defaults.listen)),
+            "connect/endpoints": (list(cfg.connect), list(defaults.connect)),
+        }
+        for key, (value, default) in overrides.items():
+            if value != default:
+                conf.insert_json5(key, json.dumps(value))
+        return conf
+    return session_config(cfg.mode, listen=cfg.listen, connect=cfg.connect)
+
+
+def session_config(
+    mode: str, *, listen: Iterable[str] = (), connect: Iterable[str] = ()
+) -> zenoh.Config:
+    """A config in ``mode`` (peer, client, router) on exactly these endpoints, no scouting."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return conf
+
+
+def client_config(endpoints: Iterable[str]) -> zenoh.Config:
+    """A client-mode config that connects to ``endpoints`` only (no scouting)."""
+    return session_config("client", connect=endpoints)
+
+
+def open_session(conf: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open``; TransportError with Zenoh's reason when it fails."""
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as err:
+        raise TransportError(f"cannot open the Zenoh session: {err}") from err
+
+
+def open_client(endpoints: Iterable[str], *, wait_s: float | None = None) -> zenoh.Session:
+    """A client session to ``endpoints``, retrying while nothing listens there yet.
+
+    ``wait_s`` None waits forever; otherwise TransportError after that many seconds.
+    """
+    endpoints = list(endpoints)
+    deadline = None if wait_s is None else time.monotonic() + wait_s
+    warned = False
+    while True:
+        try:
+            return zenoh.open(client_config(endpoints))
+        except zenoh.ZError as err:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise TransportError(
+                    f"nothing answers on {', '.join(endpoints)} (is the daemon running?)"
+                ) from err
+            if not warned:
+                log.warning("waiting for a Zenoh peer on %s …", ", ".join(endpoints))
+                warned = True
+            time.sleep(0.2)
+
+
+# --- client helpers -----------------------------------------------------------------------------
+
+
+def stream_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A publisher for a stream: latest wins (DROP under congestion, never stalls the caller),
+    express, real-time priority, JSON. ``put(bytes)`` publishes."""
+    return session.declare_publisher(
+        key,
+        encoding=JSON,
+        congestion_control=zenoh.CongestionControl.DROP,
+        priority=zenoh.Priority.REAL_TIME,
+        express=True,
+    )
+
+
+def subscribe(session: zenoh.Session, key: str, on_payload: Callable[[bytes], None]) -> Any:
+    """Call ``on_payload(bytes)`` for every sample on ``key`` (on Zenoh's thread: keep it
+    short, copy and hand over). Returns the subscriber; it lives as long as the session."""
+    return session.declare_subscriber(key, lambda sample: on_payload(sample.payload.to_bytes()))
+
+
+def get(
+    session: zenoh.Session, key: str, payload: bytes | str | None = None, *, timeout: float = 5.0
+) -> list[tuple[bool, bytes]]:
+    """The replies to a query on ``key``: ``(ok, payload)`` each, in arrival order."""
+    if isinstance(payload, str):
+        payload = payload.encode()
+    out = []
+    for reply in session.get(key, payload=payload, timeout=timeout):
+        if reply.ok is not None:
+            out.append((True, reply.ok.payload.to_bytes()))
+        else:
+            out.append((False, reply.err.payload.to_bytes()))
+    return out
+
+
+def liveliness_keys(session: zenoh.Session, pattern: str, *, timeout: float = 2.0) -> list[str]:
+    """The keys of the liveliness tokens alive now under ``pattern``."""
+    replies = session.liveliness().get(pattern, timeout=timeout)
+    return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
+
+
+def on_liveliness(
+    session: zenoh.Session, pattern: str, on_change: Callable[[str, bool], None]
+) -> Any:
+    """Call ``on_change(key, alive)`` as tokens under ``pattern`` appear and go (history
+    included). On Zenoh's thread."""
+
+    def callback(sample: zenoh.Sample) -> None:
+        on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+    return session.liveliness().declare_subscriber(pattern, callback, history=True)
+
+
+# --- exposure -----------------------------------------------------------------------------------
+
+
+def _secured(conf: zenoh.Config) -> bool:
+    """True when the Zenoh config turns on access control or authentication."""
+    try:
+        if json.loads(conf.get_json("access_control/enabled")):
+            return True
+        usrpwd = json.loads(conf.get_json("transport/auth/usrpwd"))
+        pubkey = json.loads(conf.get_json("transport/auth/pubkey"))
+    except Exception:  # pragma: no cover - keys exist in every zenoh 1.x config
+        return False
+    return bool(usrpwd.get("user") or usrpwd.get("dictionary_file")) or any(pubkey.values())
+
+
+def check_exposure(cfg: ZenohConfig, control_enabled: bool) -> None:
+    """Refuse control queryables on a non-loopback endpoint without access control or auth."""
+    if not control_enabled or cfg.allow_remote_control:
+        return
+    conf = build_zenoh_config(cfg)
+    if _secured(conf):
+        return
+    endpoints: list[str] = []
+    for key in ("listen/endpoints", "connect/endpoints"):
+        value = json.loads(conf.get_json(key))
+        if isinstance(value, dict):  # per-mode form {"router": [...], "peer": [...]}
+            value = value.get(cfg.mode, [])
+        endpoints.extend(value or [])
+    exposed = [ep for ep in endpoints if not is_loopback_endpoint(ep)]
+    if exposed:
+        raise ConfigError(
+            f"control is enabled on non-loopback endpoint(s) {', '.join(exposed)} without Zenoh "
+            "access control or authentication; configure them in zenoh.config_file, set "
+            "zenoh.allow_remote_control = true, or set control.enabled = false",
+            source=cfg.config_file or None,
+            key="zenoh.listen",
+        )
+
+
+# --- the daemon's session -----------------------------------------------------------------------
+
+
+class ZenohSession:
+    """The daemon's one Zenoh session, and what it declares on it.
+
+    Create on the loop thread, :meth:`open`, then declare publishers and tokens and
+    :meth:`serve` from the loop. :meth:`close` undeclares everything (safe to call twice).
+    """
+
+    def __init__(self, cfg: ZenohConfig, *, control_enabled: bool = True) -> None:
+        self.cfg = cfg
+        self.control_enabled = control_enabled
+        self._session: zenoh.Session | None = None
+        self._entities: list[Any] = []  # declared queryables, kept alive with the session
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._tasks: set[asyncio.Task[None]] = set()
+        #: Queries answered with an error (refused or failed).
+        self.query_errors = 0
+
+    def open(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        check_exposure(self.cfg, self.control_enabled)
+        self._session = open_session(build_zenoh_config(self.cfg))
+        log.info("zenoh %s session open", self.cfg.mode)
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise TransportError("the Zenoh session is not open")
+        return self._session
+
+    def stream_publisher(self, key: str) -> zenoh.Publisher:
+        """A publisher for a stream (see :func:`stream_publisher`)."""
+        return stream_publisher(self.session, key)
+
+    def token(self, key: str) -> zenoh.LivelinessToken:
+        """Declare a liveliness token on ``key`` (``undeclare()`` drops it)."""
+        return self.session.liveliness().declare_token(key)
+
+    def serve(self, keys: Keys, service: Service) -> None:
+        """Answer every name of ``service`` on its key (the Zenoh adapter of the control
+        service): a JSON (or raw) reply, or ``{"error": reason}`` as an error reply."""
+        for name in service.names:
+
+            async def handler(params: str, payload: bytes, name: str = name) -> Any:
+                return await service.handle(name, payload, params)
+
+            self.declare_queryable(keys.query(name), handler)
+
+    def declare_queryable(self, key: str, handler: QueryHandler) -> None:
+        """Serve ``key``; ``handler`` runs on the loop, never on Zenoh's thread."""
+        loop = self._loop
+        assert loop is not None
+
+        def on_query(query: zenoh.Query) -> None:  # Zenoh's thread: hand over, nothing else
+            try:
+                loop.call_soon_threadsafe(self._dispatch, query, handler)
+            except RuntimeError:  # loop closed during shutdown
+                query.drop()
+
+        entity = self.session.declare_queryable(key, on_query, complete=True)
+        self._entities.append(entity)
+
+    def _dispatch(self, query: zenoh.Query, handler: QueryHandler) -> None:
+        task = asyncio.ensure_future(self._answer(query, handler))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _answer(self, query: zenoh.Query, handler: QueryHandler) -> None:
+        key = str(query.key_expr)
+        try:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            result = handler(str(query.parameters), payload)
+            if asyncio.iscoroutine(result) or isinstance(result, asyncio.Future):
+                result = await result
+            body = result if isinstance(result, bytes) else payloads.encode(result)
+            query.reply(key, body, encoding=JSON)
+        except ControlRefused as err:
+            self.query_errors += 1
+            query.reply_err(payloads.encode({"error": str(err)}), encoding=JSON)
+        except Exception as err:  # a handler bug must not kill the daemon; say so to the caller
+            self.query_errors += 1
+            log.exception("query on %s failed", key)
+            with contextlib.suppress(Exception):  # the session may be closing
+                query.reply_err(payloads.encode({"error": f"internal error: {err}"}), encoding=JSON)
+        finally:
+            query.drop()
+
+    async def close(self) -> None:
+        if self._session is None:
+            return
+        for task in list(self._tasks):
+            task.cancel()
+        if self._tasks:
+            await asyncio.gather(*self._tasks, return_exceptions=True)
+        session, self._session = self._session, None
+        self._entities.clear()
+        # Closing undeclares every entity; it can take a moment, so keep it off the loop.
+        await asyncio.to_thread(session.close)
