@@ -32,6 +32,8 @@ _PROFILE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")
 _NAMESPACE = re.compile(r"^[A-Za-z0-9_-]+(/[A-Za-z0-9_-]+)*$")
 _OUTPUT_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
+#: Keys every ``[outputs.NAME]`` table may have besides the sink's own.
+_OUTPUT_KEYS = ("enabled", "sink", "queue")
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,13 +116,15 @@ class OutputConfig:
     """One ``[outputs.NAME]`` table: a sink (:mod:`handeyed.sinks`).
 
     ``enabled`` (default true for a table that is there), ``sink`` the class when it is not a
-    built-in one (``"module:Class"``), ``options`` the table's other keys, which the sink's own
-    ``Options`` checks when the daemon is built.
+    built-in one (``"module:Class"``), ``queue`` how many records a blocking sink may fall
+    behind before the newest are dropped (0: the default), ``options`` the table's other keys,
+    which the sink's own ``Options`` checks when the daemon is built.
     """
 
     name: str
     enabled: bool = True
     sink: str = ""
+    queue: int = 0
     options: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
 
 
@@ -209,14 +213,18 @@ def _outputs(
             raise ConfigError("not an output name (letters, digits, _ -)", source=source, key=key)
         if not isinstance(table, Mapping):
             raise ConfigError("expected a table", source=source, key=key)
-        options = {k: v for k, v in table.items() if k not in ("enabled", "sink")}
+        options = {k: v for k, v in table.items() if k not in _OUTPUT_KEYS}
         previous = merged.get(name)
         enabled = _coerce(table.get("enabled", True), bool, source=source, key=f"{key}.enabled")
         sink = _coerce(table.get("sink", ""), str, source=source, key=f"{key}.sink")
+        queue = _coerce(table.get("queue", 0), int, source=source, key=f"{key}.queue")
+        if not 0 <= queue <= 1_000_000:
+            raise ConfigError(f"must be 0..1000000 records, got {queue}", source=source,
+                              key=f"{key}.queue")  # fmt: skip
         if previous is not None and set(table) <= {"enabled"}:
-            options = dict(previous.options)  # only switched on or off: keep its settings
-            sink = previous.sink
-        merged[name] = OutputConfig(name, enabled, sink, MappingProxyType(options))
+            # only switched on or off: keep its settings
+            options, sink, queue = dict(previous.options), previous.sink, previous.queue
+        merged[name] = OutputConfig(name, enabled, sink, queue, MappingProxyType(options))
     return tuple(merged.values())
 
 

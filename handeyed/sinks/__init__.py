@@ -65,7 +65,7 @@ def build_sinks(outputs: Sequence[OutputConfig], source: str = "config") -> list
         cls = sink_class(output, source)
         options = parse_table(cls.Options, output.options, source=source,
                               key=f"outputs.{output.name}")  # fmt: skip
-        sinks.append(cls(output.name, options))
+        sinks.append(cls(output.name, options, queue_limit=output.queue))
     return sinks
 
 

@@ -47,15 +47,17 @@ class NoOptions:
 
 
 class Sink:
-    """Base class of sinks. ``name`` is its ``[outputs.NAME]``; ``options`` its parsed table."""
+    """Base class of sinks. ``name`` is its ``[outputs.NAME]``; ``options`` its parsed table;
+    ``queue_limit`` the records a blocking sink may fall behind (0: the fan-out's default)."""
 
     Options: ClassVar[type] = NoOptions
     #: True: run on a thread of its own behind a bounded queue (see the module docstring).
     blocking: ClassVar[bool] = True
 
-    def __init__(self, name: str, options: Any = None) -> None:
+    def __init__(self, name: str, options: Any = None, *, queue_limit: int = 0) -> None:
         self.name = name
         self.options = options if options is not None else self.Options()
+        self.queue_limit = queue_limit
 
     def open(self, context: SinkContext) -> None:
         """Called once, on the loop, after the glove answered and before the first record."""

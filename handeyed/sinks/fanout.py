@@ -105,7 +105,7 @@ class SinkSet:
         if len(set(names)) != len(names):
             raise ValueError(f"sink names repeat: {names}")
         self._entries = [_Entry(s) for s in sinks]
-        self._queue_limit = queue_limit
+        self._queue_limit = queue_limit  # a sink's own ``queue_limit`` wins
         self._inline: list[_Entry] = []
         self._workers: list[_Worker] = []
 
@@ -123,7 +123,7 @@ class SinkSet:
                 log.error("output %s could not be opened, skipped: %s", entry.sink.name, err)
                 continue
             if entry.sink.blocking:
-                worker = _Worker(entry, self._queue_limit)
+                worker = _Worker(entry, entry.sink.queue_limit or self._queue_limit)
                 worker.thread.start()
                 self._workers.append(worker)
             else:
@@ -153,6 +153,7 @@ class SinkSet:
                 own = {"status_error": str(err)}
             out[e.sink.name] = {
                 "blocking": e.sink.blocking,
+                "queue": (e.sink.queue_limit or self._queue_limit) if e.sink.blocking else None,
                 "delivered": e.delivered,
                 "dropped": e.dropped,
                 "errors": e.errors,
