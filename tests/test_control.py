@@ -11,7 +11,14 @@ from conftest import free_tcp_port
 from daemon_harness import query
 
 from handeyed.compose import EmulateSpec, build_daemon
-from handeyed.config import CalibrationConfig, Config, ControlConfig, GloveConfig, ZenohConfig, validate
+from handeyed.config import (
+    CalibrationConfig,
+    Config,
+    ControlConfig,
+    GloveConfig,
+    ZenohConfig,
+    validate,
+)
 from handeyed.control import ControlService
 from handeyed.errors import ControlRefused
 from handeyed.transport.session import open_client

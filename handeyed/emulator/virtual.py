@@ -21,7 +21,15 @@ from handeyed.emulator.motion import MotionGenerator
 from handeyed.emulator.subject import Subject
 from handeyed.errors import DeviceInitError, DeviceIOError
 
-__all__ = ["LoopDevice", "VirtualGlove", "VirtualLine"]
+__all__ = ["LoopDevice", "VirtualGlove", "VirtualLine", "loop_clock"]
+
+
+def loop_clock(loop: asyncio.AbstractEventLoop, clock: Clock | None = None) -> Clock:
+    """``clock`` if given, else the loop's own (a virtual-time loop has one), else the system's."""
+    if clock is not None:
+        return clock
+    own: Clock = getattr(loop, "clock", SYSTEM_CLOCK)
+    return own
 
 
 class VirtualLine:
@@ -75,8 +83,12 @@ class LoopDevice:
         self._line: VirtualLine | None = None
         self._timer: asyncio.TimerHandle | None = None
 
+    @property
+    def port(self) -> str:
+        """A name for messages (there is no device path)."""
+        raise NotImplementedError
+
     # What the device supplies (annotations only, so they never shadow the device's own).
-    port: str
     receive: Callable[[bytes], None]
     service: Callable[[], None]
     next_wakeup_ns: Callable[[], int | None]
@@ -183,9 +195,10 @@ class VirtualGlove(LoopDevice, GloveDevice):
         clock: Clock | None = None,
     ) -> None:
         self.loop = asyncio.get_running_loop()
-        clock = clock or getattr(self.loop, "clock", SYSTEM_CLOCK)
-        GloveDevice.__init__(self, model, subject, motion=motion, paced=paced, seed=seed,
-                             truth_capacity=truth_capacity, clock=clock)  # fmt: skip
+        GloveDevice.__init__(
+            self, model, subject, motion=motion, paced=paced, seed=seed,
+            truth_capacity=truth_capacity, clock=loop_clock(self.loop, clock),
+        )  # fmt: skip
         self._init_line()
 
     @property

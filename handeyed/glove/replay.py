@@ -27,8 +27,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from handeyed.clock import SYSTEM_CLOCK, Clock
-from handeyed.emulator.virtual import LoopDevice
+from handeyed.clock import Clock
+from handeyed.emulator.virtual import LoopDevice, loop_clock
 from handeyed.errors import SessionError
 from handeyed.glove.ports import DataCallback, Link, Port
 from handeyed.gloves import BAUD
@@ -114,7 +114,7 @@ class ReplayGlove(LoopDevice):
         if not speed > 0:
             raise SessionError(f"{name}: speed must be > 0, got {speed}")
         self.loop = asyncio.get_running_loop()
-        self.clock = clock or getattr(self.loop, "clock", SYSTEM_CLOCK)
+        self.clock = loop_clock(self.loop, clock)
         self.records = list(records)
         self.hand = hand
         self.name = name

@@ -154,7 +154,7 @@ def get(
     for reply in session.get(key, payload=payload, timeout=timeout):
         if reply.ok is not None:
             out.append((True, reply.ok.payload.to_bytes()))
-        else:
+        elif reply.err is not None:
             out.append((False, reply.err.payload.to_bytes()))
     return out
 
