@@ -30,21 +30,15 @@ class Pipeline:
         self.glove = glove
         self._mapped = np.zeros(_N)
 
-    def map(self, record: RawRecord) -> np.ndarray:
-        """Calibrated (and, when enabled, smoothed) angles of ``record``, radians, (25,)."""
-        out = np.empty(_N)
-        if self.kalman is None:
-            return self.mapper.map(record.sensors, out=out)  # a tuple fills φ directly
-        return self.kalman.step(self.mapper.map(record.sensors, out=self._mapped), out=out)
-
     def process(self, record: RawRecord) -> JointSample:
-        """The joint sample of one record."""
-        return JointSample(
-            seq=record.seq,
-            t_ns=record.t_ns,
-            glove=self.glove,
-            calibration=self.mapper.profile_id,
-            filtered=self.kalman is not None,
-            names=JOINT_NAMES,
-            angles=self.map(record),
-        )
+        """The joint sample of one record: calibrated (and, when enabled, smoothed) angles,
+        radians."""
+        mapper, kalman = self.mapper, self.kalman
+        out = np.empty(_N)
+        if kalman is None:
+            angles = mapper.map(record.sensors, out=out)
+        else:
+            angles = kalman.step(mapper.map(record.sensors, out=self._mapped), out=out)
+        # positional: the per-record path (seq, t_ns, glove, calibration, filtered, names, angles)
+        return JointSample(record.seq, record.t_ns, self.glove, mapper.profile_id,
+                           kalman is not None, JOINT_NAMES, angles)  # fmt: skip

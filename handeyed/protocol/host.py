@@ -145,7 +145,8 @@ class _SeqState:
         else:
             self.lost += seq
         self.last, self.next, self.position, self.t_ns = seq, seq + 1, position, t_ns
-        self.resumed = False
+        if self.resumed:
+            self.resumed = False
         return seq
 
     def resume(self) -> None:
@@ -246,6 +247,7 @@ class HostCodec:
             raise ProtocolUsageError(f"HostCodec: n_sensors must be 18 or 22, got {n_sensors!r}")
         self.high_res = high_res
         self._settings = _Settings(n_sensors)
+        self._layout = self._settings.layout()
         self._buf = bytearray()
         self._pos = 0
         self._base = 0  # absolute stream offset of _buf[0]
@@ -282,7 +284,7 @@ class HostCodec:
     @property
     def layout(self) -> Layout8:
         """The shape of an 8-bit record under the settings seen so far."""
-        return self._settings.layout()
+        return self._layout
 
     @property
     def streaming(self) -> bool:
@@ -326,6 +328,7 @@ class HostCodec:
         self._pending.clear()
         self._scan = None
         self._settings = _Settings(self._settings.n_sensors)
+        self._layout = self._settings.layout()
         self._seq.resume()
         self._stale = stale_input
 
@@ -415,7 +418,7 @@ class HostCodec:
                 if letter in QUERY_TEXT_LETTERS:
                     length = None
                 elif letter == "C":
-                    length = 2 * self._settings.layout().n_values
+                    length = 2 * self._layout.n_values
                 else:
                     length = QUERY_PAYLOAD_LENGTH.get(letter, 1)
                 return _Pending(cmd, _QUERY, b"?" + letter.encode(), length)
@@ -571,7 +574,7 @@ class HostCodec:
         buf = self._buf
         if buf[pos] != head:
             return _BAD, 0, None
-        layout = self._settings.layout()
+        layout = self._layout
         term = pos + layout.length - 1
         if buf.find(0, pos + 1, min(end, term)) >= 0:
             return _BAD, 0, None  # a 0 among values/timestamp/status: truncated or damaged
@@ -682,7 +685,7 @@ class HostCodec:
             self._pending.remove(p)
             return _OK, nul + 1 - pos, ErrorReply(p.command, code)
         fields = text.split()
-        layout = self._settings.layout()
+        layout = self._layout
         n = layout.n_values
         if not all(f.isdigit() for f in fields) or len(fields) not in (n, n + layout.status):
             return _BAD, 0, None
@@ -739,6 +742,7 @@ class HostCodec:
                     s.timestamp = bool(value)
                 elif 1 <= value <= 24:
                     s.count = value
+        self._layout = self._settings.layout()  # what the settings now make a record look like
         return Reply(cmd, payload)
 
     def _learn_query(self, letter: str, payload: bytes) -> None:
@@ -792,7 +796,7 @@ class HostCodec:
         first = head.prefix[:1]
         lost: Command | None = None
         if head.kind in (_STREAM8, _STREAM16):
-            length = RECORD16_LENGTH if head.kind == _STREAM16 else self._settings.layout().length
+            length = RECORD16_LENGTH if head.kind == _STREAM16 else self._layout.length
             # round(n / length) with halves rounding down, so junk shorter than half a record
             # shows no gap
             self._seq.next += (2 * n + length - 1) // (2 * length)

@@ -34,7 +34,8 @@ class JointsEncoder:
     def __init__(self, glove: str, names: tuple[str, ...] = JOINT_NAMES) -> None:
         self.glove = glove
         self.names = names
-        # repr of a float is its shortest round-tripping form, as json's
+        # A %-template: the keys never change, only the numbers are formatted per record (repr
+        # of a float is its shortest round-tripping form, as json's).
         angles = ",".join(f"{json.dumps(n)}:%r" for n in names)
         self._head = '{"seq":%d,"t_ns":%d,"glove":' + json.dumps(glove) + ',"calibration":'
         self._tails = {
@@ -42,13 +43,16 @@ class JointsEncoder:
             + angles + "}}"
             for filtered in (False, True)
         }  # fmt: skip
+        self._calibration = ("", '""')  # (profile id, its JSON): ids change only on reloads
 
     def encode(self, sample: JointSample) -> bytes:
         values = sample.angles.tolist()
+        if sample.calibration != self._calibration[0]:
+            self._calibration = (sample.calibration, json.dumps(sample.calibration))
         if all(map(math.isfinite, values)):
             head = self._head % (sample.seq, sample.t_ns)
             tail = self._tails[sample.filtered] % tuple(values)
-            return (head + json.dumps(sample.calibration) + tail).encode()
+            return (head + self._calibration[1] + tail).encode()
         cleaned = [v if math.isfinite(v) else None for v in values]
         return _ENC.encode(
             {
