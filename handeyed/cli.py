@@ -19,6 +19,7 @@ from handeyed import __version__
 from handeyed.errors import (
     CalibrationError,
     ConfigError,
+    DeviceUnsupported,
     HandeyedError,
     SessionError,
     VisionError,
@@ -40,8 +41,9 @@ COMMANDS: dict[str, str] = {
     "bench": "handeyed.commands.bench",
 }
 
-#: Errors that mean "the input was bad" (exit 2) rather than "something failed" (exit 1).
-BAD_INPUT = (ConfigError, CalibrationError, SessionError, VisionError)
+#: Errors that mean "the input was bad" (exit 2) rather than "something failed" (exit 1). A glove
+#: that is not what the configuration says is bad configuration: retrying cannot help.
+BAD_INPUT = (ConfigError, CalibrationError, SessionError, VisionError, DeviceUnsupported)
 
 log = logging.getLogger("handeyed")
 

@@ -608,15 +608,18 @@ class GloveDevice:
             value = self._query_value(letter)
             if not value:
                 return encode_error("?")
-            if letter == "t":
-                text = f" {self._settings.w1} {self._settings.w2}"
-            elif letter in "km":
-                text = f" {int.from_bytes(value, 'little')}"
-            else:
-                text = f" {value[0]}"
+            text = self._query_text(letter, value)
             return encode_text_reply(b"?" + letter.encode("ascii"), f"{text}\r\n")
         value = self._query_value(letter)
         return encode_reply_query(letter, value) if value else encode_error("?")
+
+    def _query_text(self, letter: str, value: bytes) -> str:
+        """The human-readable answer to a query (``?t``, ``t ?`` …): its numbers in decimal."""
+        if letter == "t":
+            return f" {self._settings.w1} {self._settings.w2}"
+        if letter in "km":
+            return f" {int.from_bytes(value, 'little')}"
+        return f" {value[0]}"
 
     def _ascii(self, cmd: c.Ascii, now: int) -> bytes:
         """An ASCII command: echo of the text, the result if any, then CR LF NUL (§2)."""
@@ -628,13 +631,7 @@ class GloveDevice:
                 value = self._query_value(letter)
                 if not value:
                     raise ValueError(letter)
-                if letter == "t":
-                    text = f" {s.w1} {s.w2}"
-                elif letter in "km":
-                    text = f" {int.from_bytes(value, 'little')}"
-                else:
-                    text = f" {value[0]}"
-                return encode_text_reply(echo, f"{text}\r\n")
+                return encode_text_reply(echo, f"{self._query_text(letter, value)}\r\n")
             nums = [int(a) for a in args]
             if letter.upper() in "FJLUDWQ" and len(nums) == 1:
                 s.set_flag(letter.upper(), bool(nums[0]))

@@ -34,6 +34,7 @@ class _Entry:
         self.errors = 0
         self.dropped = 0
         self.last_error: str | None = None
+        self.opened = False
         self.failed: str | None = None  # open failed: the sink gets nothing
 
     def error(self, err: BaseException, where: str) -> None:
@@ -122,6 +123,7 @@ class SinkSet:
                 entry.failed = f"{type(err).__name__}: {err}"
                 log.error("output %s could not be opened, skipped: %s", entry.sink.name, err)
                 continue
+            entry.opened = True
             if entry.sink.blocking:
                 worker = _Worker(entry, entry.sink.queue_limit or self._queue_limit)
                 worker.thread.start()
@@ -164,15 +166,17 @@ class SinkSet:
         return out
 
     def close(self, timeout_s: float = 1.5) -> None:
-        """Drain the blocking sinks (each within ``timeout_s``), then close every sink."""
+        """Drain the blocking sinks (each within ``timeout_s``), then close every sink that was
+        opened (idempotent)."""
         deadline = time.monotonic() + timeout_s
         for worker in self._workers:
             if not worker.stop(max(0.0, deadline - time.monotonic())):
                 log.warning("output %s did not drain within %.1f s; closing it anyway",
                             worker.entry.sink.name, timeout_s)  # fmt: skip
         for entry in self._entries:
-            if entry.failed:
+            if not entry.opened:
                 continue
+            entry.opened = False
             try:
                 entry.sink.close()
             except Exception as err:
