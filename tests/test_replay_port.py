@@ -86,3 +86,58 @@ def test_bad_recordings_are_refused_before_anything_starts(tmp_path):
     write_recording(tmp_path / "odd.jsonl", [0, 1], n=5)
     with pytest.raises(SessionError, match="18 or 22 sensors"):
         ReplayPort(tmp_path / "odd.jsonl")
+
+
+async def test_run_replay_plays_a_recording_through_the_live_pipeline(tmp_path):
+    """``handeyed run --replay``: the daemon reads the recording as its glove; its joints stream
+    carries the recorded records, with the recorded gaps and nothing else lost."""
+    import asyncio
+    import json
+    import threading
+
+    from conftest import free_tcp_port
+
+    from handeyed.commands.run import build_config, register
+    from handeyed.compose import build_daemon
+    from handeyed.transport.session import open_client, subscribe
+
+    seqs = [*range(0, 120), *range(125, 300)]
+    write_recording(tmp_path / "run.jsonl", seqs)
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    register(parser.add_subparsers())
+    args = parser.parse_args(["run", "--replay", str(tmp_path / "run.jsonl"), "--listen", endpoint,
+                              "--profile-dir", str(tmp_path), "--no-filter"])  # fmt: skip
+    config = build_config(args)
+    assert (config.glove.interface, config.glove.mode) == ("replay", "stream")
+    daemon = build_daemon(config, install_signal_handlers=False)
+    got: list[int] = []
+    lock = threading.Lock()
+
+    def on_joints(payload: bytes) -> None:
+        with lock:
+            got.append(json.loads(payload)["seq"])
+
+    run = asyncio.create_task(daemon.run())
+    await asyncio.wait_for(daemon.started.wait(), 20)
+    with open_client([endpoint], wait_s=10) as session:
+        try:
+            subscribe(session, daemon.keys.joints, on_joints)
+            deadline = asyncio.get_running_loop().time() + 20
+            while daemon.counters.frames < len(seqs):
+                assert asyncio.get_running_loop().time() < deadline
+                await asyncio.sleep(0.05)
+            await asyncio.sleep(0.2)
+            assert daemon.glove_info.model == "cg2-22"
+            assert daemon.status()["dropped"] == 5
+        finally:
+            daemon.request_exit()
+            await asyncio.wait_for(run, 15)
+    with lock:
+        seen = list(got)
+    # every record the subscriber saw is a recorded one, at the recorded place
+    recorded = {s - seqs[0] for s in seqs}
+    assert seen and set(seen) <= recorded
+    assert all(b - a == (5 + 1 if a == 119 else 1) for a, b in zip(seen, seen[1:], strict=False))
