@@ -24,7 +24,7 @@ from handeyed.profile.store import shipped_dir
 from handeyed.sinks import build_sinks
 from handeyed.synthetic.world import SyntheticWorld
 from handeyed.systemd import Notifier
-from handeyed.transport.session import ZenohSession, check_exposure
+from handeyed.transport.session import ZenohSession
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,7 +46,8 @@ def build_daemon(
 ) -> Daemon:
     """The daemon for ``config`` (ConfigError, naming the key, for anything that cannot work)."""
     source = config.source or "defaults"
-    check_exposure(config.zenoh, config.control.enabled)  # before touching the glove
+    zenoh = ZenohSession(config.zenoh, control_enabled=config.control.enabled)
+    zenoh.check()  # an unsafe exposure is refused before the glove is touched
     sinks = build_sinks(config.outputs, source=source)
     world = None
     if emulate is not None:
@@ -61,7 +62,7 @@ def build_daemon(
         config,
         driver=driver,
         sinks=sinks,
-        zenoh=ZenohSession(config.zenoh, control_enabled=config.control.enabled),
+        zenoh=zenoh,
         calibration=calibration_factory(config, world) if config.control.enabled else None,
         world=world,
         notifier=notifier,

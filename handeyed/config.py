@@ -34,6 +34,8 @@ _NAMESPACE = re.compile(r"^[A-Za-z0-9_-]+(/[A-Za-z0-9_-]+)*$")
 _OUTPUT_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 #: Keys every ``[outputs.NAME]`` table may have besides the sink's own.
 _OUTPUT_KEYS = ("enabled", "sink", "queue")
+#: Output names the daemon uses for its own sinks (calibration mode's tap on the stream).
+RESERVED_OUTPUTS = ("calibration",)
 
 
 @dataclass(frozen=True, slots=True)
@@ -211,6 +213,9 @@ def _outputs(
         key = f"outputs.{name}"
         if not _OUTPUT_NAME.match(name):
             raise ConfigError("not an output name (letters, digits, _ -)", source=source, key=key)
+        if name in RESERVED_OUTPUTS:
+            raise ConfigError("the daemon's own output has this name; choose another",
+                              source=source, key=key)  # fmt: skip
         if not isinstance(table, Mapping):
             raise ConfigError("expected a table", source=source, key=key)
         options = {k: v for k, v in table.items() if k not in _OUTPUT_KEYS}

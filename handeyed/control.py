@@ -104,11 +104,11 @@ class ControlService:
         object); ControlRefused with the reason when it cannot be carried out."""
         if name not in self.names:
             raise ControlRefused(f"unknown request {name!r} (known: {', '.join(self.names)})")
-        body = dict(payload) if isinstance(payload, Mapping) else _body(payload)
-        if name == "status":
+        if name == "status":  # the two queries take no payload, and ignore one
             return self.target.status()
         if name == "calibration":
             return self._calibration_file()
+        body = dict(payload) if isinstance(payload, Mapping) else _body(payload)
         if name.startswith("calibrate/"):
             return await self._calibrate(name.partition("/")[2], body)
         handler: Callable[[dict[str, Any]], Awaitable[dict[str, Any]]] = getattr(self, f"_{name}")

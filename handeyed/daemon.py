@@ -85,6 +85,8 @@ class ActiveCalibration:
 @dataclass
 class Counters:
     frames: int = 0  # records through the pipeline
+    gaps: int = 0  # seqs skipped in what went to the outputs (lost, overflowed, unplugged)
+    last_seq: int | None = None
     reloads: int = 0
     reload_failures: int = 0
     last_frame_ns: int = 0  # monotonic
@@ -252,7 +254,10 @@ class Daemon:
 
         A glove that answers but is not what the config says raises at once.
         """
-        start = asyncio.ensure_future(self.driver.start(retry=True))
+        def waiting(err: Exception, delay_s: float) -> None:
+            self.notifier.status(f"waiting for the glove on {self.driver.name}: {err}")
+
+        start = asyncio.ensure_future(self.driver.start(retry=True, on_retry=waiting))
         stop = asyncio.ensure_future(self.should_exit.wait())
         try:
             done, _ = await asyncio.wait({start, stop}, return_when=asyncio.FIRST_COMPLETED)
@@ -273,18 +278,20 @@ class Daemon:
             task.cancel()
         if tasks:
             await asyncio.wait(tasks, timeout=SHUTDOWN_TIMEOUT_S)
-        await asyncio.to_thread(self.sinks.close, SHUTDOWN_TIMEOUT_S)
+        # The glove first: its last state change (CLOSED) reaches the sinks (the Zenoh sink drops
+        # its token), then nothing more does and they can be closed.
         try:
             await asyncio.wait_for(self.driver.close(), SHUTDOWN_TIMEOUT_S)
         except (TimeoutError, HandeyedError, OSError) as err:
             log.warning("glove did not close cleanly: %s", err)
+        await asyncio.to_thread(self.sinks.close, SHUTDOWN_TIMEOUT_S)
         if self.zenoh is not None:
             try:
                 await asyncio.wait_for(self.zenoh.close(), SHUTDOWN_TIMEOUT_S)
             except TimeoutError:
                 log.warning("zenoh session did not close within %.1f s", SHUTDOWN_TIMEOUT_S)
         if self.world is not None:
-            await asyncio.to_thread(self.world.close)
+            self.world.close()
         self.notifier.close()
         self.state = "stopped"
 
@@ -299,6 +306,9 @@ class Daemon:
 
     def _count(self, record: RawRecord) -> None:
         c = self.counters
+        if c.last_seq is not None and record.seq > c.last_seq + 1:
+            c.gaps += record.seq - c.last_seq - 1
+        c.last_seq = record.seq
         c.frames += 1
         now = time.monotonic_ns()
         c.last_frame_ns = now
@@ -406,8 +416,10 @@ class Daemon:
             "key_prefix": self.keys.prefix,
             "rate_hz": round(c.rate_hz, 3),
             "frames": c.frames,
-            "published": c.frames,
-            "dropped": stats.dropped,
+            "published": sum(int(o.get("published") or 0) for o in outputs.values()),
+            # every seq the outputs never saw; link_stats says why (dropped on the link,
+            # overflow, unplugged_records)
+            "dropped": c.gaps,
             "resyncs": stats.resyncs,
             "reconnects": stats.reconnects,
             "link_stats": {k: v.value if isinstance(v, LinkState) else v

@@ -429,3 +429,88 @@ def test_this_module_passes_twenty_times_beside_two_cpu_hogs() -> None:
             p.wait()
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-2000:]
     assert " failed" not in out.stdout and " passed" in out.stdout
+
+
+# --- gloves that answer wrongly ---------------------------------------------------------------------
+
+
+def test_a_stream_restart_the_glove_refuses_reconnects_instead_of_going_silent(_round: int) -> None:
+    """A glove that answers e? to T once it has stalled: the restart fails with that error, and
+    the driver starts the link over (reopen, probe) instead of its supervisor dying."""
+    from handeyed.protocol import commands as c
+    from handeyed.protocol.device import encode_error
+
+    class RefusesTAfterAStall(VirtualGlove):
+        periods = 0
+
+        def _handle(self, cmd: object, now: int) -> None:
+            if isinstance(cmd, c.SetPeriod):
+                self.periods += 1
+                if self.periods == 2:  # the restart after the stall
+                    self._send(encode_error("?"), now)
+                    return
+            super()._handle(cmd, now)
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        glove = RefusesTAfterAStall("cg2-22", SUBJECT, motion=MotionGenerator(SUBJECT, 3))
+        watch = Watch()
+        driver = GloveDriver(VirtualPort(glove), mode="stream", clock=loop.clock,
+                             on_state=watch, reply_timeout_s=0.2)  # fmt: skip
+        await driver.start()
+        records = driver.records()
+        try:
+            await anext(records)
+            glove.stall(0.5)
+            await watch.until(LinkState.STALLED)
+            await watch.until(LinkState.DISCONNECTED)  # the refused restart: start over
+            await watch.until(LinkState.STREAMING)
+            after = [await anext(records) for _ in range(5)]
+            assert steps(seqs(after)) == [1] * 4
+            assert driver.stats.reconnects == 1 and glove.periods == 3
+        finally:
+            await driver.close()
+            glove.close()
+
+    run_virtual(main())
+
+
+def test_a_different_glove_coming_back_is_refused_until_the_first_one_returns(_round: int) -> None:
+    """Everything downstream was made for the first glove: another one on the same port is not
+    streamed (the driver keeps trying), the first one coming back is."""
+    from handeyed.glove.ports import Port
+
+    class SwappablePort(Port):
+        def __init__(self, glove: VirtualGlove) -> None:
+            self.glove, self.name = glove, "swappable"
+
+        async def open(self, on_data, clock):  # type: ignore[no-untyped-def]
+            return await VirtualPort(self.glove).open(on_data, clock)
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        right22 = VirtualGlove("cg2-22", SUBJECT, motion=MotionGenerator(SUBJECT, 3))
+        other18 = VirtualGlove("cg2-18", SUBJECT, motion=MotionGenerator(SUBJECT, 3))
+        port = SwappablePort(right22)
+        watch = Watch()
+        driver = GloveDriver(port, clock=loop.clock, on_state=watch)
+        await driver.start()
+        records = driver.records()
+        try:
+            await anext(records)
+            right22.disconnect()
+            port.glove = other18
+            await watch.until(LinkState.DISCONNECTED)
+            await asyncio.sleep(3.0)  # many reconnect attempts, each probing the other glove
+            assert driver.state is not LinkState.STREAMING and driver.stats.reconnects == 0
+            right22.reconnect()
+            port.glove = right22
+            await watch.until(LinkState.STREAMING)
+            back = await anext(records)
+            assert len(back.sensors) == 22 and driver.stats.reconnects == 1
+        finally:
+            await driver.close()
+            right22.close()
+            other18.close()
+
+    run_virtual(main())

@@ -507,3 +507,30 @@ def test_stale_input_after_reset_is_not_counted_as_damage():
     codec.receive_data(b"\xff" + REC_G, 2)  # after the first reply, junk counts again
     drain(codec)
     assert codec.resyncs == 1 and codec.dropped_bytes == 1
+
+
+def test_the_resync_scan_learns_nothing_from_a_reply_it_discards():
+    """Scanning junk for a frame start may try a reply; what that reply would teach the codec
+    (here: N = 5 values per record) must not stick when the bytes are discarded."""
+    codec = HostCodec(22)
+    codec.send(Query("N"))
+    codec.receive_data(b"?X" + b"?N\x05\x00", 1)
+    drain(codec)
+    assert codec.layout.n_values == 22
+    codec.send(Poll())
+    codec.receive_data(REC_G, 2)
+    assert norm(drain(codec)) == [rec(V22)]
+
+
+def test_an_implausible_jump_of_the_device_clock_is_not_a_million_lost_records():
+    codec = HostCodec(22)
+    codec.period_ns = 10_000_000
+    _timestamped_stream(codec, 1152)
+    seqs = []
+    for k in range(8):
+        ticks = 1000 + k * 1152
+        if k == 3:
+            ticks ^= 1 << 30  # a flipped bit: 8-bit records carry no checksum
+        codec.receive_data(encode_record8("S", V22, ticks=ticks), 1 + k * 10_000_000)
+        seqs += [e.seq for e in drain(codec) if isinstance(e, RawRecord)]
+    assert seqs == list(range(8)) and codec.lost_records == 0

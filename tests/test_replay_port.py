@@ -89,55 +89,70 @@ def test_bad_recordings_are_refused_before_anything_starts(tmp_path):
 
 
 async def test_run_replay_plays_a_recording_through_the_live_pipeline(tmp_path):
-    """``handeyed run --replay``: the daemon reads the recording as its glove; its joints stream
-    carries the recorded records, with the recorded gaps and nothing else lost."""
+    """``handeyed run --replay``: the daemon reads the recording as its glove; every output gets
+    the recorded records, with the recorded gaps and nothing else lost."""
+    import argparse
     import asyncio
-    import json
-    import threading
 
+    import sinks_for_tests
     from conftest import free_tcp_port
 
     from handeyed.commands.run import build_config, register
     from handeyed.compose import build_daemon
-    from handeyed.transport.session import open_client, subscribe
 
     seqs = [*range(0, 120), *range(125, 300)]
     write_recording(tmp_path / "run.jsonl", seqs)
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    import argparse
-
+    (tmp_path / "handeyed.toml").write_text(
+        '[outputs.counting]\nsink = "sinks_for_tests:CountingSink"\n'
+    )
     parser = argparse.ArgumentParser()
     register(parser.add_subparsers())
-    args = parser.parse_args(["run", "--replay", str(tmp_path / "run.jsonl"), "--listen", endpoint,
-                              "--profile-dir", str(tmp_path), "--no-filter"])  # fmt: skip
+    args = parser.parse_args([
+        "run", "--config", str(tmp_path / "handeyed.toml"), "--replay", str(tmp_path / "run.jsonl"),
+        "--listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--profile-dir", str(tmp_path), "--no-filter",
+    ])  # fmt: skip
     config = build_config(args)
     assert (config.glove.interface, config.glove.mode) == ("replay", "stream")
+    sinks_for_tests.MADE.clear()
     daemon = build_daemon(config, install_signal_handlers=False)
-    got: list[int] = []
-    lock = threading.Lock()
-
-    def on_joints(payload: bytes) -> None:
-        with lock:
-            got.append(json.loads(payload)["seq"])
-
     run = asyncio.create_task(daemon.run())
-    await asyncio.wait_for(daemon.started.wait(), 20)
-    with open_client([endpoint], wait_s=10) as session:
-        try:
-            subscribe(session, daemon.keys.joints, on_joints)
-            deadline = asyncio.get_running_loop().time() + 20
-            while daemon.counters.frames < len(seqs):
-                assert asyncio.get_running_loop().time() < deadline
-                await asyncio.sleep(0.05)
-            await asyncio.sleep(0.2)
-            assert daemon.glove_info.model == "cg2-22"
-            assert daemon.status()["dropped"] == 5
-        finally:
-            daemon.request_exit()
-            await asyncio.wait_for(run, 15)
-    with lock:
-        seen = list(got)
-    # every record the subscriber saw is a recorded one, at the recorded place
-    recorded = {s - seqs[0] for s in seqs}
-    assert seen and set(seen) <= recorded
-    assert all(b - a == (5 + 1 if a == 119 else 1) for a, b in zip(seen, seen[1:], strict=False))
+    try:
+        await asyncio.wait_for(daemon.started.wait(), 20)
+        deadline = asyncio.get_running_loop().time() + 20
+        while daemon.counters.frames < len(seqs):
+            assert asyncio.get_running_loop().time() < deadline
+            await asyncio.sleep(0.05)
+        assert daemon.glove_info.model == "cg2-22"
+        assert daemon.status()["dropped"] == 5
+    finally:
+        daemon.request_exit()
+        await asyncio.wait_for(run, 15)
+    counting = sinks_for_tests.MADE[0]
+    # every recorded record, once, at its recorded place (seq starts at 0 on the live link)
+    assert counting.samples == counting.raws == [s - seqs[0] for s in seqs]
+
+
+def test_a_looping_replay_goes_round_without_a_gap(tmp_path):
+    write_recording(tmp_path / "loop.jsonl", list(range(10)))
+
+    async def main():
+        loop = asyncio.get_running_loop()
+        port = ReplayPort(tmp_path / "loop.jsonl", loop=True)
+        driver = GloveDriver(port, clock=loop.clock, mode="stream")
+        await driver.start()
+        it = driver.records()
+        got = [await anext(it) for _ in range(35)]
+        await driver.close()
+        port.close()
+        return got, driver.stats.dropped
+
+    got, dropped = run_virtual(main())
+    assert [r.seq for r in got] == list(range(35)) and dropped == 0
+
+
+def test_a_recording_whose_seq_restarts_replays_in_file_order(tmp_path):
+    """A recorder that saw the daemon restart has seq going back to 0: it just follows on."""
+    rows = write_recording(tmp_path / "a.jsonl", [*range(100, 110), *range(0, 10)])
+    got, driver = replay(tmp_path / "a.jsonl", 20, mode="stream")
+    assert [r.sensors for r in got] == rows
+    assert [r.seq for r in got] == list(range(20)) and driver.stats.dropped == 0

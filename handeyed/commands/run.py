@@ -81,6 +81,12 @@ def build_config(args: argparse.Namespace):  # -> Config
     if args.model and args.emulate is None:
         overrides["glove.model"] = args.model
     if args.replay:
+        if args.emulate is not None or args.mode not in (None, "stream"):
+            raise cfgmod.ConfigError(
+                "a replay is the glove, streamed: it goes with neither --emulate nor --mode "
+                f"{args.mode or ''}".rstrip(),
+                source="command line", key="--replay",
+            )  # fmt: skip
         overrides.update({"glove.interface": "replay", "glove.port": args.replay,
                           "glove.mode": "stream"})  # fmt: skip
     config = cfgmod.apply_overrides(cfgmod.load(args.config), overrides)

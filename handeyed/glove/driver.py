@@ -318,13 +318,16 @@ class GloveDriver:
             glove_connected=self._glove_connected,
         )
 
-    async def start(self, *, retry: bool = False) -> None:
+    async def start(
+        self, *, retry: bool = False, on_retry: Callable[[DeviceError, float], None] | None = None
+    ) -> None:
         """Open the port, probe and configure the glove, and start delivering records.
 
         Raises :class:`DeviceInitError` (port cannot be opened, wrong glove) or
-        :class:`DeviceTimeout` (the glove does not answer); the port is closed again then. With
-        ``retry`` a missing port or a silent glove is waited for on the :class:`Backoff` policy
-        (until :meth:`close`); :class:`DeviceUnsupported` is raised at once either way.
+        :class:`DeviceTimeout` (the glove does not answer); the port is closed again then (also
+        when the call is cancelled). With ``retry`` a missing port or a silent glove is waited
+        for on the :class:`Backoff` policy (until :meth:`close`), ``on_retry(error, delay_s)``
+        told of each wait; :class:`DeviceUnsupported` is raised at once either way.
         """
         if self._task is not None:
             return
@@ -342,17 +345,33 @@ class GloveDriver:
                 delay = next(delays)
                 log.warning("glove on %s not answering (%s); retrying in %.2f s",
                             self.name, err, delay)  # fmt: skip
+                if on_retry is not None:
+                    on_retry(err, delay)
                 await asyncio.sleep(delay)
                 if self._closing:
                     raise
+            except BaseException:  # cancelled (or a bug): leave nothing open
+                await self._drop_link()
+                self._set_state(LinkState.CLOSED)
+                raise
         self._task = asyncio.get_running_loop().create_task(self._supervise(), name="glove-link")
 
     async def records(self) -> AsyncIterator[RawRecord]:
-        """Records as they arrive, across reconnects, until :meth:`close`."""
+        """Records as they arrive, across reconnects, until :meth:`close`.
+
+        If the supervisor itself failed (a bug: it handles every glove fault), its exception is
+        raised here rather than the stream going silent.
+        """
         while True:
             while self._queue:
                 yield self._queue.popleft()
-            if self._closing or self._task is None:
+            task = self._task
+            if self._closing or task is None:
+                return
+            if task.done():
+                err = None if task.cancelled() else task.exception()
+                if err is not None:
+                    raise err
                 return
             self._queue_event.clear()
             await self._queue_event.wait()
@@ -392,11 +411,13 @@ class GloveDriver:
         # A glove left streaming by an earlier host would drown the probe: stop it first.
         await self._settle_stop()
         info = await self._probe()
-        if self._info is not None and (info.model, info.hand) != (
-            self._info.model,
-            self._info.hand,
-        ):
-            log.warning("%s: a different glove came back: %s (was %s)", self.name, info, self._info)
+        known = self._info
+        if known is not None and (info.model, info.hand) != (known.model, known.hand):
+            # Everything downstream (profile, keys, record length) is made for the first glove.
+            raise DeviceUnsupported(
+                f"{self.name}: a different glove came back ({info.model}, {info.hand} hand; "
+                f"was {known.model}, {known.hand}): restart handeyed to use it"
+            )
         self._info = info
         await self._configure(info)
         self._last_record_s = asyncio.get_running_loop().time()
@@ -611,6 +632,8 @@ class GloveDriver:
                     await self._watch_stream(link)
             except DeviceIOError as err:
                 log.debug("%s: %s", self.name, err)
+            except DeviceError as err:  # the glove answered wrongly: start the link over
+                log.warning("%s: %s; reconnecting", self.name, err)
             if self._closing:
                 return
             log.warning("%s: port lost; reconnecting", self.name)
@@ -623,7 +646,8 @@ class GloveDriver:
             try:
                 await self._connect()
             except DeviceError as err:
-                log.debug("%s: reconnect failed: %s", self.name, err)
+                level = logging.WARNING if isinstance(err, DeviceUnsupported) else logging.DEBUG
+                log.log(level, "%s: reconnect failed: %s", self.name, err)
                 await self._drop_link()
                 self._set_state(LinkState.DISCONNECTED)
                 await asyncio.sleep(next(delays))
@@ -696,7 +720,8 @@ class GloveDriver:
                 self._last_record_s = loop.time()
             except DeviceTimeout:
                 continue  # still silent: try again after another timeout
-            except DeviceIOError:
+            except DeviceError as err:  # it answered, but wrongly: reopen and probe afresh
+                log.warning("%s: restarting the stream failed: %s", self.name, err)
                 break
         raise DeviceIOError(f"{self.name}: port closed")
 

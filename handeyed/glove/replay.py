@@ -28,8 +28,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from handeyed.clock import Clock
-from handeyed.emulator.virtual import LoopDevice, loop_clock
 from handeyed.errors import SessionError
+from handeyed.glove.loop_device import LoopDevice, loop_clock
 from handeyed.glove.ports import DataCallback, Link, Port
 from handeyed.gloves import BAUD
 from handeyed.protocol import commands as c
@@ -130,6 +130,15 @@ class ReplayGlove(LoopDevice):
         self._t0_ns: int | None = None  # monotonic ns at which the first record plays
         self._next = 0  # index of the next record to stream
         self._offsets = [(r.t_ns - self.records[0].t_ns) / self.speed for r in self.records]
+        gaps = sorted(b - a for a, b in zip(self._offsets, self._offsets[1:], strict=False))
+        #: The recorded record period (median spacing), ns on the replay's clock.
+        self._period_ns = gaps[len(gaps) // 2] if gaps else 1e7
+        # Each record's place on the replayed glove's clock: the recorded seq gaps are kept; a
+        # seq that goes back or repeats (the recorder saw a daemon restart) just follows on.
+        self._places = [0]
+        for a, b in zip(self.records, self.records[1:], strict=False):
+            self._places.append(self._places[-1] + max(1, b.seq - a.seq))
+        self._pass = 0  # how many times a looping replay has gone round
         self._init_line()
 
     @property
@@ -194,13 +203,9 @@ class ReplayGlove(LoopDevice):
         self._next += 1
         if self.repeat and self._next >= len(self.records):
             assert self._t0_ns is not None
-            self._t0_ns += round(self._offsets[-1] + self._period_ns())
+            self._t0_ns += round(self._offsets[-1] + self._period_ns)
             self._next = 0
-
-    def _period_ns(self) -> float:
-        """The recorded record period (median spacing), ns on the replay's clock."""
-        gaps = sorted(b - a for a, b in zip(self._offsets, self._offsets[1:], strict=False))
-        return gaps[len(gaps) // 2] if gaps else 1e7
+            self._pass += 1
 
     def _start(self, now: int) -> None:
         if self._t0_ns is None:
@@ -210,8 +215,9 @@ class ReplayGlove(LoopDevice):
         r = self.records[i]
         ticks = None
         if self._timestamps:
-            period = self._period_ticks or round(self._period_ns() * BAUD / 1e9 * self.speed)
-            ticks = ((r.seq - self.records[0].seq) * period) & 0xFFFFFFFF
+            period = self._period_ticks or round(self._period_ns * BAUD / 1e9 * self.speed)
+            place = self._pass * (self._places[-1] + 1) + self._places[i]
+            ticks = (place * period) & 0xFFFFFFFF
         status = (r.status if r.status is not None else _STATUS) if self._status_byte else None
         return encode_record8(head, r.sensors, ticks=ticks, status=status)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -58,6 +60,9 @@ from handeyed.records import RawRecord
 
 #: The glove's 32-bit timestamp counter wraps after about 10.36 h.
 _TICKS_WRAP = 1 << 32
+#: Records a step on the glove's clock may exceed twice the host-clock estimate by (records
+#: read in one chunk after a delay arrive together, so host time is only a loose bound).
+_SEQ_SLACK = 8
 # Match results: a complete frame, a valid prefix (wait for more bytes), or not this frame.
 _OK, _NEED, _BAD = 0, 1, 2
 #: Text replies longer than this without a NUL are treated as junk, so a stream of garbage
@@ -133,12 +138,28 @@ class _SeqState:
 
     def assign(self, t_ns: int, period_ns: int | None, position: int | None = None,
                step: int = 1, wrap: int = 1) -> int:  # fmt: skip
-        """The seq of a record decoded now, at ``position`` on the glove's clock if known."""
+        """The seq of a record decoded now, at ``position`` on the glove's clock if known.
+
+        A step on the glove's clock is believed only if it goes forward by less than half the
+        clock's wrap and, when the record period is known, by no more records than the host's
+        clock allows (8-bit records carry no checksum: a flipped timestamp bit would otherwise
+        make a gap of millions). A step not believed counts as +1, and the next record starts
+        again from its own position.
+        """
         last = self.last
         seq = self.next
         if last is not None:
             if position is not None and self.position is not None:
-                seq = last + max(1, round(((position - self.position) % wrap) / step))
+                delta = (position - self.position) % wrap
+                steps = max(1, round(delta / step))
+                plausible = delta < wrap // 2
+                if plausible and period_ns and t_ns > self.t_ns:
+                    elapsed = round((t_ns - self.t_ns) / period_ns)
+                    plausible = steps <= 2 * elapsed + _SEQ_SLACK
+                if plausible:
+                    seq = last + steps
+                else:
+                    position = None
             elif self.resumed and period_ns and self.t_ns:
                 seq = max(seq, last + max(1, round((t_ns - self.t_ns) / period_ns)))
             self.lost += seq - last - 1
@@ -153,12 +174,6 @@ class _SeqState:
         """A new connection: positions on the glove's clock no longer compare."""
         self.position = None
         self.resumed = self.last is not None
-
-    def snapshot(self) -> tuple[int, int | None, int | None, int, bool, int]:
-        return self.next, self.last, self.position, self.t_ns, self.resumed, self.lost
-
-    def restore(self, state: tuple[int, int | None, int | None, int, bool, int]) -> None:
-        self.next, self.last, self.position, self.t_ns, self.resumed, self.lost = state
 
 
 def _error_forms(code_byte: int) -> tuple[bytes, ...]:
@@ -814,19 +829,24 @@ class HostCodec:
         return self._drop(n, reason, lost)
 
     def _probe(self, pos: int, end: int) -> tuple[int, int, Event | None]:
-        """Like :meth:`_match` but without side effects (for the resync scan)."""
-        saved = (
-            self._seq.snapshot(), self.records, list(self._pending),
-            [p.echoed for p in self._pending],
-        )  # fmt: skip
+        """Like :meth:`_match` but without side effects (for the resync scan): the seq state,
+        the awaited replies and the settings a matched reply would teach are all put back."""
+        seq, records, settings, layout = (
+            copy.copy(self._seq),
+            self.records,
+            self._settings,
+            self._layout,
+        )
+        pending = list(self._pending)
+        echoed = [p.echoed for p in pending]
+        self._settings = dataclasses.replace(settings)
         try:
             return self._match(pos, end)
         finally:
-            self._seq.restore(saved[0])
-            self.records = saved[1]
-            self._pending = deque(saved[2])
-            for p, echoed in zip(self._pending, saved[3], strict=True):
-                p.echoed = echoed
+            self._seq, self.records, self._settings, self._layout = seq, records, settings, layout
+            self._pending = deque(pending)
+            for p, was in zip(pending, echoed, strict=True):
+                p.echoed = was
 
     def _drop(self, n: int, reason: str, command: Command | None) -> FrameDropped:
         self._consume(n)

@@ -79,13 +79,22 @@ class _Worker:
             self._items.append(item)
             self._cond.notify()
 
-    def stop(self, timeout_s: float) -> bool:
-        """Let the worker drain and end; True if it ended within ``timeout_s``."""
+    def stop(self) -> None:
+        """Ask the worker to drain what is queued and end."""
         with self._cond:
             self._stopping = True
             self._cond.notify()
+
+    def join(self, timeout_s: float) -> bool:
+        """Wait for the worker to end; True if it did. If not, what is still queued is
+        dropped (and counted), so that it ends once the sink returns."""
         self.thread.join(timeout_s)
-        return not self.thread.is_alive()
+        if not self.thread.is_alive():
+            return True
+        with self._cond:
+            self.entry.dropped += sum(1 for item in self._items if not isinstance(item, LinkState))
+            self._items.clear()
+        return False
 
     def _run(self) -> None:
         while True:
@@ -170,7 +179,11 @@ class SinkSet:
         opened (idempotent)."""
         deadline = time.monotonic() + timeout_s
         for worker in self._workers:
-            if not worker.stop(max(0.0, deadline - time.monotonic())):
+            worker.stop()
+        for worker in self._workers:
+            if not worker.join(max(0.0, deadline - time.monotonic())):
+                # Its close() below runs while the sink is still inside a call: for a sink
+                # blocked on something, that is the way to let it go.
                 log.warning("output %s did not drain within %.1f s; closing it anyway",
                             worker.entry.sink.name, timeout_s)  # fmt: skip
         for entry in self._entries:

@@ -21,7 +21,7 @@ from handeyed.clock import Clock
 from handeyed.emulator.glove import EmulatedGlove
 from handeyed.emulator.motion import MotionGenerator
 from handeyed.emulator.subject import Subject
-from handeyed.errors import ConfigError
+from handeyed.errors import ConfigError, DeviceInitError
 from handeyed.glove.ports import DataCallback, Link, Port
 from handeyed.glove.serial_port import SerialPort
 from handeyed.synthetic.user import SimulatedUser
@@ -59,6 +59,7 @@ class SyntheticWorld:
         self.link = link
         self.paced = paced
         self._glove: EmulatedGlove | VirtualGlove | None = None
+        self._closed = False
 
     @classmethod
     def from_file(cls, subject_path: str | None, **kwargs: Any) -> SyntheticWorld:
@@ -75,8 +76,13 @@ class SyntheticWorld:
     def _motion(self) -> MotionGenerator:
         return MotionGenerator(self.subject, self.seed)
 
+    def _check_open(self) -> None:
+        if self._closed:
+            raise DeviceInitError(f"the synthetic world of {self.subject.name} is closed")
+
     def start(self) -> SyntheticWorld:
         """Start the emulated glove (pty: it serves from now on)."""
+        self._check_open()
         if self.link == "pty" and self._glove is None:
             self._glove = EmulatedGlove(self.model, self.subject, motion=self._motion(),
                                         paced=self.paced, seed=self.seed).start()  # fmt: skip
@@ -86,6 +92,7 @@ class SyntheticWorld:
         """The in-process glove (``link="virtual"``), made on the running loop at first use."""
         from handeyed.emulator.virtual import VirtualGlove
 
+        self._check_open()
         if self._glove is None:
             self._glove = VirtualGlove(self.model, self.subject, motion=self._motion(),
                                        paced=self.paced, seed=self.seed)  # fmt: skip
@@ -115,7 +122,8 @@ class SyntheticWorld:
         return SimulatedUser(self.glove, rng, **kwargs)
 
     def close(self) -> None:
-        """Stop the glove (idempotent)."""
+        """Stop the glove (idempotent); the world cannot be started again."""
+        self._closed = True
         glove, self._glove = self._glove, None
         if glove is not None:
             glove.close()

@@ -236,9 +236,13 @@ class ZenohSession:
         #: Queries answered with an error (refused or failed).
         self.query_errors = 0
 
-    def open(self) -> None:
-        self._loop = asyncio.get_running_loop()
+    def check(self) -> None:
+        """Refuse an unsafe exposure (:func:`check_exposure`) before anything is opened."""
         check_exposure(self.cfg, self.control_enabled)
+
+    def open(self) -> None:
+        """Open the session (after :meth:`check`, which the composition root calls at once)."""
+        self._loop = asyncio.get_running_loop()
         self._session = open_session(build_zenoh_config(self.cfg))
         log.info("zenoh %s session open", self.cfg.mode)
 
