@@ -19,6 +19,7 @@ from handeyed import __version__
 from handeyed.errors import (
     CalibrationError,
     ConfigError,
+    ControlRefused,
     DeviceUnsupported,
     HandeyedError,
     SessionError,
@@ -31,6 +32,10 @@ COMMANDS: dict[str, str] = {
     "emulate": "handeyed.commands.emulate",
     "probe": "handeyed.commands.probe",
     "watch": "handeyed.commands.watch",
+    "status": "handeyed.commands.status",
+    "profile": "handeyed.commands.profile",
+    "reload": "handeyed.commands.reload",
+    "gain": "handeyed.commands.gain",
     "calibrate": "handeyed.commands.calibrate",
     "fit": "handeyed.commands.fit",
     "record": "handeyed.commands.record",
@@ -42,8 +47,11 @@ COMMANDS: dict[str, str] = {
 }
 
 #: Errors that mean "the input was bad" (exit 2) rather than "something failed" (exit 1). A glove
-#: that is not what the configuration says is bad configuration: retrying cannot help.
-BAD_INPUT = (ConfigError, CalibrationError, SessionError, VisionError, DeviceUnsupported)
+#: that is not what the configuration says is bad configuration: retrying cannot help; a
+#: request the daemon refused is bad input.
+BAD_INPUT = (
+    ConfigError, CalibrationError, SessionError, VisionError, DeviceUnsupported, ControlRefused,
+)  # fmt: skip
 
 log = logging.getLogger("handeyed")
 

@@ -145,6 +145,13 @@ class Config:
     outputs: tuple[OutputConfig, ...] = DEFAULT_OUTPUTS
     #: Where the file came from (for messages), or None for pure defaults.
     source: str | None = None
+    #: Where each key that is not a default was set: dotted key → the file's path,
+    #: ``"environment"`` or ``"command line"`` (the last one that set it).
+    origins: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+
+    def origin(self, key: str) -> str:
+        """Where the dotted ``key`` got its value (``"default"`` when nothing set it)."""
+        return self.origins.get(key, "default")
 
 
 _SECTION_TYPES = {
@@ -256,8 +263,11 @@ def _build(data: Mapping[str, Any], *, source: str, base: Config | None = None) 
                 raise ConfigError(f"unknown key (known: {known})", source=source, key=dotted)
             updates[key] = _coerce(v, hints[key], source=source, key=dotted)
         sections[name] = dataclasses.replace(current, **updates)
-    config = dataclasses.replace(base, **sections)
-    return config
+    origins = dict(base.origins)
+    for name, value in data.items():
+        if isinstance(value, Mapping):
+            origins.update({f"{name}.{key}": source for key in value})
+    return dataclasses.replace(base, **sections, origins=MappingProxyType(origins))
 
 
 def validate(config: Config, *, source: str) -> Config:

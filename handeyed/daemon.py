@@ -72,12 +72,17 @@ class Closeable(Protocol):
 
 @dataclass
 class ActiveCalibration:
-    """What ``status`` says about the calibration in use."""
+    """What ``status`` says about the calibration in use: ``source`` is where the choice of it
+    came from (``config``: ``[calibration] active`` or ``--profile``; ``remembered``: the last
+    switch, kept across restarts in the profile directory; or the request that switched),
+    ``remembered`` whether the choice survives a restart and why not."""
 
     id: str
     name: str
     path: str
     loaded_at_ns: int
+    source: str = "config"
+    remembered: str | None = None
     last_error: str | None = None
     last_error_at_ns: int | None = None
 
@@ -213,9 +218,9 @@ class Daemon:
 
         self.bits = GLOVE_MODELS[info.model].record_bits(cfg.glove.mode)
         self._store = ProfileStore(cfg.calibration.profile_dir or None, info.model, self.bits)
-        profile, path = self._store.load(self.active_name)  # fatal at startup: nothing to keep
+        profile, path, source = self._startup_profile()
         mapper = Mapper.from_profile(profile, tuple(info.sensors), bits=self.bits)
-        self._set_calibration(profile, path)
+        self._set_calibration(profile, path, source=source)
         kalman = None
         if cfg.filter.enabled:
             kalman = JointKalman(
@@ -254,6 +259,7 @@ class Daemon:
 
         A glove that answers but is not what the config says raises at once.
         """
+
         def waiting(err: Exception, delay_s: float) -> None:
             self.notifier.status(f"waiting for the glove on {self.driver.name}: {err}")
 
@@ -336,10 +342,45 @@ class Daemon:
 
     # --- calibration -------------------------------------------------------------------------
 
-    def _set_calibration(self, profile: Profile, path: Path) -> None:
+    def _startup_profile(self) -> tuple[Profile, Path, str]:
+        """The profile to start with: the one last switched to, unless the command line names
+        one, or the configured one has changed since (or it no longer loads); else the
+        configured one (fatal if it cannot load: there is nothing to keep)."""
+        assert self._store is not None and self.glove_info is not None
+        configured = self.config.calibration.active
+        origin = self.config.origin("calibration.active")
+        remembered = self._store.remembered()
+        if remembered is not None and remembered.base == configured and origin != "command line":
+            try:
+                profile, path = self._store.load(remembered.name)
+                Mapper.from_profile(profile, tuple(self.glove_info.sensors), bits=self.bits)
+            except CalibrationError as err:
+                log.warning("remembered profile %s refused, using %s: %s", remembered.name,
+                            configured, err)  # fmt: skip
+            else:
+                self.active_name = remembered.name
+                log.info("profile %s, as last switched to on %s", remembered.name, remembered.at)
+                return profile, path, f"remembered ({remembered.at})"
+        profile, path = self._store.load(configured)
+        self.active_name = configured
+        return profile, path, f"config ({origin})"
+
+    def _set_calibration(self, profile: Profile, path: Path, *, source: str) -> None:
+        remembered = self.calibration.remembered if self.calibration is not None else None
         self.calibration = ActiveCalibration(
-            id=profile.id, name=self.active_name, path=str(path), loaded_at_ns=time.time_ns()
-        )
+            id=profile.id, name=self.active_name, path=str(path), loaded_at_ns=time.time_ns(),
+            source=source, remembered=remembered,
+        )  # fmt: skip
+
+    def _remember(self, name: str) -> None:
+        """Keep a switch across restarts (``status`` says when it could not be kept)."""
+        assert self._store is not None and self.calibration is not None
+        try:
+            where = self._store.remember(name, base=self.config.calibration.active)
+            self.calibration.remembered = str(where)
+        except CalibrationError as err:
+            self.calibration.remembered = f"not kept: {err}"
+            log.warning("the switch to %s lasts until a restart: %s", name, err)
 
     def _refuse(self, reason: str) -> None:
         self.counters.reload_failures += 1
@@ -374,8 +415,12 @@ class Daemon:
                 return {"ok": False, "error": str(err), "active": self.calibration_dict()}
             # Gains trimmed live survive a reload of the same profile file only if saved.
             self.pipeline.mapper = mapper  # the swap: one reference, on the loop thread
+            switched = name is not None
             self.active_name = target
-            self._set_calibration(profile, path)
+            source = reason if switched else (self.calibration.source if self.calibration else "")
+            self._set_calibration(profile, path, source=source)
+            if switched:
+                self._remember(target)
             self.counters.reloads += 1
             self.notifier.ready()
             log.info("calibration %s (%s) active after %s", profile.id, path, reason)
@@ -422,8 +467,10 @@ class Daemon:
             "dropped": c.gaps,
             "resyncs": stats.resyncs,
             "reconnects": stats.reconnects,
-            "link_stats": {k: v.value if isinstance(v, LinkState) else v
-                           for k, v in dataclasses.asdict(stats).items()},  # fmt: skip
+            "link_stats": {
+                k: v.value if isinstance(v, LinkState) else v
+                for k, v in dataclasses.asdict(stats).items()
+            },  # fmt: skip
             "outputs": outputs,
             "calibration": self.calibration_dict(),
             "reloads": c.reloads,

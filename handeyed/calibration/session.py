@@ -18,7 +18,6 @@ directory left by a crash is ignored (and removed when the session is reopened f
 
 from __future__ import annotations
 
-import contextlib
 import datetime as _dt
 import json
 import os
@@ -33,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from handeyed.errors import SessionError
+from handeyed.files import fsync_dir, write_atomic
 from handeyed.hand import JOINT_INDEX, JOINT_NAMES
 from handeyed.records import Capture, CapturePose
 
@@ -50,14 +50,6 @@ def _utc_now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
 
 
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def _write_durable(path: Path, data: bytes) -> None:
     with open(path, "wb") as f:
         f.write(data)
@@ -66,18 +58,7 @@ def _write_durable(path: Path, data: bytes) -> None:
 
 
 def _write_json_atomic(path: Path, obj: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write((json.dumps(obj, indent=1) + "\n").encode())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(path.parent)
+    write_atomic(path, (json.dumps(obj, indent=1) + "\n").encode())
 
 
 class Session:
@@ -232,13 +213,13 @@ class Session:
             if png is not None:
                 _write_durable(partial / "image.png", png)
             _write_durable(partial / "capture.json", (json.dumps(record) + "\n").encode())
-            _fsync_dir(partial)
+            fsync_dir(partial)
             final = self.captures_dir / name
             os.rename(partial, final)
         except BaseException:
             shutil.rmtree(partial, ignore_errors=True)
             raise
-        _fsync_dir(self.captures_dir)
+        fsync_dir(self.captures_dir)
         return final
 
     # --- reading -----------------------------------------------------------------------------

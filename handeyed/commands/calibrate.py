@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
-from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, keys
-from handeyed.transport.keys import Keys
+from handeyed.commands._daemon_client import Daemon, add_daemon_arguments, connect
 
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -25,7 +23,12 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "emulated glove (run --emulate) the synthetic subject follows the prompts itself."
         ),
     )
-    p.add_argument("--subject", required=True, help="the user's profile name, e.g. alice")
+    p.add_argument("--subject", help="the user's profile name, e.g. alice")
+    p.add_argument(
+        "--cancel",
+        action="store_true",
+        help="end the daemon's open session (its captures stay on disk; --resume goes on)",
+    )
     p.add_argument("--quick", action="store_true", help="a short pose set (12 poses)")
     p.add_argument("--resume", action="store_true", help="go on with the subject's last session")
     p.add_argument(
@@ -46,75 +49,75 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     return p
 
 
-class _Remote:
-    """Calibration mode of a daemon over Zenoh (``control/calibrate/<verb>``)."""
-
-    def __init__(self, session: Any, keys: Keys) -> None:
-        self.session = session
-        self.keys = keys
-
-    def call(self, verb: str, body: dict[str, Any] | None = None, timeout: float = 10.0) -> dict:
-        from handeyed.errors import CalibrationError, TransportError
-        from handeyed.transport.payloads import decode
-        from handeyed.transport.session import get
-
-        key = self.keys.control(f"calibrate/{verb}")
-        for ok, payload in get(self.session, key, json.dumps(body or {}), timeout=timeout):
-            reply = decode(payload, key)
-            if ok:
-                return reply
-            raise CalibrationError(str(reply.get("error", "refused")))
-        raise TransportError(f"no answer on {key} (is the daemon running with control enabled?)")
-
-
 def main(args: argparse.Namespace) -> int:
-    from handeyed.transport.session import open_client
+    from handeyed.errors import ConfigError, ControlRefused
 
-    where = endpoints(args)
+    if not args.cancel and not args.subject:
+        raise ConfigError("give the user's profile name (or --cancel)", source="command line",
+                          key="--subject")  # fmt: skip
     prompts_dir = Path(args.prompts) if args.prompts else None
     if prompts_dir:
         prompts_dir.mkdir(parents=True, exist_ok=True)
-    with open_client(where, wait_s=10.0) as session:
-        remote = _Remote(session, keys(args))
-        if args.redo:
-            print("re-don: hold a flat hand, seen from the little-finger side, then from the back")
-            out = remote.call("redo", {"subject": args.subject, "timeout_s": args.timeout},
-                              timeout=4 * args.timeout + 30.0)  # fmt: skip
-            for joint, shift in sorted(out["shifts_deg"].items()):
-                print(f"  {joint:14} offset {shift:+6.2f}°")
-            print(f"active calibration: {out['id']}")
+    with connect(args) as daemon:
+        if args.cancel:
+            ended = daemon.request("calibrate/cancel", {})["ended"]
+            print(f"ended the session of {ended['subject'] or '(none open)'}; "
+                  f"{len(ended['captured'])} captures are kept")  # fmt: skip
             return 0
-        started = remote.call("start", {"subject": args.subject, "quick": args.quick,
-                                        "resume": args.resume})  # fmt: skip
-        poses = started["poses"]
-        todo = [p for p in poses if p["name"] not in set(started["captured"])]
-        print(f"session {started['session']}: {len(poses)} poses, {len(todo)} to capture")
+        if args.redo:
+            return _redo(daemon, args)
         try:
-            for i, pose in enumerate(todo, 1):
-                if prompts_dir:
-                    _draw_prompt(pose, prompts_dir / f"{i:02d}-{pose['name']}.png")
-                print(f"[{i}/{len(todo)}] {pose['name']} ({pose['view']} view): {pose['prompt']}"
-                      " — hold still …", flush=True)  # fmt: skip
-                out = remote.call("capture", {"pose": pose["name"], "timeout_s": args.timeout},
-                                  timeout=args.timeout + 30.0)  # fmt: skip
-                if out["vision_error"]:
-                    print(f"    stored, but the camera measured nothing: {out['vision_error']}")
-                else:
-                    print(f"    captured {out['samples']} samples, measured "
-                          f"{len(out['measured'])} joints")  # fmt: skip
-            print("fitting …", flush=True)
-            fit = remote.call("fit", {}, timeout=120.0)
-            print(fit["report"])
-            print(f"profile {fit['id']} written to {fit['path']}"
-                  + (f"; plot {fit['plot']}" if fit.get("plot") else ""))  # fmt: skip
-            if not args.no_activate:
-                active = remote.call("activate")
-                print(f"active calibration: {active['active']['id']}")
+            return _session(daemon, args, prompts_dir)
         except KeyboardInterrupt:
-            remote.call("cancel")
-            print("cancelled; the captures so far are kept (use --resume)", file=sys.stderr)
+            daemon.request("calibrate/cancel", {})
+            print("cancelled; the captures so far are kept (go on with --resume)", file=sys.stderr)
             return 130
-        remote.call("cancel")
+        except ControlRefused:
+            # A capture that timed out (nobody held still) or a fit that failed: end the session
+            # so that the next start is not refused; what was captured stays on disk.
+            daemon.request("calibrate/cancel", {})
+            print("session ended; the captures so far are kept (go on with --resume)",
+                  file=sys.stderr)  # fmt: skip
+            raise
+
+
+def _redo(daemon: Daemon, args: argparse.Namespace) -> int:
+    print("re-don: hold a flat hand, seen from the little-finger side, then from the back")
+    out = daemon.request("calibrate/redo", {"subject": args.subject, "timeout_s": args.timeout},
+                         timeout=4 * args.timeout + 30.0)  # fmt: skip
+    for joint, shift in sorted(out["shifts_deg"].items()):
+        print(f"  {joint:14} offset {shift:+6.2f}°")
+    print(f"active calibration: {out['id']}")
+    return 0
+
+
+def _session(daemon: Daemon, args: argparse.Namespace, prompts_dir: Path | None) -> int:
+    started = daemon.request("calibrate/start", {"subject": args.subject, "quick": args.quick,
+                                                 "resume": args.resume})  # fmt: skip
+    poses = started["poses"]
+    todo = [p for p in poses if p["name"] not in set(started["captured"])]
+    print(f"session {started['session']}: {len(poses)} poses, {len(todo)} to capture")
+    for i, pose in enumerate(todo, 1):
+        if prompts_dir:
+            _draw_prompt(pose, prompts_dir / f"{i:02d}-{pose['name']}.png")
+        print(f"[{i}/{len(todo)}] {pose['name']} ({pose['view']} view): {pose['prompt']}"
+              " — hold still …", flush=True)  # fmt: skip
+        out = daemon.request("calibrate/capture", {"pose": pose["name"], "timeout_s": args.timeout},
+                             timeout=args.timeout + 30.0)  # fmt: skip
+        if out["vision_error"]:
+            print(f"    stored, but the camera measured nothing: {out['vision_error']}")
+        else:
+            print(f"    captured {out['samples']} samples, measured "
+                  f"{len(out['measured'])} joints")  # fmt: skip
+    print("fitting …", flush=True)
+    fit = daemon.request("calibrate/fit", {}, timeout=120.0)
+    print(fit["report"])
+    print(f"profile {fit['id']} written to {fit['path']}"
+          + (f"; plot {fit['plot']}" if fit.get("plot") else ""))  # fmt: skip
+    if not args.no_activate:
+        active = daemon.request("calibrate/activate", {})
+        print(f"active calibration: {active['active']['id']}")
+    daemon.request("calibrate/cancel", {})
     return 0
 
 

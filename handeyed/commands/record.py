@@ -9,7 +9,7 @@ import sys
 import threading
 import time
 
-from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, keys
+from handeyed.commands._daemon_client import add_daemon_arguments, connect
 
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -35,7 +35,7 @@ def main(args: argparse.Namespace) -> int:
     from handeyed.errors import ConfigError
     from handeyed.recording import STREAMS, RecordingWriter
     from handeyed.transport.payloads import decode
-    from handeyed.transport.session import open_client, subscribe
+    from handeyed.transport.session import subscribe
 
     streams = [s.strip() for s in args.streams.split(",") if s.strip()]
     bad = [s for s in streams if s not in STREAMS]
@@ -43,7 +43,6 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"unknown stream(s) {bad}; choose from {', '.join(STREAMS)}", key="--streams"
         )
-    where = endpoints(args)
     inbox: queue.Queue[tuple[str, int, bytes]] = queue.Queue()
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -55,32 +54,29 @@ def main(args: argparse.Namespace) -> int:
 
         return on_payload
 
-    glove = keys(args)
-    stream_keys = [glove.key(s) for s in streams]
-    started = time.monotonic()
-    last_report = started
-    with (
-        open_client(where, wait_s=10.0) as session,
-        RecordingWriter(args.output, source=",".join(where), keys=stream_keys) as writer,
-    ):
-        for stream, key in zip(streams, stream_keys, strict=True):
-            subscribe(session, key, subscriber(stream))
-        print(f"recording {', '.join(stream_keys)} to {args.output} (Ctrl-C to stop)",
-              file=sys.stderr)  # fmt: skip
-        while not stop.is_set():
-            if args.duration and time.monotonic() - started >= args.duration:
-                break
-            if args.count and writer.count >= args.count:
-                break
-            try:
-                stream, rx_ns, payload = inbox.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            writer.write(stream, decode(payload, stream), rx_ns)
-            now = time.monotonic()
-            if now - last_report >= 1.0:
-                print(f"  {writer.count} messages", file=sys.stderr, flush=True)
-                last_report = now
-        count = writer.count
+    with connect(args) as daemon:
+        stream_keys = [daemon.keys.key(s) for s in streams]
+        started = time.monotonic()
+        last_report = started
+        with RecordingWriter(args.output, source=daemon.keys.prefix, keys=stream_keys) as writer:
+            for stream, key in zip(streams, stream_keys, strict=True):
+                subscribe(daemon.session, key, subscriber(stream))
+            print(f"recording {', '.join(stream_keys)} to {args.output} (Ctrl-C to stop)",
+                  file=sys.stderr)  # fmt: skip
+            while not stop.is_set():
+                if args.duration and time.monotonic() - started >= args.duration:
+                    break
+                if args.count and writer.count >= args.count:
+                    break
+                try:
+                    stream, rx_ns, payload = inbox.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+                writer.write(stream, decode(payload, stream), rx_ns)
+                now = time.monotonic()
+                if now - last_report >= 1.0:
+                    print(f"  {writer.count} messages", file=sys.stderr, flush=True)
+                    last_report = now
+            count = writer.count
     print(f"wrote {count} messages to {args.output}", file=sys.stderr)
     return 0

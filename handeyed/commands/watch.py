@@ -9,7 +9,7 @@ import math
 import sys
 import time
 
-from handeyed.commands._daemon_client import add_daemon_arguments, endpoints, keys
+from handeyed.commands._daemon_client import add_daemon_arguments, connect
 
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -66,10 +66,10 @@ def main(args: argparse.Namespace) -> int:
 
     from handeyed.errors import DeviceTimeout
     from handeyed.transport.payloads import decode
-    from handeyed.transport.session import open_client, subscribe
+    from handeyed.transport.session import subscribe
 
-    where = endpoints(args)
-    key = keys(args).raw if args.raw else keys(args).joints
+    if args.timeout:
+        args.wait = args.timeout  # nothing for that long, daemon or samples, is an error
     inbox: queue.Queue[bytes] = queue.Queue(maxsize=64)
 
     def on_payload(payload: bytes) -> None:  # zenoh's thread: hand over
@@ -79,9 +79,10 @@ def main(args: argparse.Namespace) -> int:
     tty = sys.stdout.isatty() and not args.plain
     seen = 0
     stamps: list[float] = []
-    with open_client(where, wait_s=args.timeout or None) as session:
-        subscribe(session, key, on_payload)
-        print(f"watching {key} via {', '.join(where)} (Ctrl-C to stop)", file=sys.stderr)
+    with connect(args) as daemon:
+        key = daemon.keys.raw if args.raw else daemon.keys.joints
+        subscribe(daemon.session, key, on_payload)
+        print(f"watching {key} (Ctrl-C to stop)", file=sys.stderr)
         while not args.count or seen < args.count:
             try:
                 payload = inbox.get(timeout=args.timeout or None)

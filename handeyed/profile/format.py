@@ -16,13 +16,10 @@ bad file is refused with a reason and whoever loaded it can keep the old one.
 
 from __future__ import annotations
 
-import contextlib
 import datetime as _dt
 import json
 import math
 import os
-import stat
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -32,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from handeyed.errors import CalibrationError
+from handeyed.files import write_atomic
 from handeyed.hand import (
     DEFAULT_DIP_RATIO,
     DIP_OF_PIP,
@@ -467,31 +465,7 @@ def save_profile(profile: Profile, path: str | os.PathLike[str]) -> None:
     target = Path(path)
     text = profile.to_json()
     Profile.from_json(text, os.fspath(target))  # refuse what could not be loaded back
-    directory = target.parent if str(target.parent) else Path(".")
-    tmp_name: str | None = None
     try:
-        fd, tmp_name = tempfile.mkstemp(dir=directory, prefix=f".{target.name}.", suffix=".tmp")
-        # mkstemp makes the file 0600; keep the old file's mode, or make it world-readable
-        # like any config file (the daemon may run as another user than the calibrator).
-        try:
-            mode = stat.S_IMODE(os.stat(target).st_mode)
-        except FileNotFoundError:
-            mode = 0o644
-        os.fchmod(fd, mode)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp_name, target)
-        tmp_name = None
-        dir_fd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+        write_atomic(target, text.encode("utf-8"))
     except OSError as err:
         raise CalibrationError(f"{target}: cannot write profile: {err.strerror or err}") from err
-    finally:
-        if tmp_name is not None:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp_name)

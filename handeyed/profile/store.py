@@ -9,13 +9,17 @@ shipped generic profile that matches the glove model.
 from __future__ import annotations
 
 import asyncio
+import datetime as _dt
+import json
 import logging
 from collections.abc import AsyncIterator
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 from handeyed.config import valid_profile_name
 from handeyed.errors import CalibrationError
+from handeyed.files import write_atomic
 from handeyed.gloves import glove_model
 from handeyed.profile.format import Profile
 
@@ -23,6 +27,19 @@ log = logging.getLogger(__name__)
 
 #: The shipped generic profile of a glove model without a file for the resolution asked for.
 _DEFAULT_GENERIC = "generic.json"
+#: Where a profile directory remembers the profile last switched to (not a ``*.json``: it is
+#: never taken for a profile, and changing it reloads nothing).
+ACTIVE_FILE = ".handeyed-active"
+
+
+@dataclass(frozen=True, slots=True)
+class RememberedProfile:
+    """The profile last switched to (``control/profile``, ``calibrate/activate``): its ``name``,
+    the ``[calibration] active`` it replaced (``base``), and when (ISO time)."""
+
+    name: str
+    base: str
+    at: str
 
 
 def shipped_dir() -> Path:
@@ -74,6 +91,41 @@ class ProfileStore:
         if not path.exists():
             raise CalibrationError(f"{path}: no such profile")
         return Profile.load(path), path
+
+    @property
+    def active_file(self) -> Path:
+        return self.directory / ACTIVE_FILE
+
+    def remembered(self) -> RememberedProfile | None:
+        """The profile last switched to in this directory, or None (none, or unreadable:
+        then it is logged and ignored, and the configured profile is used)."""
+        try:
+            data = json.loads(self.active_file.read_text(encoding="utf-8"))
+            remembered = RememberedProfile(str(data["name"]), str(data["base"]), str(data["at"]))
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            log.warning("%s: not a remembered profile, ignored: %s", self.active_file, err)
+            return None
+        if not valid_profile_name(remembered.name):
+            log.warning("%s: not a profile name: %r, ignored", self.active_file, remembered.name)
+            return None
+        return remembered
+
+    def remember(self, name: str, *, base: str) -> Path:
+        """Keep ``name`` as the profile to start with while ``[calibration] active`` stays
+        ``base``; CalibrationError when the directory cannot be written (the shipped one)."""
+        stamp = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+        data = json.dumps({"name": name, "base": base, "at": stamp}) + "\n"
+        try:
+            if self.directory.resolve() == shipped_dir().resolve():
+                raise PermissionError("the shipped profiles are read-only")
+            write_atomic(self.active_file, data.encode())
+        except OSError as err:
+            raise CalibrationError(
+                f"{self.active_file}: cannot remember the profile: {err}"
+            ) from err
+        return self.active_file
 
     def names(self) -> list[str]:
         """Profile names present in the directory."""

@@ -93,6 +93,38 @@ def client_config(endpoints: Iterable[str]) -> zenoh.Config:
     return session_config("client", connect=endpoints)
 
 
+def daemon_endpoints(cfg: ZenohConfig) -> list[str]:
+    """Where a client on this machine finds the daemon configured by ``[zenoh]``: the router or
+    peers it connects to in client mode, else the endpoints it listens on (an any-address
+    listener is reached on loopback)."""
+    if cfg.mode == "client" or (cfg.connect and not cfg.listen):
+        return list(cfg.connect)
+    out = []
+    for ep in cfg.listen:
+        proto, _, rest = ep.partition("/")
+        host, _, port = rest.rpartition(":")
+        if host in ("0.0.0.0", "[::]", "::"):
+            ep = f"{proto}/{'127.0.0.1' if host == '0.0.0.0' else '[::1]'}:{port}"
+        out.append(ep)
+    return out
+
+
+def client_config_for(cfg: ZenohConfig, endpoints: Iterable[str]) -> zenoh.Config:
+    """A client config to ``endpoints`` with the daemon's native Zenoh file (``config_file``:
+    TLS, credentials) as its base when there is one."""
+    if not cfg.config_file:
+        return client_config(endpoints)
+    try:
+        conf = zenoh.Config.from_file(cfg.config_file)
+    except Exception as err:
+        raise ConfigError(f"not a valid Zenoh config: {err}", source=cfg.config_file) from err
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", "[]")
+    conf.insert_json5("connect/endpoints", json.dumps(list(endpoints)))
+    return conf
+
+
 def open_session(conf: zenoh.Config) -> zenoh.Session:
     """``zenoh.open``; TransportError with Zenoh's reason when it fails."""
     try:
@@ -101,8 +133,11 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
         raise TransportError(f"cannot open the Zenoh session: {err}") from err
 
 
-def open_client(endpoints: Iterable[str], *, wait_s: float | None = None) -> zenoh.Session:
-    """A client session to ``endpoints``, retrying while nothing listens there yet.
+def open_client(
+    endpoints: Iterable[str], *, wait_s: float | None = None, conf: zenoh.Config | None = None
+) -> zenoh.Session:
+    """A client session to ``endpoints`` (with ``conf``, e.g. :func:`client_config_for`),
+    retrying while nothing listens there yet.
 
     ``wait_s`` None waits forever; otherwise TransportError after that many seconds.
     """
@@ -111,7 +146,7 @@ def open_client(endpoints: Iterable[str], *, wait_s: float | None = None) -> zen
     warned = False
     while True:
         try:
-            return zenoh.open(client_config(endpoints))
+            return zenoh.open(conf if conf is not None else client_config(endpoints))
         except zenoh.ZError as err:
             if deadline is not None and time.monotonic() >= deadline:
                 raise TransportError(
@@ -157,6 +192,12 @@ def get(
         elif reply.err is not None:
             out.append((False, reply.err.payload.to_bytes()))
     return out
+
+
+def query_keys(session: zenoh.Session, pattern: str, *, timeout: float = 2.0) -> list[str]:
+    """The keys that answer a query on ``pattern`` (e.g. every glove's ``status``)."""
+    replies = session.get(pattern, timeout=timeout)
+    return sorted({str(r.ok.key_expr) for r in replies if r.ok is not None})
 
 
 def liveliness_keys(session: zenoh.Session, pattern: str, *, timeout: float = 2.0) -> list[str]:
