@@ -28,7 +28,12 @@ class DeviceInitError(DeviceError):
 
 class DeviceUnsupported(DeviceInitError):
     """The glove answered, but is not what the configuration asks for (model, sensor count)
-    or cannot do it (a mode it lacks). Retrying cannot help: the configuration must change."""
+    or cannot do it (a mode it lacks), or the port may not be opened at all (permission).
+    Retrying cannot help: the configuration (``key``, e.g. ``glove.model``) must change."""
+
+    def __init__(self, message: str, *, key: str | None = None) -> None:
+        self.key = key
+        super().__init__(message)
 
 
 class DeviceIOError(DeviceError, OSError):

@@ -1,8 +1,12 @@
-"""The per-record path: raw counts → calibrated angles → Kalman → a :class:`JointSample`.
+"""The per-record path: raw counts → calibrated angles → Kalman → range of motion →
+a :class:`JointSample`.
 
 Pure and synchronous: no I/O, no encoding (the sinks encode what they publish). The daemon swaps
 ``mapper`` (one reference, on the loop thread) to hot-reload a calibration; the next record uses
-the new map, none is lost or mapped twice.
+the new map, none is lost or mapped twice. A published angle never leaves its joint's documented
+range of motion (:data:`handeyed.hand.JOINT_LOWER` .. ``JOINT_UPPER``): a map that overshoots
+(an uncalibrated glove, a hand beyond the average) is set to the limit and the sample says so
+(``clamped``); the Kalman filter itself keeps the unclamped angles.
 """
 
 from __future__ import annotations
@@ -10,11 +14,12 @@ from __future__ import annotations
 import numpy as np
 
 from handeyed.filtering import JointKalman
-from handeyed.hand import JOINT_NAMES
+from handeyed.hand import JOINT_LOWER, JOINT_NAMES, JOINT_UPPER
 from handeyed.profile.mapper import Mapper
 from handeyed.records import JointSample, RawRecord
 
 _N = len(JOINT_NAMES)
+_NAMES = np.array(JOINT_NAMES, dtype=object)
 
 
 class Pipeline:
@@ -39,6 +44,11 @@ class Pipeline:
             angles = mapper.map(record.sensors, out=out)
         else:
             angles = kalman.step(mapper.map(record.sensors, out=self._mapped), out=out)
-        # positional: the per-record path (seq, t_ns, glove, calibration, filtered, names, angles)
+        clamped: tuple[str, ...] = ()
+        if (angles < JOINT_LOWER).any() or (angles > JOINT_UPPER).any():
+            clamped = tuple(_NAMES[(angles < JOINT_LOWER) | (angles > JOINT_UPPER)])
+            np.minimum(angles, JOINT_UPPER, out=angles)
+            np.maximum(angles, JOINT_LOWER, out=angles)
+        # positional: the per-record path
         return JointSample(record.seq, record.t_ns, self.glove, mapper.profile_id,
-                           kalman is not None, JOINT_NAMES, angles)  # fmt: skip
+                           kalman is not None, JOINT_NAMES, angles, clamped)  # fmt: skip

@@ -45,7 +45,9 @@ class JointSample:
     """One instant of calibrated joint angles.
 
     ``angles`` is a float64 array in radians, ordered as ``names`` (normally
-    :data:`handeyed.hand.JOINT_NAMES`). ``calibration`` is the id of the profile that produced it.
+    :data:`handeyed.hand.JOINT_NAMES`), within each joint's range of motion: ``clamped`` names
+    the joints the map put outside it, which were set to the nearest limit. ``calibration`` is
+    the id of the profile that produced it.
     """
 
     seq: int
@@ -55,6 +57,7 @@ class JointSample:
     filtered: bool
     names: tuple[str, ...]
     angles: np.ndarray = field(repr=False)
+    clamped: tuple[str, ...] = ()
 
     def as_dict(self) -> dict[str, float]:
         """Angles by joint name, radians."""

@@ -257,3 +257,38 @@ def test_rate_helpers() -> None:
     assert stream16_settings(120.0) == (4, 1)
     assert stream16_settings(90.0) == (3, 1)
     assert timecode_index("00:00:01:02:1S", 3) == (30 + 2) * 3 + 1
+
+
+async def test_a_port_the_user_may_not_open_is_refused_at_once(monkeypatch) -> None:
+    """Permission denied (a user outside dialout) cannot be made here, where tests run as root:
+    the one thing mocked is the OS refusing the open."""
+    import serial
+    import serial_asyncio_fast
+
+    from handeyed.errors import DeviceUnsupported
+
+    async def refuse(*args, **kwargs):
+        raise serial.SerialException(13, "could not open port /dev/ttyUSB7: [Errno 13] Permission denied")
+
+    monkeypatch.setattr(serial_asyncio_fast, "create_serial_connection", refuse)
+    driver = GloveDriver("/dev/ttyUSB7")
+    with pytest.raises(DeviceUnsupported, match="glove.port: permission denied.*dialout") as err:
+        await driver.start(retry=True)  # not retried
+    assert err.value.key == "glove.port"
+
+
+@pytest.mark.parametrize(("args", "key"), [
+    (["--model", "cg2-18"], "glove.model"),
+    (["--mode", "stream16"], "glove.mode"),
+])  # fmt: skip
+def test_a_glove_that_cannot_do_what_is_configured_exits_2_naming_the_key(tmp_path: Path, args, key) -> None:
+    link = tmp_path / "glove"
+    endpoint = f"tcp/127.0.0.1:{__import__('conftest').free_tcp_port()}"
+    with emulated("cg2-22", link=link):
+        out = subprocess.run(
+            [sys.executable, "-m", "handeyed", "run", "--port", str(link), "--listen", endpoint, *args],
+            capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+    assert out.returncode == 2, out.stderr
+    last = out.stderr.strip().splitlines()[-1]
+    assert last.startswith("handeyed run: error:") and key in last and "Traceback" not in out.stderr

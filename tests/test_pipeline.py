@@ -30,7 +30,8 @@ def test_payloads_follow_the_schema_and_round_trip_floats(generic):
         sample = pipe.process(rec)
         assert isinstance(sample, JointSample) and (sample.seq, sample.t_ns) == (seq, rec.t_ns)
         j = json.loads(encoder.encode(sample))
-        assert list(j) == ["seq", "t_ns", "glove", "calibration", "filtered", "angles"]
+        assert list(j) == ["seq", "t_ns", "glove", "calibration", "filtered", "angles", "clamped"]
+        assert j["clamped"] == list(sample.clamped)
         assert j["seq"] == seq and j["glove"] == "left" and j["filtered"] is True
         assert j["calibration"] == generic.id
         # Every float survives the text form exactly.
@@ -49,6 +50,7 @@ def test_non_finite_angles_become_null_and_unfiltered_says_so(generic):
     j = json.loads(JointsEncoder("right").encode(sample))
     assert j["filtered"] is False
     assert j["angles"][JOINT_NAMES[3]] is None and j["angles"][JOINT_NAMES[4]] is None
+    assert j["invalid"] == [JOINT_NAMES[3], JOINT_NAMES[4]]  # the reason for each null
 
 
 def test_swapping_the_mapper_changes_the_next_record(generic):
@@ -69,3 +71,17 @@ def test_each_sample_owns_its_angles(generic):
     kept = first.angles.copy()
     pipe.process(RawRecord(seq=1, t_ns=1, sensors=(200,) * 22))
     assert first.angles is not kept and np.array_equal(first.angles, kept)
+
+
+def test_angles_stay_in_the_range_of_motion_and_say_when_they_were_clamped(generic):
+    from handeyed.hand import JOINT_LOWER, JOINT_UPPER
+
+    pipe = Pipeline(Mapper.from_profile(generic, SENSORS_22), None, "right")
+    raw = pipe.mapper.map_batch(np.array([[1] * 22, [255] * 22, [128] * 22]))
+    for counts, unclamped in zip(([1] * 22, [255] * 22, [128] * 22), raw, strict=True):
+        sample = pipe.process(RawRecord(seq=0, t_ns=0, sensors=tuple(counts)))
+        outside = [n for n, v, lo, hi in zip(JOINT_NAMES, unclamped, JOINT_LOWER, JOINT_UPPER, strict=True)
+                   if not lo <= v <= hi]
+        assert list(sample.clamped) == outside
+        assert np.all(sample.angles >= JOINT_LOWER) and np.all(sample.angles <= JOINT_UPPER)
+        assert np.allclose(sample.angles, np.clip(unclamped, JOINT_LOWER, JOINT_UPPER))

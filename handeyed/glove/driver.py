@@ -416,7 +416,8 @@ class GloveDriver:
             # Everything downstream (profile, keys, record length) is made for the first glove.
             raise DeviceUnsupported(
                 f"{self.name}: a different glove came back ({info.model}, {info.hand} hand; "
-                f"was {known.model}, {known.hand}): restart handeyed to use it"
+                f"was {known.model}, {known.hand}): restart handeyed to use it",
+                key="glove.port",
             )
         self._info = info
         await self._configure(info)
@@ -461,15 +462,17 @@ class GloveDriver:
         detected = detect_model(n_sensors, text)
         if detected is None:
             raise DeviceUnsupported(
-                f"{self.name}: glove reports {n_sensors} sensors (expected 18 or 22)"
+                f"{self.name}: glove reports {n_sensors} sensors (expected 18 or 22)",
+                key="glove.port",
             )
         if self.model == AUTO:
             return detected
         expected = GLOVE_MODELS[self.model].n_sensors
         if expected != n_sensors:
             raise DeviceUnsupported(
-                f"{self.name}: configured model {self.model} has {expected} sensors, "
-                f"the glove reports {n_sensors}"
+                f"{self.name}: glove.model: configured model {self.model} has {expected} "
+                f"sensors, the glove reports {n_sensors}",
+                key="glove.model",
             )
         return self.model
 
@@ -477,7 +480,9 @@ class GloveDriver:
         gm = GLOVE_MODELS[info.model]
         if self.mode not in gm.modes:
             raise DeviceUnsupported(
-                f"{self.name}: mode {self.mode} needs a CyberGlove III, found {info.model}"
+                f"{self.name}: glove.mode: mode {self.mode} needs a CyberGlove III, "
+                f"found {info.model}",
+                key="glove.mode",
             )
         if self.mode == "stream16":
             self._multiplier, self._divider = stream16_settings(self.rate_hz)

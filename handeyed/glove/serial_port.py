@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 
 from handeyed.clock import Clock
-from handeyed.errors import DeviceInitError, DeviceIOError
+from handeyed.errors import DeviceInitError, DeviceIOError, DeviceUnsupported
 from handeyed.glove.ports import DataCallback, Port
 from handeyed.gloves import BAUD
 
@@ -69,6 +70,13 @@ class SerialPort(Port):
                 loop, lambda: _SerialLink(on_data, clock, self.name), self.path, baudrate=self.baud
             )
         except (serial.SerialException, OSError, ValueError) as err:
+            if _denied(err):
+                raise DeviceUnsupported(
+                    f"{self.name}: glove.port: permission denied: the user running handeyed "
+                    "must be in the port's group (usually dialout: sudo usermod -aG dialout "
+                    "$USER, then log in again)",
+                    key="glove.port",
+                ) from err
             raise DeviceInitError(f"{self.name}: cannot open the serial port: {err}") from err
         assert isinstance(link, _SerialLink)
         link.transport = transport  # connection_made may only run on the next loop iteration
@@ -77,3 +85,13 @@ class SerialPort(Port):
             with contextlib.suppress(Exception):
                 device.reset_input_buffer()
         return link
+
+
+def _denied(err: BaseException) -> bool:
+    """Whether opening failed for want of permission (pyserial wraps the OSError)."""
+    seen: BaseException | None = err
+    while seen is not None:
+        if isinstance(seen, PermissionError) or getattr(seen, "errno", None) == errno.EACCES:
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return "Permission denied" in str(err)

@@ -1,10 +1,12 @@
 """The JSON payloads of the ``joints`` and ``raw`` streams (DESIGN §4.2): encoders and a decoder.
 
-``joints``: ``{"seq", "t_ns", "glove", "calibration", "filtered", "angles": {name: radians}}``;
-``raw``: ``{"seq", "t_ns", "glove", "sensors": [counts], "device_ticks", "status"}``. Non-finite
-angles (a profile that extrapolates badly, a NaN from the filter) are sent as ``null`` so the
-payload stays valid JSON. Encoding is on the per-record hot path, so the joints payload is a
-precompiled template: its keys never change, only the numbers are formatted.
+``joints``: ``{"seq", "t_ns", "glove", "calibration", "filtered", "angles": {name: radians},
+"clamped": [names]}``; ``raw``: ``{"seq", "t_ns", "glove", "sensors": [counts], "device_ticks",
+"status"}``. Angles lie within each joint's range of motion; ``clamped`` lists the joints the
+map put outside it (set to the nearest limit). A non-finite angle (a NaN from a broken profile)
+is sent as ``null`` and listed in ``"invalid"``, so the payload stays valid JSON and says why.
+Encoding is on the per-record hot path, so the joints payload is a precompiled template: its
+keys never change, only the numbers are formatted.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ class JointsEncoder:
         self._head = '{"seq":%d,"t_ns":%d,"glove":' + json.dumps(glove) + ',"calibration":'
         self._tails = {
             filtered: ',"filtered":' + ("true" if filtered else "false") + ',"angles":{'
-            + angles + "}}"
+            + angles + '},"clamped":'
             for filtered in (False, True)
         }  # fmt: skip
         self._calibration = ("", '""')  # (profile id, its JSON): ids change only on reloads
@@ -52,7 +54,8 @@ class JointsEncoder:
         if all(map(math.isfinite, values)):
             head = self._head % (sample.seq, sample.t_ns)
             tail = self._tails[sample.filtered] % tuple(values)
-            return (head + self._calibration[1] + tail).encode()
+            clamped = json.dumps(list(sample.clamped)) if sample.clamped else "[]"
+            return (head + self._calibration[1] + tail + clamped + "}").encode()
         cleaned = [v if math.isfinite(v) else None for v in values]
         return _ENC.encode(
             {
@@ -62,6 +65,8 @@ class JointsEncoder:
                 "calibration": sample.calibration,
                 "filtered": sample.filtered,
                 "angles": dict(zip(self.names, cleaned, strict=True)),
+                "clamped": list(sample.clamped),
+                "invalid": [n for n, v in zip(self.names, cleaned, strict=True) if v is None],
             }
         ).encode()
 
