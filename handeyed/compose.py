@@ -82,11 +82,12 @@ def glove_port(config: Config) -> Port:
 
 
 Activate = Callable[[str], Awaitable[dict[str, Any]]]
+CurrentMap = Callable[[np.ndarray], np.ndarray]
 
 
 def calibration_factory(
     config: Config, world: SyntheticWorld | None
-) -> Callable[[GloveInfo, int, Activate], Any]:
+) -> Callable[[GloveInfo, int, Activate, CurrentMap], Any]:
     """What makes calibration mode once the glove is known: the camera is the world's
     synthetic camera (its simulated user forms the prompts) or ``[camera] source``."""
     cal = config.calibration
@@ -106,7 +107,7 @@ def calibration_factory(
 
         return open_source(spec)
 
-    def make(glove: GloveInfo, bits: int, activate: Activate) -> Any:
+    def make(glove: GloveInfo, bits: int, activate: Activate, current_map: CurrentMap) -> Any:
         from handeyed.calibration.controller import CalibrationController
 
         prompter = world.user(np.random.default_rng()) if world is not None else None
@@ -114,6 +115,7 @@ def calibration_factory(
             profile_dir=profile_dir, sessions_dir=sessions, glove=glove, bits=bits,
             camera=camera, camera_name="synthetic" if world is not None else spec,
             activate=activate, prompter=prompter, keep_truth=world is not None,
+            current_map=current_map,
         )  # fmt: skip
 
     return make

@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+import numpy as np
+
 from handeyed.config import Config
 from handeyed.control import CalibrationMode, ControlService
 from handeyed.errors import CalibrationError, HandeyedError
@@ -53,9 +55,16 @@ SHUTDOWN_TIMEOUT_S = 1.5
 #: Records the measured rate is taken over.
 RATE_WINDOW = 200
 
-#: ``(glove, record bits, activate(name))`` → calibration mode (the compose root makes it).
+#: ``(glove, record bits, activate(name), current_map(counts))`` → calibration mode (the compose
+#: root makes it); ``current_map`` maps mean counts with the active profile, radians.
 CalibrationFactory = Callable[
-    [GloveInfo, int, Callable[[str], Awaitable[dict[str, Any]]]], "CalibrationModeWithSink"
+    [
+        GloveInfo,
+        int,
+        Callable[[str], Awaitable[dict[str, Any]]],
+        Callable[[np.ndarray], np.ndarray],
+    ],
+    "CalibrationModeWithSink",
 ]
 
 
@@ -235,7 +244,9 @@ class Daemon:
             self.zenoh.open()
         sinks = list(self._configured_sinks)
         if self._calibration_factory is not None and cfg.control.enabled:
-            self.calibration_mode = self._calibration_factory(info, self.bits, self._activate)
+            self.calibration_mode = self._calibration_factory(
+                info, self.bits, self._activate, self._map_counts
+            )
             sinks.append(self.calibration_mode.sink)
         self.sinks = SinkSet(sinks)
         self.sinks.open(SinkContext(info, self.keys, filtered=kalman is not None,
@@ -390,6 +401,11 @@ class Daemon:
         log.error(
             "calibration refused, keeping %s: %s", self.calibration and self.calibration.id, reason
         )
+
+    def _map_counts(self, counts: np.ndarray) -> np.ndarray:
+        """``counts`` (the live glove's record order) mapped with the active profile, radians."""
+        assert self.pipeline is not None
+        return self.pipeline.mapper.map(counts)
 
     async def _activate(self, name: str) -> dict[str, Any]:
         return await self.reload(reason="calibrate/activate", name=name)

@@ -125,6 +125,8 @@ class Capture:
     vision: Mapping[str, Any] = field(default_factory=dict)
     truth: Mapping[str, float] | None = None
     image: Path | None = None
+    #: False for a capture whose vision measured too little: kept, but its pose is retaken.
+    usable: bool = True
 
     @property
     def counts(self) -> np.ndarray:

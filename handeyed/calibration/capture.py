@@ -1,11 +1,19 @@
-"""Capturing one prompted pose: wait for a still glove, pair a frame with the hold, store it.
+"""Capturing one prompted pose: wait for the person to form it, pair a frame with the hold,
+store it.
 
 The paper pairs each camera image with the glove data "recorded at the same times". Here a
 capture is: the glove's raw records over a *hold window* in which every sensor stayed still
 (so the hand really holds a pose, not passing through one), the camera frame taken inside that
-window, the vision result of the frame, all written durably to the session before it is
+hold, the vision result of the frame, all written durably to the session before it is
 acknowledged. Everything slow (rendering or grabbing the frame, vision, disk) runs in a worker
 thread, so the live stream keeps flowing.
+
+People are not the simulated user. So a hold only counts once the hand has *moved away* from the
+previous capture's pose (someone still holding pose N is not captured as N+1), and when the
+daemon's current map says the held pose is not even near the prompt it is not taken either. The
+frame must be newer than the hold's start (a webcam's buffer hands out old frames) and the glove
+still still when it was taken. A frame whose vision measured too little is stored but marked
+unusable, and the reply asks for the pose again with the reason.
 """
 
 from __future__ import annotations
@@ -13,7 +21,8 @@ from __future__ import annotations
 import asyncio
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -31,6 +40,19 @@ HOLD_S = 0.5
 #: A sensor is still when its standard deviation over the window is at most this (8-bit counts;
 #: ×16 for 12-bit records). A real static CG III capture shows ≤ 1.5 counts of 12 bits.
 STILL_STD_COUNTS = 1.5
+#: Before a hold counts, some sensor must have moved this far from the previous capture's mean
+#: (8-bit counts, about 6° of a finger joint; ×16 for 12-bit). Consecutive prompts differ by at
+#: least 15° on some joint.
+MOVE_COUNTS = 8.0
+#: A hold is refused when the daemon's current map puts it further than this from the prompt,
+#: RMS over the joints the view measures, degrees. Loose on purpose: an uncalibrated map is up
+#: to ~26° off on unusual hands (measured on 12 random subjects); this only catches a person
+#: holding something else entirely.
+MATCH_DEG = 40.0
+#: Frames read, at most, to get one newer than the hold's start (a webcam buffers a few).
+FRAME_TRIES = 8
+#: Fewer markers than this in a frame that measured no joint means the hand was not seen.
+MIN_MARKERS_IN_VIEW = 4
 
 
 class RecordTap:
@@ -64,6 +86,15 @@ class RecordTap:
         start = newest - int(seconds * 1e9)
         return [r for r in self._records if r.t_ns >= start]
 
+    def since(self, t_ns: int) -> list[RawRecord]:
+        """The records whose ``t_ns`` is ``t_ns`` or later."""
+        return [r for r in self._records if r.t_ns >= t_ns]
+
+    @property
+    def newest_ns(self) -> int:
+        """``t_ns`` of the newest record (0 before the first)."""
+        return self._records[-1].t_ns if self._records else 0
+
 
 def is_still(records: list[RawRecord], max_std_counts: float) -> bool:
     """True when no sensor's standard deviation over ``records`` exceeds ``max_std_counts``."""
@@ -79,6 +110,44 @@ def _read_view(camera: CameraSource, view: str) -> Any:
     return camera.read()
 
 
+def _mean_counts(records: list[RawRecord]) -> np.ndarray:
+    return np.asarray([r.sensors for r in records], dtype=float).mean(axis=0)
+
+
+@dataclass(frozen=True)
+class HoldCheck:
+    """What a hold must be besides still: away from the previous capture, near the prompt.
+
+    ``moved_from`` is the previous capture's mean counts; without one and with ``from_prompt``,
+    the hand must move from where it was when the prompt appeared (so a hand resting in some
+    other still pose is not taken); neither: no movement needed (a ``manual`` capture, or the
+    same pose in another view). ``angles_of(counts)`` maps mean counts with the daemon's
+    current profile (radians, 25); ``target`` the prompt's angles; ``joints`` the indices
+    compared.
+    """
+
+    moved_from: np.ndarray | None = None
+    from_prompt: bool = False
+    move_counts: float = MOVE_COUNTS
+    angles_of: Callable[[np.ndarray], np.ndarray] | None = None
+    target: np.ndarray | None = None
+    joints: tuple[int, ...] = ()
+    match_deg: float = MATCH_DEG
+
+    def moved(self, counts: np.ndarray) -> bool:
+        if self.moved_from is None or len(self.moved_from) != len(counts):
+            return True
+        return bool(np.abs(counts - self.moved_from).max() >= self.move_counts)
+
+    def off_prompt_deg(self, counts: np.ndarray) -> float:
+        """RMS distance of the held pose from the prompt, degrees (0 when not checked)."""
+        if self.angles_of is None or self.target is None or not self.joints:
+            return 0.0
+        idx = list(self.joints)
+        diff = self.angles_of(counts)[idx] - self.target[idx]
+        return float(np.degrees(np.sqrt(np.mean(diff**2))))
+
+
 @dataclass(frozen=True)
 class CaptureOutcome:
     """What a capture acknowledges: where it is stored and what the camera could measure."""
@@ -92,6 +161,10 @@ class CaptureOutcome:
     vision_error: str | None
     path: str
     label_error_deg: dict[str, float] = field(default_factory=dict)  # synthetic captures only
+    #: Why the pose must be captured again (the capture is kept but not counted), or None.
+    retake: str | None = None
+    #: Mean counts of the hold (the next capture waits for the hand to move away from them).
+    counts: np.ndarray | None = field(default=None, repr=False)
 
     def as_json(self) -> dict[str, Any]:
         return {
@@ -104,28 +177,92 @@ class CaptureOutcome:
             "vision_error": self.vision_error,
             "path": self.path,
             "label_error_deg": self.label_error_deg,
+            "retake": self.retake,
         }
 
 
 async def wait_still(
     tap: RecordTap, *, hold_s: float = HOLD_S, max_std_counts: float = STILL_STD_COUNTS,
-    timeout_s: float = 15.0, min_rate_hz: float = 20.0,
+    timeout_s: float = 15.0, min_rate_hz: float = 20.0, check: HoldCheck | None = None,
 ) -> list[RawRecord]:  # fmt: skip
-    """The records of the first hold window in which the glove is still.
+    """The records of the first hold window in which the glove is still and which ``check``
+    accepts: after the hand moved away from the previous capture, near the prompt.
 
-    CalibrationError after ``timeout_s`` without one (the user never held still, or no records).
+    CalibrationError after ``timeout_s`` without one, saying what was missing (no records, the
+    hand never moved, never held still, or held something far from the prompt).
     """
+    check = check or HoldCheck()
     deadline = time.monotonic() + timeout_s
     needed = max(3, int(hold_s * min_rate_hz))
+    moved = False
+    why = "no glove records arrived"
     while time.monotonic() < deadline:
         if not await tap.wait(min(1.0, max(0.01, deadline - time.monotonic()))):
             continue
+        if not moved:
+            moved = check.moved(_mean_counts(tap.window(0.1)))
+            why = "the hand did not move away from the last pose (form the new one)"
+            if not moved:
+                continue
         window = tap.window(hold_s)
-        if len(window) >= needed and is_still(window, max_std_counts):
-            return window
+        if len(window) < needed or not is_still(window, max_std_counts):
+            why = f"the glove was not still for {hold_s} s (hold the pose steady)"
+            continue
+        off = check.off_prompt_deg(_mean_counts(window))
+        if off > check.match_deg:
+            why = (f"the held pose is {off:.0f}° from the prompt by the current map "
+                   "(form the pose shown)")  # fmt: skip
+            continue
+        return window
+    raise CalibrationError(f"no capture within {timeout_s:g} s: {why}")
+
+
+async def frame_in_hold(
+    camera: CameraSource, view: str, tap: RecordTap, window: list[RawRecord], *,
+    max_std_counts: float = STILL_STD_COUNTS, tries: int = FRAME_TRIES,
+    settle_s: float = 0.2,
+) -> Any:  # fmt: skip
+    """A frame taken inside the hold that ``window`` began: newer than its start (older ones,
+    a webcam's buffer, are read past), and with the glove still still when it was taken.
+
+    CalibrationError when the camera gives only old frames, or the hand moved meanwhile.
+    """
+    start_ns = window[0].t_ns
+    stale = 0
+    for _ in range(tries):
+        frame = await asyncio.to_thread(_read_view, camera, view)
+        if frame.t_ns < start_ns:
+            stale += 1
+            continue
+        deadline = time.monotonic() + settle_s  # records up to the frame's time may still come
+        while tap.newest_ns < frame.t_ns and time.monotonic() < deadline:
+            await tap.wait(settle_s)
+        held = [r for r in tap.since(start_ns) if r.t_ns <= max(frame.t_ns, window[-1].t_ns)]
+        if not is_still(held, max_std_counts):
+            raise CalibrationError("the hand moved while the frame was taken (hold still)")
+        return frame
     raise CalibrationError(
-        f"the glove was not still for {hold_s} s within {timeout_s} s (hold the pose steady)"
+        f"the camera gave {stale} frame(s) older than the hold and no newer one "
+        "(a buffered or frozen camera?)"
     )
+
+
+def _retake_reason(vision: dict[str, Any], error: str | None) -> str | None:
+    """Why a capture must be taken again, or None: the frame was unusable, or it measured no
+    joint and found hardly a marker (the hand out of view, the lens covered, the light wrong).
+
+    A pose in which markers were found but no joint could be measured (a deep curl seen from
+    the side, a fist) is not retaken: another try would not see more.
+    """
+    if error is not None:
+        return f"the camera measured nothing: {error}"
+    if vision.get("angles"):
+        return None
+    found = len(vision.get("markers", []))
+    if found >= MIN_MARKERS_IN_VIEW:
+        return None
+    return (f"the camera measured no joint and found {found} marker(s): check that the hand "
+            "is in view, the markers and the light")
 
 
 def _vision_json(result: Any) -> dict[str, Any]:
@@ -145,21 +282,30 @@ async def capture_pose(
     hold_s: float = HOLD_S,
     timeout_s: float = 15.0,
     keep_truth: bool = False,
+    check: HoldCheck | None = None,
 ) -> CaptureOutcome:
-    """Wait for a still hold of ``pose``, grab the frame, measure it, store it durably.
+    """Wait for a hold of ``pose`` (see :func:`wait_still`), take a frame inside it, measure
+    it, store it durably.
 
     The returned outcome is only produced after the capture is on disk. A frame the vision
-    cannot use is still stored (its glove samples are kept) with the reason, and measures
-    nothing. ``keep_truth`` stores the synthetic frame's truth (evaluation and tests only).
+    cannot use, or in which it measured no joint although it expected markers in sight, is
+    still stored (its glove samples are kept) but marked unusable, and the outcome says why
+    (``retake``). ``keep_truth`` stores the synthetic frame's truth (evaluation and tests only).
     """
     from handeyed.vision.pipeline import measure
     from handeyed.vision.render import encode_png
+    from handeyed.vision.views import get_view
 
     scale = 16.0 if bits == 12 else 1.0
-    window = await wait_still(tap, hold_s=hold_s, max_std_counts=STILL_STD_COUNTS * scale,
-                              timeout_s=timeout_s)  # fmt: skip
-    frame = await asyncio.to_thread(_read_view, camera, pose.view)
     target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
+    view = get_view(pose.view)
+    if check is not None:  # the prompt's joints are the ones the view measures
+        check = replace(check, target=target, joints=tuple(JOINT_INDEX[j] for j in view.measures),
+                        move_counts=check.move_counts * scale)  # fmt: skip
+    window = await wait_still(tap, hold_s=hold_s, max_std_counts=STILL_STD_COUNTS * scale,
+                              timeout_s=timeout_s, check=check)  # fmt: skip
+    frame = await frame_in_hold(camera, pose.view, tap, window,
+                                max_std_counts=STILL_STD_COUNTS * scale)  # fmt: skip
     vision_error = None
     try:
         result = await asyncio.to_thread(measure, frame.image, pose.view, hand=hand, prompt=target)
@@ -167,6 +313,7 @@ async def capture_pose(
     except VisionError as err:
         vision_error = str(err)
         vision = {"angles": {}, "confidence": {}, "unmeasured": {}, "error": vision_error}
+    retake = _retake_reason(vision, vision_error)
     png = await asyncio.to_thread(encode_png, frame.image)
     truth = getattr(frame, "truth", None)
     truth_map = (
@@ -186,6 +333,7 @@ async def capture_pose(
         vision=vision,
         png=png,
         truth=truth_map,
+        usable=retake is None,
     )
     label_err: dict[str, float] = {}
     if truth is not None:
@@ -202,6 +350,8 @@ async def capture_pose(
         vision_error=vision_error,
         path=str(path),
         label_error_deg=label_err,
+        retake=retake,
+        counts=_mean_counts(window),
     )
 
 
@@ -219,7 +369,13 @@ class Prompter(Protocol):
 async def prompt_and_capture(
     pose: CapturePose, *, prompter: Prompter | None, **capture: Any
 ) -> CaptureOutcome:
-    """:func:`capture_pose` after ``prompter`` has shown the prompt."""
+    """:func:`capture_pose` after ``prompter`` has shown the prompt (a check that asks for it
+    first notes where the hand was when the prompt appeared)."""
+    check: HoldCheck | None = capture.get("check")
+    if check is not None and check.moved_from is None and check.from_prompt:
+        before = capture["tap"].window(0.1)
+        if before:
+            capture["check"] = replace(check, moved_from=_mean_counts(before))
     if prompter is not None:
         await prompter.show(pose)
     return await capture_pose(pose, **capture)

@@ -21,10 +21,13 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from handeyed.calibration.capture import Prompter, RecordTap, prompt_and_capture
+import numpy as np
+
+from handeyed.calibration.capture import HoldCheck, Prompter, RecordTap, prompt_and_capture
 from handeyed.calibration.session import Session
 from handeyed.config import valid_profile_name
-from handeyed.errors import CalibrationError, ConfigError, ControlRefused, VisionError
+from handeyed.errors import CalibrationError, ConfigError, ControlRefused, SessionError, VisionError
+from handeyed.hand import JOINT_NAMES
 from handeyed.poses import pose_set, redo_poses
 from handeyed.profile.format import Profile, save_profile
 from handeyed.profile.store import shipped_dir
@@ -36,6 +39,12 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+#: Two prompts whose angles differ by less than this everywhere are one hand pose (degrees): the
+#: second is not made to wait for the hand to move (the re-don shows one pose in two views).
+SAME_POSE_DEG = 10.0
+#: Attempts at one pose whose captures the vision could not use, before going on without it.
+RETAKES = 3
+
 
 class CalibrationController:
     """One calibration session at a time, for one glove.
@@ -45,8 +54,9 @@ class CalibrationController:
     source, or the synthetic world's camera); ``prompter`` presents each prompt (the synthetic
     world's simulated user forms it on the emulated hand; ``None``: the client prompts the
     person). ``keep_truth`` stores a synthetic frame's truth with each capture (evaluation).
-    ``activate(name)`` is the daemon's reload-by-name. :attr:`sink` is the controller's tap on
-    the stream (a sink the daemon adds to its outputs).
+    ``activate(name)`` is the daemon's reload-by-name; ``current_map(counts)`` maps mean counts
+    with the daemon's active profile (radians), to refuse holds far from the prompt.
+    :attr:`sink` is the controller's tap on the stream (a sink the daemon adds to its outputs).
     """
 
     def __init__(
@@ -61,6 +71,7 @@ class CalibrationController:
         prompter: Prompter | None = None,
         camera_name: str = "",
         keep_truth: bool = False,
+        current_map: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> None:
         self.profile_dir = profile_dir
         self.sessions_dir = sessions_dir
@@ -71,6 +82,9 @@ class CalibrationController:
         self.activate_profile = activate
         self.prompter = prompter
         self.keep_truth = keep_truth
+        self.current_map = current_map
+        self._last_counts: np.ndarray | None = None  # the last usable hold's mean counts
+        self._last_target: np.ndarray | None = None  # and the angles its prompt asked for
         self.tap: RecordTap | None = None
         self.session: Session | None = None
         self.subject = ""
@@ -116,19 +130,40 @@ class CalibrationController:
             raise ControlRefused(
                 f"calibration needs a writable calibration.profile_dir (now {self.profile_dir})"
             )
-        directory = self.sessions_dir / subject
         poses = pose_set(quick=bool(body.get("quick", False)))
-        if (directory / "session.json").exists():
-            if not body.get("resume", False):
-                stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
-                directory = self.sessions_dir / f"{subject}-{stamp}"
-            else:
-                session = Session.open(directory, for_writing=True)
-                poses = session.poses
-        if not (directory / "session.json").exists():
-            session = self._new_session(directory, subject, poses)
+        latest = self._latest_session(subject)
+        if body.get("resume", False) and latest is not None:
+            session = Session.open(latest, for_writing=True)
+            poses = session.poses
+            usable = [c for c in session.captures() if c.usable]
+            self._last_counts = usable[-1].counts if usable else None
+            self._last_target = None
+        else:
+            session = self._new_session(self._fresh_directory(subject), subject, poses)
+            self._last_counts = self._last_target = None
         self._open(session, subject, poses)
         return {**self.status(), "poses": [p.to_json() for p in poses]}
+
+    def _latest_session(self, subject: str) -> Path | None:
+        """The subject's most recent full session (not a re-don), or None."""
+        found = []
+        for d in [self.sessions_dir / subject, *self.sessions_dir.glob(f"{subject}-*")]:
+            if "-redo-" in d.name or not (d / "session.json").is_file():
+                continue
+            try:
+                created = str(Session.open(d).meta.get("created", ""))
+            except SessionError:
+                continue  # a damaged session is not resumed
+            found.append((created, d.name, d))
+        return max(found)[2] if found else None
+
+    def _fresh_directory(self, subject: str) -> Path:
+        """``<sessions>/<subject>``, or a stamped sibling when that is taken."""
+        directory = self.sessions_dir / subject
+        if not (directory / "session.json").exists():
+            return directory
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S%f")
+        return self.sessions_dir / f"{subject}-{stamp}"
 
     def _new_session(self, directory: Path, subject: str, poses: list[CapturePose]) -> Session:
         directory.parent.mkdir(parents=True, exist_ok=True)
@@ -166,9 +201,12 @@ class CalibrationController:
     async def capture(self, body: dict[str, Any]) -> dict[str, Any]:
         if self.state != "capturing" or self.session is None or self.tap is None:
             raise ControlRefused("no calibration session: start one first")
-        unknown = set(body) - {"pose", "timeout_s"}
+        unknown = set(body) - {"pose", "timeout_s", "manual"}
         if unknown:
             raise ControlRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
+        manual = body.get("manual", False)
+        if not isinstance(manual, bool):
+            raise ControlRefused("'manual' must be true or false")
         name = body.get("pose")
         timeout_s = body.get("timeout_s", 15.0)
         if (
@@ -187,18 +225,34 @@ class CalibrationController:
                 raise ControlRefused(f"unknown pose {name!r}")
         if self._busy.locked():
             raise ControlRefused("a capture or fit is already running")
+        # Someone still holding the last pose is not the next one: the hand must move first
+        # (unless the prompt is the same hand pose, only in another view). With "manual" (the
+        # person pressed a key when ready) only stillness counts.
+        target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
+        same_pose = self._last_target is not None and bool(
+            np.degrees(np.abs(target - self._last_target).max()) < SAME_POSE_DEG
+        )
+        check = HoldCheck(
+            moved_from=None if manual or same_pose else self._last_counts,
+            from_prompt=not (manual or same_pose),
+            angles_of=None if manual else self.current_map,
+        )
         async with self._busy:
             try:
                 outcome = await prompt_and_capture(
                     pose, prompter=self.prompter, tap=self.tap, camera=self._camera,
                     session=self.session,
                     hand=self.glove.hand, bits=self.bits, timeout_s=float(timeout_s),
-                    keep_truth=self.keep_truth,
+                    keep_truth=self.keep_truth, check=check,
                 )  # fmt: skip
             except CalibrationError as err:
                 raise ControlRefused(str(err)) from err
-        log.info("captured %s (%s): %d joints measured", pose.name, pose.view,
-                 len(outcome.measured))  # fmt: skip
+        if outcome.retake is None:
+            self._last_counts, self._last_target = outcome.counts, target
+            log.info("captured %s (%s): %d joints measured", pose.name, pose.view,
+                     len(outcome.measured))  # fmt: skip
+        else:
+            log.info("capture of %s kept but to be retaken: %s", pose.name, outcome.retake)
         return {**outcome.as_json(), "progress": self.status()}
 
     async def fit(self, body: dict[str, Any]) -> dict[str, Any]:
@@ -268,11 +322,17 @@ class CalibrationController:
             raise ControlRefused(f"no profile to re-don: {err}") from err
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
         poses = redo_poses()
+        self._last_counts = self._last_target = None
         session = self._new_session(self.sessions_dir / f"{subject}-redo-{stamp}", subject, poses)
         self._open(session, subject, poses)
         try:
             for pose in poses:
-                await self.capture({"pose": pose.name, "timeout_s": body.get("timeout_s", 15.0)})
+                for _ in range(RETAKES):
+                    taken = await self.capture(
+                        {"pose": pose.name, "timeout_s": body.get("timeout_s", 15.0)}
+                    )
+                    if taken["retake"] is None:
+                        break
             new, shifts = refit_offsets(profile, session.captures(), session.sensors,
                                         new_id=f"{subject}-redo-{stamp}")  # fmt: skip
             await asyncio.to_thread(save_profile, new, path)

@@ -162,8 +162,8 @@ class Session:
         return 1 + max((int(_CAPTURE_DIR.match(p.name).group(1)) for p in dirs), default=0)  # type: ignore[union-attr]
 
     def captured_poses(self) -> set[str]:
-        """Names of the poses that have at least one capture (for resuming)."""
-        return {c.pose for c in self.captures()}
+        """Names of the poses that have at least one usable capture (for resuming)."""
+        return {c.pose for c in self.captures() if c.usable}
 
     # --- writing -----------------------------------------------------------------------------
 
@@ -179,10 +179,12 @@ class Session:
         vision: Mapping[str, Any],
         png: bytes | None = None,
         truth: Mapping[str, float] | None = None,
+        usable: bool = True,
     ) -> Path:
         """Store one capture durably and return its directory. Returns only once it is on disk.
 
-        ``vision`` is the vision result as JSON (``angles``, ``confidence``, ``unmeasured`` …).
+        ``vision`` is the vision result as JSON (``angles``, ``confidence``, ``unmeasured`` …);
+        ``usable`` false keeps a capture whose vision measured too little (its pose is retaken).
         """
         sensors = np.asarray(sensors)
         if sensors.ndim != 2 or sensors.shape[1] != len(self.sensors) or len(sensors) == 0:
@@ -207,6 +209,7 @@ class Session:
                 },
                 "vision": dict(vision),
                 "image": "image.png" if png is not None else None,
+                "usable": bool(usable),
             }
             if truth is not None:
                 record["truth"] = {k: float(v) for k, v in truth.items()}
@@ -259,6 +262,7 @@ class Session:
                 vision=vision,
                 truth={k: float(v) for k, v in truth.items()} if truth else None,
                 image=(d / rec["image"]) if rec.get("image") else None,
+                usable=bool(rec.get("usable", True)),
             )
         except SessionError:
             raise

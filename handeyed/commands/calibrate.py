@@ -45,6 +45,19 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         metavar="S",
         help="seconds to wait for a still hold per pose (default 15)",
     )
+    p.add_argument(
+        "--manual",
+        action="store_true",
+        help="press Enter when each pose is held, instead of the automatic detection (which "
+        "waits for the hand to move from the last pose and then hold still)",
+    )
+    p.add_argument(
+        "--retakes",
+        type=int,
+        default=3,
+        metavar="N",
+        help="attempts at a pose the camera could not measure before moving on (default 3)",
+    )
     add_daemon_arguments(p)
     return p
 
@@ -97,18 +110,28 @@ def _session(daemon: Daemon, args: argparse.Namespace, prompts_dir: Path | None)
     poses = started["poses"]
     todo = [p for p in poses if p["name"] not in set(started["captured"])]
     print(f"session {started['session']}: {len(poses)} poses, {len(todo)} to capture")
+    skipped = []
     for i, pose in enumerate(todo, 1):
         if prompts_dir:
             _draw_prompt(pose, prompts_dir / f"{i:02d}-{pose['name']}.png")
-        print(f"[{i}/{len(todo)}] {pose['name']} ({pose['view']} view): {pose['prompt']}"
-              " — hold still …", flush=True)  # fmt: skip
-        out = daemon.request("calibrate/capture", {"pose": pose["name"], "timeout_s": args.timeout},
-                             timeout=args.timeout + 30.0)  # fmt: skip
-        if out["vision_error"]:
-            print(f"    stored, but the camera measured nothing: {out['vision_error']}")
+        for attempt in range(1, max(1, args.retakes) + 1):
+            how = "press Enter when you hold it" if args.manual else "hold still"
+            print(f"[{i}/{len(todo)}] {pose['name']} ({pose['view']} view): {pose['prompt']}"
+                  f" — {how} …", flush=True)  # fmt: skip
+            if args.manual:
+                input()
+            body = {"pose": pose["name"], "timeout_s": args.timeout, "manual": args.manual}
+            out = daemon.request("calibrate/capture", body, timeout=args.timeout + 30.0)
+            if out["retake"] is None:
+                print(f"    captured {out['samples']} samples, measured "
+                      f"{len(out['measured'])} joints")  # fmt: skip
+                break
+            print(f"    again ({attempt}/{args.retakes}): {out['retake']}")
         else:
-            print(f"    captured {out['samples']} samples, measured "
-                  f"{len(out['measured'])} joints")  # fmt: skip
+            skipped.append(pose["name"])
+    if skipped:
+        print(f"no usable capture of {', '.join(skipped)}: the fit goes on without them "
+              "(--resume later captures them)")  # fmt: skip
     print("fitting …", flush=True)
     fit = daemon.request("calibrate/fit", {}, timeout=120.0)
     print(fit["report"])

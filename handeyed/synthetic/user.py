@@ -31,27 +31,84 @@ class SimulatedUser:
     With an emulated glove this stands in for the person: on each prompt the subject's hand
     moves (minimum-jerk, ``transition_s``) to its own rendition of the target, with this
     subject's DIP/PIP ratio and a few degrees of error per joint, and holds it.
+
+    People are less obliging, and these modes behave like them (the tests use them):
+
+    * ``linger_s``: the prompt is seen, but the hand stays in the previous pose that long before
+      it moves (the capture must not take the previous pose for the new one);
+    * ``overshoot_deg``: the hand first goes that far past the target on every joint it moves,
+      then settles back onto it over another transition;
+    * ``drift_deg_s``: while holding, the hand creeps (a random walk at that rate, degrees per
+      second, never more than 3° from the pose).
     """
 
     def __init__(self, emulator: Any, rng: np.random.Generator, *, finger_deg: float = 3.0,
-                 transition_s: float = 0.5) -> None:  # fmt: skip
+                 transition_s: float = 0.5, linger_s: float = 0.0, overshoot_deg: float = 0.0,
+                 drift_deg_s: float = 0.0) -> None:  # fmt: skip
         self.emulator = emulator
         self.rng = rng
         self.finger_deg = finger_deg
         self.transition_s = transition_s
+        self.linger_s = linger_s
+        self.overshoot_deg = overshoot_deg
+        self.drift_deg_s = drift_deg_s
+        self.held: np.ndarray | None = None  # what the hand holds (or is moving to), radians
+        self._timers: list[asyncio.TimerHandle] = []
+        self._pose_id = 0  # the pose being held: a drift or settle of an older one stops
 
     def follow(self, pose: CapturePose) -> np.ndarray:
         """Start holding this user's rendition of ``pose``; returns the held angles (radians)."""
         target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
         target = self.emulator.subject.true_dip(target)
         held = user_rendition(target, self.rng, self.finger_deg)
-        self.emulator.hold(held, transition_s=self.transition_s)
+        self._pose_id += 1
+        pid = self._pose_id
+        if self.overshoot_deg > 0 and self.held is not None:
+            past = held + np.sign(held - self.held) * np.radians(self.overshoot_deg)
+            self.emulator.hold(clip_to_range(past), transition_s=self.transition_s)
+            self._later(self.transition_s, self._settle, pid, held)
+        else:
+            self.emulator.hold(held, transition_s=self.transition_s)
+        self.held = held
+        if self.drift_deg_s > 0:
+            settled = self.transition_s * (2 if self.overshoot_deg > 0 else 1)
+            self._later(settled, self._drift, pid, held)
         return held
 
+    def _settle(self, pid: int, held: np.ndarray) -> None:
+        if pid == self._pose_id:
+            self.emulator.hold(held, transition_s=self.transition_s)
+
+    def _drift(self, pid: int, base: np.ndarray, step_s: float = 0.2) -> None:
+        if pid != self._pose_id or self.held is None:
+            return
+        step = np.radians(self.drift_deg_s * step_s)
+        pose = self.held + self.rng.normal(0.0, step, base.shape)
+        pose = base + np.clip(pose - base, -np.radians(3.0), np.radians(3.0))
+        self.held = clip_to_range(pose)
+        self.emulator.hold(self.held, transition_s=step_s)
+        self._later(step_s, self._drift, pid, base)
+
+    def _later(self, delay_s: float, fn: Any, *args: Any) -> None:
+        self._timers.append(asyncio.get_running_loop().call_later(delay_s, fn, *args))
+
+    def _cancel(self) -> None:
+        for timer in self._timers:
+            timer.cancel()
+        self._timers.clear()
+
     def release(self) -> None:
+        self._cancel()
+        self._pose_id += 1
+        self.held = None
         self.emulator.hold(None, transition_s=self.transition_s)
 
     async def show(self, pose: CapturePose) -> None:
-        """The prompt appears: move to this user's rendition of ``pose`` and settle there."""
+        """The prompt appears: move to this user's rendition of ``pose`` and settle there (a
+        lingering user starts moving only ``linger_s`` later, and this returns at once)."""
+        self._cancel()
+        if self.linger_s > 0:
+            self._later(self.linger_s, self.follow, pose)
+            return
         self.follow(pose)
         await asyncio.sleep(self.transition_s)
