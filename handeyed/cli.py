@@ -37,6 +37,7 @@ COMMANDS: dict[str, str] = {
     "reload": "handeyed.commands.reload",
     "gain": "handeyed.commands.gain",
     "calibrate": "handeyed.commands.calibrate",
+    "camera": "handeyed.commands.camera",
     "fit": "handeyed.commands.fit",
     "record": "handeyed.commands.record",
     "replay": "handeyed.commands.replay",

@@ -25,6 +25,7 @@ from handeyed.sinks import build_sinks
 from handeyed.synthetic.world import SyntheticWorld
 from handeyed.systemd import Notifier
 from handeyed.transport.session import ZenohSession
+from handeyed.vision.intrinsics import NOMINAL, CameraSetup
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +94,10 @@ def calibration_factory(
     cal = config.calibration
     profile_dir = Path(cal.profile_dir).expanduser() if cal.profile_dir else shipped_dir()
     sessions = Path(cal.session_dir).expanduser() if cal.session_dir else profile_dir / "sessions"
-    spec = config.camera.source
+    cam = config.camera
+    spec = cam.source
+    # The synthetic camera is the nominal webcam; a real one is as [camera] describes it.
+    setup = NOMINAL if world is not None else CameraSetup.from_config(cam)
 
     def camera() -> Any:
         if world is not None:
@@ -103,9 +107,9 @@ def calibration_factory(
                 "camera.source is 'synthetic', which needs the emulated glove (run --emulate); "
                 "set camera.source to a device, URL, video file or image folder"
             )
-        from handeyed.vision.sources import open_source
+        from handeyed.vision.sources import DeviceMode, open_source
 
-        return open_source(spec)
+        return open_source(spec, mode=DeviceMode(cam.width, cam.height, cam.fps, cam.exposure))
 
     def make(glove: GloveInfo, bits: int, activate: Activate, current_map: CurrentMap) -> Any:
         from handeyed.calibration.controller import CalibrationController
@@ -115,7 +119,8 @@ def calibration_factory(
             profile_dir=profile_dir, sessions_dir=sessions, glove=glove, bits=bits,
             camera=camera, camera_name="synthetic" if world is not None else spec,
             activate=activate, prompter=prompter, keep_truth=world is not None,
-            current_map=current_map,
+            current_map=current_map, camera_setup=setup,
         )  # fmt: skip
 
     return make
+

@@ -16,7 +16,7 @@ import os
 import re
 import tomllib
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -107,10 +107,23 @@ class ControlConfig:
 
 @dataclass(frozen=True, slots=True)
 class CameraConfig:
-    """``[camera]``: the calibration camera: device index, URL, video file, image folder or
-    ``synthetic``."""
+    """``[camera]``: the calibration camera.
+
+    ``source`` is the device (an index ``"0"`` or ``/dev/video0``), a URL, a video file, an
+    image or image folder, or ``synthetic``. ``width``/``height`` (px) and ``fps`` ask the
+    device for a mode (0: its default); ``exposure`` fixes the exposure in the driver's units
+    (V4L2: 100 µs; 0: automatic). ``intrinsics`` is the file ``handeyed camera calibrate``
+    wrote (empty: a nominal webcam); ``distance_mm`` how far the camera is from the back of
+    the hand (0: 1.6 hand lengths).
+    """
 
     source: str = "synthetic"
+    width: int = 0
+    height: int = 0
+    fps: float = 0.0
+    exposure: float = 0.0
+    intrinsics: str = ""
+    distance_mm: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -314,7 +327,29 @@ def validate(config: Config, *, source: str) -> Config:
         fail("zenoh.glove", f"not a key expression segment: {z.glove!r}")
     if z.config_file and not Path(z.config_file).is_file():
         fail("zenoh.config_file", f"no such file: {z.config_file}")
+    _validate_camera(config.camera, fail)
     return config
+
+
+def _validate_camera(cam: CameraConfig, fail: Callable[[str, str], typing.NoReturn]) -> None:
+    if not cam.source:
+        fail("camera.source", "must not be empty (a device index, /dev/videoN, URL, file, "
+                              "folder or 'synthetic')")  # fmt: skip
+    if (cam.width == 0) != (cam.height == 0):
+        fail("camera.width", "set width and height together (or neither)")
+    for key, px in (("camera.width", cam.width), ("camera.height", cam.height)):
+        if px != 0 and not 16 <= px <= 8192:
+            fail(key, f"must be 16..8192 px, or 0 for the camera's default, got {px}")
+    if cam.fps != 0 and not 1.0 <= cam.fps <= 240.0:
+        fail("camera.fps", f"must be 1..240 frames/s, or 0 for the camera's default, got {cam.fps}")
+    if cam.exposure < 0:
+        fail("camera.exposure", f"must be >= 0 (0: automatic), got {cam.exposure}")
+    if cam.distance_mm != 0 and not 100.0 <= cam.distance_mm <= 3000.0:
+        fail("camera.distance_mm", f"must be 100..3000 mm, or 0 for 1.6 hand lengths, "
+                                   f"got {cam.distance_mm}")  # fmt: skip
+    if cam.intrinsics and not Path(cam.intrinsics).expanduser().is_file():
+        fail("camera.intrinsics", f"no such file: {cam.intrinsics} (write one with "
+                                  "'handeyed camera calibrate')")  # fmt: skip
 
 
 def load(

@@ -75,8 +75,10 @@ def test_folder_source_reads_images_in_name_order(tmp_path):
     assert [int(f.image[0, 0, 0]) for f in frames] == [10, 200, 90]
     assert all(f.view == "thumb" for f in frames)
     assert frames[0].t_ns <= frames[1].t_ns <= frames[2].t_ns
-    with pytest.raises(VisionError, match="not a folder"):
+    with pytest.raises(VisionError, match="not an image or a folder"):
         FolderSource(tmp_path / "nope")
+    with open_source(str(tmp_path / "f1.png"), view="back") as one:  # a single image
+        assert [int(f.image[0, 0, 0]) for f in one] == [200]
     empty = tmp_path / "empty"
     empty.mkdir()
     with pytest.raises(VisionError, match="no images"):
@@ -95,8 +97,11 @@ def test_opencv_source_plays_a_video_file_and_fails_clearly(tmp_path):
         assert isinstance(src, OpenCVSource)
         frames = list(src)
     assert len(frames) == 2 and frames[1].image.mean() > frames[0].image.mean()
+    assert not src.live  # a file is read frame by frame, nothing to drain
     with pytest.raises(VisionError, match="cannot open"):
         OpenCVSource(str(tmp_path / "missing.avi"))
+    with pytest.raises(VisionError, match="no such device or file"):
+        open_source("/dev/video-unplugged")
 
 
 def test_synthetic_source_renders_the_subject_at_the_frame_time():

@@ -31,6 +31,7 @@ from handeyed.calibration.session import Session
 from handeyed.errors import CalibrationError, VisionError
 from handeyed.hand import JOINT_INDEX, JOINT_NAMES
 from handeyed.records import CapturePose, RawRecord
+from handeyed.vision.intrinsics import NOMINAL, CameraSetup
 
 if TYPE_CHECKING:  # the vision package (OpenCV) is only imported when a capture runs
     from handeyed.vision.sources import CameraSource
@@ -283,6 +284,7 @@ async def capture_pose(
     timeout_s: float = 15.0,
     keep_truth: bool = False,
     check: HoldCheck | None = None,
+    setup: CameraSetup = NOMINAL,
 ) -> CaptureOutcome:
     """Wait for a hold of ``pose`` (see :func:`wait_still`), take a frame inside it, measure
     it, store it durably.
@@ -291,6 +293,7 @@ async def capture_pose(
     cannot use, or in which it measured no joint although it expected markers in sight, is
     still stored (its glove samples are kept) but marked unusable, and the outcome says why
     (``retake``). ``keep_truth`` stores the synthetic frame's truth (evaluation and tests only).
+    ``setup`` is the camera's lens and distance, for the vision.
     """
     from handeyed.vision.pipeline import measure
     from handeyed.vision.render import encode_png
@@ -308,7 +311,8 @@ async def capture_pose(
                                 max_std_counts=STILL_STD_COUNTS * scale)  # fmt: skip
     vision_error = None
     try:
-        result = await asyncio.to_thread(measure, frame.image, pose.view, hand=hand, prompt=target)
+        result = await asyncio.to_thread(measure, frame.image, pose.view, hand=hand, prompt=target,
+                                         setup=setup)  # fmt: skip
         vision = _vision_json(result)
     except VisionError as err:
         vision_error = str(err)

@@ -33,6 +33,7 @@ from handeyed.profile.format import Profile, save_profile
 from handeyed.profile.store import shipped_dir
 from handeyed.records import CapturePose, RawRecord
 from handeyed.sinks.base import Sink
+from handeyed.vision.intrinsics import NOMINAL, CameraSetup
 
 if TYPE_CHECKING:
     from handeyed.vision.sources import CameraSource
@@ -56,6 +57,7 @@ class CalibrationController:
     person). ``keep_truth`` stores a synthetic frame's truth with each capture (evaluation).
     ``activate(name)`` is the daemon's reload-by-name; ``current_map(counts)`` maps mean counts
     with the daemon's active profile (radians), to refuse holds far from the prompt.
+    ``camera_setup`` is the camera's lens and distance as the vision assumes them.
     :attr:`sink` is the controller's tap on the stream (a sink the daemon adds to its outputs).
     """
 
@@ -72,6 +74,7 @@ class CalibrationController:
         camera_name: str = "",
         keep_truth: bool = False,
         current_map: Callable[[np.ndarray], np.ndarray] | None = None,
+        camera_setup: CameraSetup = NOMINAL,
     ) -> None:
         self.profile_dir = profile_dir
         self.sessions_dir = sessions_dir
@@ -83,6 +86,7 @@ class CalibrationController:
         self.prompter = prompter
         self.keep_truth = keep_truth
         self.current_map = current_map
+        self.camera_setup = camera_setup
         self._last_counts: np.ndarray | None = None  # the last usable hold's mean counts
         self._last_target: np.ndarray | None = None  # and the angles its prompt asked for
         self.tap: RecordTap | None = None
@@ -172,7 +176,9 @@ class CalibrationController:
             subject=subject,
             glove={"model": self.glove.model, "sensors": list(self.glove.sensors),
                    "hand": self.glove.hand, "bits": self.bits},
-            camera={"source": self.camera_name},
+            camera={"source": self.camera_name, "distance_mm": self.camera_setup.distance_mm,
+                    "intrinsics": (self.camera_setup.intrinsics.to_json()
+                                   if self.camera_setup.intrinsics else None)},
             poses=poses,
         )  # fmt: skip
 
@@ -243,7 +249,7 @@ class CalibrationController:
                     pose, prompter=self.prompter, tap=self.tap, camera=self._camera,
                     session=self.session,
                     hand=self.glove.hand, bits=self.bits, timeout_s=float(timeout_s),
-                    keep_truth=self.keep_truth, check=check,
+                    keep_truth=self.keep_truth, check=check, setup=self.camera_setup,
                 )  # fmt: skip
             except CalibrationError as err:
                 raise ControlRefused(str(err)) from err

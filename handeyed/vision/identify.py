@@ -18,6 +18,7 @@ import numpy as np
 
 from handeyed import hand as hand_model
 from handeyed.vision.camera import PinholeCamera
+from handeyed.vision.intrinsics import NOMINAL, CameraSetup
 from handeyed.vision.layout import (
     COLOUR_NAMES,
     MARKER_NAMES,
@@ -71,12 +72,13 @@ def _occluded(geom: HandGeometry, cam: PinholeCamera) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _cached_layout(
-    view: str, hand: str, prompt_bytes: bytes, hand_length: float, width: int, height: int
+    view: str, hand: str, prompt_bytes: bytes, hand_length: float, width: int, height: int,
+    setup: CameraSetup,
 ) -> ExpectedLayout:
     prompt = np.frombuffer(prompt_bytes, dtype=float).copy()
     geom = hand_geometry(prompt, hand_length=hand_length, side=hand)
     cam = camera_for(view, hand_side=hand, hand_length=hand_length, width=width, height=height,
-                     prompt=prompt)  # fmt: skip
+                     prompt=prompt, setup=setup)  # fmt: skip
     uv, z = cam.project(geom.marker_pos)
     visible = ~_occluded(geom, cam)
     visible &= (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
@@ -93,15 +95,16 @@ def expected_layout(
     hand_length: float = 185.0,
     width: int = 640,
     height: int = 480,
+    setup: CameraSetup = NOMINAL,
 ) -> ExpectedLayout:
-    """The predicted marker layout (cached per view, hand, prompt and frame size)."""
+    """The predicted marker layout (cached per view, hand, prompt, frame size and camera)."""
     p = (
         np.zeros(len(hand_model.JOINT_NAMES))
         if prompt is None
         else hand_model.angles_vector(np.asarray(prompt, float))
     )
     return _cached_layout(view, hand, np.ascontiguousarray(p, float).tobytes(),
-                          float(hand_length), int(width), int(height))  # fmt: skip
+                          float(hand_length), int(width), int(height), setup)  # fmt: skip
 
 
 @dataclass(frozen=True, slots=True)

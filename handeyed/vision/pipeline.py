@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from handeyed.errors import VisionError
+from handeyed.vision.intrinsics import NOMINAL, CameraSetup
 from handeyed.vision.markers import DEFAULT_THRESHOLDS, ColourThresholds, check_image, find_markers
 from handeyed.vision.result import VisionResult
 
@@ -24,12 +25,15 @@ def measure(
     prompt: np.ndarray | None = None,
     hand_length_mm: float = 185.0,
     thresholds: ColourThresholds = DEFAULT_THRESHOLDS,
+    setup: CameraSetup = NOMINAL,
 ) -> VisionResult:
     """Measure the joint angles (radians) that ``view`` shows in ``image`` (BGR uint8).
 
     ``prompt`` is the posture the user was asked to hold (25 angles, radians; the flat hand if
     None): it predicts where each marker should be, which is how the four colours are told apart
-    by finger. ``hand_length_mm`` is the user's hand length if known.
+    by finger. ``hand_length_mm`` is the user's hand length if known. ``setup`` is the camera
+    (its lens intrinsics and distance; default the nominal webcam): a distorted lens's image is
+    undistorted first.
     """
     from handeyed.vision.features import extract
     from handeyed.vision.identify import expected_layout, identify
@@ -41,8 +45,10 @@ def measure(
         raise VisionError(f"hand must be 'right' or 'left', got {hand!r}")
     check_image(image)
     h, w = image.shape[:2]
+    if setup.intrinsics is not None:
+        image = setup.intrinsics_at(w, h).undistort(image)
     layout = expected_layout(view, hand=hand, prompt=prompt, hand_length=hand_length_mm,
-                             width=w, height=h)  # fmt: skip
+                             width=w, height=h, setup=setup)  # fmt: skip
     blobs, rejected = find_markers(image, thresholds, marker_area=np.pi * layout.marker_px**2)
     if not blobs:
         extra = f" ({'; '.join(rejected[:3])})" if rejected else ""

@@ -10,16 +10,21 @@ gone). ``open_source(spec)`` picks one from a config value (DESIGN §4.3 ``[came
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import numpy as np
 
 from handeyed.errors import VisionError
 from handeyed.records import Frame
 from handeyed.vision.synthetic import SyntheticCamera
+
+log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -52,28 +57,103 @@ class CameraSource:
                 return
 
 
-class OpenCVSource(CameraSource):
-    """A camera device index, a stream URL or a video file, through ``cv2.VideoCapture``."""
+@dataclass(frozen=True, slots=True)
+class DeviceMode:
+    """What to ask a camera device for (``[camera]``): ``width``×``height`` px and ``fps``
+    (0: the device's default), ``exposure`` in the driver's units (V4L2: 100 µs; 0: auto)."""
 
-    def __init__(self, spec: int | str, *, view: str = "back", width: int | None = None,
-                 height: int | None = None) -> None:  # fmt: skip
+    width: int = 0
+    height: int = 0
+    fps: float = 0.0
+    exposure: float = 0.0
+
+
+#: Grabs at most per read, to get past the frames a device's driver has buffered.
+FLUSH_GRABS = 6
+#: A device that does not report its rate is taken to run at this many frames/s.
+DEFAULT_FPS = 30.0
+
+
+def grab_fresh(grab: Callable[[], bool], *, frame_s: float, max_grabs: int = FLUSH_GRABS,
+               clock: Callable[[], float] = time.monotonic) -> int:  # fmt: skip
+    """Grab frames until one was waited for, so that it was exposed after this call began.
+
+    A driver hands out its buffered frames at once; a grab that takes at least half a frame
+    period (``frame_s``, seconds) waited for the sensor. Returns the grabs made (at most
+    ``max_grabs``: a device that never makes one wait gives its newest after that many).
+    ``VisionError`` when a grab fails (device lost).
+    """
+    for n in range(1, max_grabs + 1):
+        t0 = clock()
+        if not grab():
+            raise VisionError("no frame (device lost)")
+        if clock() - t0 >= frame_s / 2:
+            return n
+    return max_grabs
+
+
+class OpenCVSource(CameraSource):
+    """A camera device (index or ``/dev/videoN``), a stream URL or a video file, through
+    ``cv2.VideoCapture``.
+
+    A live source (a device or URL) is asked for ``mode`` and for a one-frame buffer, and each
+    :meth:`read` grabs past the frames its driver buffered (:func:`grab_fresh`), so the frame is
+    one exposed after the read began: a capture pairs it with the glove's hold. A video file is
+    read frame by frame. ``open_capture`` stands in for ``cv2.VideoCapture`` and ``clock``
+    (seconds) for the monotonic clock that times the grabs (tests).
+    """
+
+    def __init__(self, spec: int | str, *, view: str = "back", mode: DeviceMode = DeviceMode(),
+                 open_capture: Callable[[int | str], Any] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:  # fmt: skip
         import cv2
 
         self.spec = spec
         self.view = view
-        self._cap: cv2.VideoCapture | None = cv2.VideoCapture(spec)
+        self.clock = clock
+        self.live = not (isinstance(spec, str) and Path(spec).is_file() and "://" not in spec)
+        self._cap: Any = (open_capture or cv2.VideoCapture)(spec)
         if not self._cap.isOpened():
             self._cap.release()
-            raise VisionError(f"camera {spec!r}: cannot open (no such device, URL or file)")
-        if width:
-            self._cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
-        if height:
-            self._cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
+            raise VisionError(
+                f"camera {spec!r}: cannot open (no such device, URL or file; for a device: is "
+                "it plugged in, and may this user open it? (the video group))"
+            )
+        self.frame_s = 1.0 / DEFAULT_FPS
+        if self.live:
+            self._apply(mode)
+
+    def _apply(self, mode: DeviceMode) -> None:
+        import cv2
+
+        cap = self._cap
+        cap.set(cv2.CAP_PROP_BUFFERSIZE, 1)  # not every backend honours it: reads drain too
+        if mode.width and mode.height:
+            cap.set(cv2.CAP_PROP_FRAME_WIDTH, mode.width)
+            cap.set(cv2.CAP_PROP_FRAME_HEIGHT, mode.height)
+            got = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+            if got != (mode.width, mode.height):
+                log.warning("camera %r: asked for %d×%d, the device gives %d×%d (camera.width, "
+                            "camera.height)", self.spec, mode.width, mode.height, *got)  # fmt: skip
+        if mode.fps:
+            cap.set(cv2.CAP_PROP_FPS, mode.fps)
+        if mode.exposure:
+            cap.set(cv2.CAP_PROP_AUTO_EXPOSURE, 1)  # V4L2: 1 is manual, 3 aperture priority
+            cap.set(cv2.CAP_PROP_EXPOSURE, mode.exposure)
+        fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        self.frame_s = 1.0 / (fps if 1.0 <= fps <= 1000.0 else DEFAULT_FPS)
 
     def read(self) -> Frame:
         if self._cap is None:
             raise VisionError(f"camera {self.spec!r}: closed")
-        ok, image = self._cap.read()
+        if self.live:
+            try:
+                grab_fresh(self._cap.grab, frame_s=self.frame_s, clock=self.clock)
+            except VisionError as err:
+                raise VisionError(f"camera {self.spec!r}: {err}") from None
+            ok, image = self._cap.retrieve()
+        else:
+            ok, image = self._cap.read()
         t_ns = time.time_ns()
         if not ok or image is None:
             raise VisionError(f"camera {self.spec!r}: no frame (end of video or device lost)")
@@ -86,14 +166,17 @@ class OpenCVSource(CameraSource):
 
 
 class FolderSource(CameraSource):
-    """The images of a folder, in name order (PNG, JPEG, BMP, TIFF)."""
+    """The images of a folder, in name order (PNG, JPEG, BMP, TIFF), or one image file."""
 
     def __init__(self, folder: str | Path, *, view: str = "back") -> None:
         self.folder = Path(folder)
         self.view = view
-        if not self.folder.is_dir():
-            raise VisionError(f"{self.folder}: not a folder of images")
-        self.files = sorted(p for p in self.folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if self.folder.is_file() and is_image_path(self.folder):
+            self.files = [self.folder]
+        elif not self.folder.is_dir():
+            raise VisionError(f"{self.folder}: not an image or a folder of images")
+        else:
+            self.files = sorted(p for p in self.folder.iterdir() if is_image_path(p))
         if not self.files:
             raise VisionError(f"{self.folder}: no images ({', '.join(IMAGE_SUFFIXES)})")
         self._next = 0
@@ -137,17 +220,25 @@ class SyntheticSource(CameraSource):
                                    hand_length_mm=self.hand_length_mm, t_ns=t_ns)  # fmt: skip
 
 
+def is_image_path(path: Path) -> bool:
+    return path.suffix.lower() in IMAGE_SUFFIXES
+
+
 def open_source(spec: str | int, *, view: str = "back",
                 angles: Callable[[int], np.ndarray] | None = None, seed: int | None = None,
-                ) -> CameraSource:  # fmt: skip
-    """A source from a ``[camera] source`` value: ``"synthetic"``, a device index (``0``), an
-    image folder, a video file or a URL. ``angles`` drives the synthetic camera."""
+                mode: DeviceMode = DeviceMode()) -> CameraSource:  # fmt: skip
+    """A source from a ``[camera] source`` value: ``"synthetic"``, a device index (``0``) or
+    path (``/dev/video0``), an image or image folder, a video file or a URL. ``angles`` drives
+    the synthetic camera; ``mode`` is asked of a device."""
     if spec == "synthetic":
         if angles is None:
             raise VisionError("the synthetic camera needs a subject (angles over time)")
         return SyntheticSource(angles, view=view, seed=seed)
     if isinstance(spec, int) or (isinstance(spec, str) and spec.isdigit()):
-        return OpenCVSource(int(spec), view=view)
-    if Path(spec).is_dir():
+        return OpenCVSource(int(spec), view=view, mode=mode)
+    path = Path(spec)
+    if path.is_dir() or (path.is_file() and is_image_path(path)):
         return FolderSource(spec, view=view)
-    return OpenCVSource(spec, view=view)
+    if not path.exists() and "://" not in spec:
+        raise VisionError(f"camera {spec!r}: no such device or file")
+    return OpenCVSource(spec, view=view, mode=mode)

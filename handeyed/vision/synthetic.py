@@ -15,6 +15,7 @@ import numpy as np
 
 from handeyed import hand as hand_model
 from handeyed.records import Frame
+from handeyed.vision.intrinsics import NOMINAL, CameraSetup
 from handeyed.vision.layout import hand_geometry
 from handeyed.vision.render import render_geometry
 from handeyed.vision.result import VisionResult
@@ -96,11 +97,13 @@ class SyntheticCamera:
         t_ns: int | None = None,
         *,
         exact: bool = False,
+        setup: CameraSetup = NOMINAL,
     ) -> Frame:
         """A frame of the hand asked to hold ``true_angles`` (25, radians) in ``view``.
 
         The returned :attr:`Frame.truth` is what was rendered (the prompt plus the user's
         deviation); ``exact=True`` renders the prompt exactly, at the nominal hand pose.
+        ``setup`` is the camera's lens and distance (its distortion is not rendered).
         """
         import cv2
 
@@ -118,7 +121,7 @@ class SyntheticCamera:
         back[:3, 3] = -centre
         pose = about @ motion @ back
         cam = camera_for(view, hand_side=hand, hand_length=hand_length_mm, width=self.width,
-                         height=self.height, pose=pose, prompt=prompt)  # fmt: skip
+                         height=self.height, pose=pose, prompt=prompt, setup=setup)  # fmt: skip
         geom = hand_geometry(truth, hand_length=hand_length_mm, side=hand)
         rng = self.rng
         light = -cam.axis + rng.normal(0.0, 0.35, 3) + np.array([0.0, 0.0, 0.4])

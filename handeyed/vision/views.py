@@ -17,6 +17,7 @@ import numpy as np
 
 from handeyed import hand
 from handeyed.vision.camera import PinholeCamera
+from handeyed.vision.intrinsics import NOMINAL, CameraSetup
 
 _LONG_FLEX = tuple(f"{f}_{j}" for f in hand.LONG_FINGERS for j in ("mcp", "pip", "dip"))
 
@@ -184,26 +185,31 @@ def camera_for(
     height: int = 480,
     pose: np.ndarray | None = None,
     prompt: np.ndarray | None = None,
+    setup: CameraSetup = NOMINAL,
 ) -> PinholeCamera:
     """The camera of ``view`` for a hand of ``hand_length`` mm.
 
     ``pose`` (4×4, optional) is a rigid motion of the hand (hand frame, mm) that the camera
     sees: the synthetic user's imperfect hold. ``prompt`` (25 angles, radians) is the posture
-    asked for: a view that follows a finger turns with it (:func:`view_geometry`). Focal length
-    scales with the image width.
+    asked for: a view that follows a finger turns with it (:func:`view_geometry`). ``setup``
+    gives the lens (default: the nominal webcam, focal length scaling with the image width) and
+    the distance to the back of the hand (the other views keep their ratio to it).
     """
     v = get_view(view) if isinstance(view, str) else view
     mirror = np.array([-1.0, 1.0, 1.0]) if hand_side == "left" else np.ones(3)
     direction, target_hl = view_geometry(v, prompt)
     target = target_hl * hand_length * mirror
-    eye = target + direction * mirror * v.distance * hand_length
+    distance_mm = (
+        setup.distance_mm * v.distance / VIEWS["back"].distance
+        if setup.distance_mm > 0
+        else v.distance * hand_length
+    )
+    eye = target + direction * mirror * distance_mm
     up = _up_for(v, direction) * mirror
-    cam = PinholeCamera.look_at(eye, target, up, width=width, height=height,
-                                focal_px=620.0 * width / 640.0)  # fmt: skip
-    if pose is None:
-        return cam
-    # Moving the hand by T is the same image as moving the camera by T⁻¹.
-    rot, trans = pose[:3, :3], pose[:3, 3]
-    new_r = cam.R @ rot
-    new_t = cam.R @ trans + cam.t
-    return PinholeCamera(cam.fx, cam.fy, cam.cx, cam.cy, width, height, new_r, new_t)
+    lens = setup.intrinsics_at(width, height)
+    cam = PinholeCamera.look_at(eye, target, up, width=width, height=height)
+    rot, trans = cam.R, cam.t
+    if pose is not None:
+        # Moving the hand by T is the same image as moving the camera by T⁻¹.
+        rot, trans = cam.R @ pose[:3, :3], cam.R @ pose[:3, 3] + cam.t
+    return PinholeCamera(lens.fx, lens.fy, lens.cx, lens.cy, width, height, rot, trans)
