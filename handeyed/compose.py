@@ -11,16 +11,15 @@ from __future__ import annotations
 
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from handeyed import paths
 from handeyed.config import Config
 from handeyed.daemon import Daemon
 from handeyed.errors import ConfigError, VisionError
 from handeyed.glove import GloveDriver, GloveInfo, Port, make_port
-from handeyed.profile.store import shipped_dir
 from handeyed.sinks import build_sinks
 from handeyed.synthetic.world import SyntheticWorld
 from handeyed.systemd import Notifier
@@ -92,8 +91,7 @@ def calibration_factory(
     """What makes calibration mode once the glove is known: the camera is the world's
     synthetic camera (its simulated user forms the prompts) or ``[camera] source``."""
     cal = config.calibration
-    profile_dir = Path(cal.profile_dir).expanduser() if cal.profile_dir else shipped_dir()
-    sessions = Path(cal.session_dir).expanduser() if cal.session_dir else profile_dir / "sessions"
+    profile_dir, sessions = paths.profile_dir(cal), paths.session_dir(cal)
     cam = config.camera
     spec = cam.source
     # The synthetic camera is the nominal webcam; a real one is as [camera] describes it.

@@ -60,9 +60,10 @@ class GloveConfig:
 class CalibrationConfig:
     """``[calibration]``: profiles are ``<profile_dir>/<active>.json``.
 
-    An empty ``profile_dir`` means the profiles shipped with handeyed (the generic ones; read
-    only, so calibration mode needs a directory of your own). ``session_dir`` holds calibration
-    sessions; empty means ``<profile_dir>/sessions``.
+    An empty ``profile_dir`` means ``<state>/profiles`` and an empty ``session_dir``
+    ``<state>/sessions``, the state directory being ``$STATE_DIRECTORY`` under systemd or
+    ``~/.local/state/handeyed`` (:mod:`handeyed.paths`); with a ``profile_dir`` set, sessions
+    default to ``<profile_dir>/sessions``. ``generic`` falls back to the shipped profile.
     """
 
     profile_dir: str = ""

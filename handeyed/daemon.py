@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from handeyed import paths
 from handeyed.config import Config
 from handeyed.control import CalibrationMode, ControlService
 from handeyed.errors import CalibrationError, HandeyedError
@@ -226,7 +227,7 @@ class Daemon:
         log.info("glove: %s, %d sensors, %s hand", info.model, info.n_sensors, info.hand)
 
         self.bits = GLOVE_MODELS[info.model].record_bits(cfg.glove.mode)
-        self._store = ProfileStore(cfg.calibration.profile_dir or None, info.model, self.bits)
+        self._store = ProfileStore(_profile_directory(cfg), info.model, self.bits)
         profile, path, source = self._startup_profile()
         mapper = Mapper.from_profile(profile, tuple(info.sensors), bits=self.bits)
         self._set_calibration(profile, path, source=source)
@@ -497,3 +498,18 @@ class Daemon:
             "uptime_s": round((time.time_ns() - self.started_ns) / 1e9, 3),
             "pid": os.getpid(),
         }
+
+
+def _profile_directory(cfg: Config) -> Path | None:
+    """``[calibration] profile_dir``, or the state directory's, made if missing (None: it
+    cannot be, and the shipped profiles are used read-only)."""
+    directory = paths.profile_dir(cfg.calibration)
+    if cfg.calibration.profile_dir:
+        return directory
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        log.warning("cannot make the profile directory %s (%s): using the shipped profiles; "
+                    "set calibration.profile_dir to calibrate", directory, err)  # fmt: skip
+        return None
+    return directory

@@ -51,6 +51,14 @@ _LONG_LIVED_THREAD_PREFIXES = ("pyo3-closure", "asyncio_", "ThreadPoolExecutor")
 
 
 @pytest.fixture(autouse=True)
+def own_state_directory(tmp_path_factory, monkeypatch):
+    """Each test (and every daemon it starts) keeps profiles and sessions in its own state
+    directory, never the user's (~/.local/state/handeyed) or systemd's."""
+    monkeypatch.delenv("STATE_DIRECTORY", raising=False)
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path_factory.mktemp("state")))
+
+
+@pytest.fixture(autouse=True)
 def no_leaks():
     threads_before = set(threading.enumerate())
     ptys_before = _pty_fds()

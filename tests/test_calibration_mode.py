@@ -91,12 +91,29 @@ def test_calibrate_refusals_and_resume(zenoh_endpoint, tmp_path):
 
 
 def test_calibration_needs_a_writable_profile_dir(zenoh_endpoint):
-    with DaemonProcess(zenoh_endpoint, "--emulate") as daemon:  # shipped profiles: read-only
+    from handeyed.profile.store import shipped_dir
+
+    with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(shipped_dir())) as daemon:
         with client(zenoh_endpoint) as session:
             wait_status(session, f"{PREFIX}/status", lambda s: s["state"] == "running")
             r = query(session, f"{PREFIX}/control/calibrate/start", '{"subject": "x"}')
             assert r[0][0] == "err" and "profile_dir" in r[0][1]["error"]
         daemon.stop()
+
+
+def test_without_a_profile_dir_calibration_writes_to_the_state_directory(zenoh_endpoint, tmp_path):
+    """The shipped configuration names no profile directory: calibration still starts, and its
+    session and profile go to the state directory ($STATE_DIRECTORY under systemd)."""
+    state = tmp_path / "state"
+    with DaemonProcess(zenoh_endpoint, "--emulate", env={"STATE_DIRECTORY": str(state)}) as daemon:
+        with client(zenoh_endpoint) as session:
+            wait_status(session, f"{PREFIX}/status", lambda s: s["state"] == "running")
+            r = query(session, f"{PREFIX}/control/calibrate/start", '{"subject": "x", "quick": true}')
+            assert r[0][0] == "ok", r
+            assert r[0][1]["session"].startswith(str(state / "sessions"))
+            query(session, f"{PREFIX}/control/calibrate/cancel")
+        daemon.stop()
+    assert (state / "profiles").is_dir() and (state / "sessions" / "x" / "session.json").is_file()
 
 
 def test_evaluate_small_run_writes_the_contract_json(tmp_path):

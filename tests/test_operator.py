@@ -9,7 +9,16 @@ import subprocess
 import sys
 
 import pytest
-from daemon_harness import DaemonProcess, client, copy_profile, query, wait_status
+from conftest import free_tcp_port
+from daemon_harness import (
+    Collector,
+    DaemonProcess,
+    client,
+    copy_profile,
+    query,
+    subscribe,
+    wait_status,
+)
 
 from handeyed.profile.store import shipped_dir
 
@@ -96,6 +105,30 @@ def test_client_commands_find_the_daemon_from_its_config_and_a_left_glove_by_its
         status = cli("status", "--config", str(config))
         assert "handeyed/left: running" in status.stdout, status.stderr
         daemon.stop()
+
+
+def test_two_gloves_need_two_listen_ports_and_a_client_of_one_sees_both(zenoh_endpoint, tmp_path):
+    """The template unit's two instances: a second daemon on the first one's port exits 2
+    naming zenoh.listen; on its own port, connected to the first, both gloves reach a client of
+    the first."""
+    subject = tmp_path / "left.toml"
+    subject.write_text(cli("subject", "new", "--seed", "7", "--hand", "left").stdout)
+    with DaemonProcess(zenoh_endpoint, "--emulate") as right:
+        running(zenoh_endpoint)
+        with DaemonProcess(zenoh_endpoint, "--emulate", str(subject)) as clash:
+            clash.proc.wait(timeout=30.0)  # it exits by itself
+            code, err = clash.stop()
+        assert code == 2 and "zenoh.listen:" in err and "is in use" in err, err
+        second = f"tcp/127.0.0.1:{free_tcp_port()}"
+        config = tmp_path / "left-daemon.toml"
+        config.write_text(f'[zenoh]\nconnect = ["{zenoh_endpoint}"]\n')
+        with DaemonProcess(second, "--emulate", str(subject), "--config", str(config)) as left:
+            gloves = Collector()
+            with client(zenoh_endpoint) as session:
+                subscribe(session, "handeyed/*/joints", gloves)
+                gloves.wait_for(lambda got: {m["glove"] for m in got} == {"left", "right"}, timeout=30)
+            left.stop()
+        right.stop()
 
 
 def test_a_client_with_no_daemon_gives_up_with_one_line(zenoh_endpoint):

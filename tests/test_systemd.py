@@ -109,6 +109,36 @@ def test_unit_files_declare_notify_and_hardening(unit):
         assert line in text, line
 
 
+def _directives(unit: str) -> dict[str, list[str]]:
+    """Each directive of a unit file and its values, in order (repeated ones accumulate)."""
+    found: dict[str, list[str]] = {}
+    for line in (REPO / "systemd" / unit).read_text().splitlines():
+        line = line.strip()
+        if line and not line.startswith(("#", "[")) and "=" in line:
+            key, _, value = line.partition("=")
+            found.setdefault(key, []).append(value)
+    return found
+
+
+@pytest.mark.parametrize("unit", ["handeyed.service", "handeyed@.service"])
+def test_units_allow_the_glove_and_the_camera_and_write_only_their_state_directory(unit):
+    d = _directives(unit)
+    assert d["DevicePolicy"] == ["closed"]
+    allowed = {v.split()[0] for v in d["DeviceAllow"]}
+    assert {"char-ttyUSB", "char-ttyACM", "char-video4linux"} <= allowed  # glove and camera
+    assert set(d["SupplementaryGroups"][0].split()) == {"dialout", "video"}
+    assert d["StateDirectory"][0].startswith("handeyed")  # profiles and sessions (handeyed.paths)
+    assert "ReadWritePaths" not in d  # ProtectSystem=strict: the state directory is all it writes
+    assert d["ExecStart"][0].split()[1:3] == ["run", "--config"]
+
+
+def test_the_readme_installs_the_service_with_the_vision_extra():
+    readme = (REPO / "README.md").read_text()
+    install = [ln for ln in readme.splitlines() if "/opt/handeyed/venv/bin/pip install" in ln]
+    assert install and all("[vision]" in ln for ln in install)
+    assert "--groups dialout,video" in readme
+
+
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not installed")
 @pytest.mark.parametrize(("unit", "instance"), [("handeyed.service", "handeyed.service"),
                                                  ("handeyed@.service", "handeyed@right.service")])

@@ -126,11 +126,21 @@ def client_config_for(cfg: ZenohConfig, endpoints: Iterable[str]) -> zenoh.Confi
 
 
 def open_session(conf: zenoh.Config) -> zenoh.Session:
-    """``zenoh.open``; TransportError with Zenoh's reason when it fails."""
+    """``zenoh.open``; TransportError with Zenoh's reason when it fails, or ConfigError naming
+    ``zenoh.listen`` when a listen endpoint is taken (by another daemon: retrying cannot help,
+    each instance needs its own port)."""
     try:
         return zenoh.open(conf)
     except zenoh.ZError as err:
-        raise TransportError(f"cannot open the Zenoh session: {err}") from err
+        text = str(err)
+        if "Address already in use" in text:
+            endpoint = text.split("bound to ", 1)[-1].split(":", 2)
+            where = ":".join(endpoint[:2]) if len(endpoint) >= 2 else "the endpoint"
+            raise ConfigError(
+                f"{where} is in use (another handeyed? each daemon needs its own listen port)",
+                key="zenoh.listen",
+            ) from err
+        raise TransportError(f"cannot open the Zenoh session: {text}") from err
 
 
 def open_client(
