@@ -1,6 +1,7 @@
 """``handeyed fit SESSION_DIR -o PROFILE``: a stored session in, a valid profile and report out."""
 
 import numpy as np
+import pytest
 
 from handeyed.calibration.session import Session
 from handeyed.cli import main
@@ -59,3 +60,14 @@ def test_fit_errors_are_one_line_exit_2(tmp_path, capsys):
     assert main(["fit", str(tmp_path / "empty"), "-o", str(tmp_path / "p.json")]) == 2
     assert "no captures" in capsys.readouterr().err
     assert not (tmp_path / "p.json").exists()
+
+
+def test_fit_offers_exactly_the_fitters_models_and_says_how_many(capsys):
+    from handeyed.calibration.fit import MODELS
+    from handeyed.commands.fit import FIT_MODELS
+
+    assert FIT_MODELS == MODELS
+    with pytest.raises(SystemExit):
+        main(["fit", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"default all {len(MODELS)}" in text and "four" not in text

@@ -2,10 +2,11 @@
 
 The figure is the time :func:`~handeyed.calibration.fit.fit_profile` takes on 2,000 synthetic
 captures of a 22-sensor glove (curved, cross-coupled, a few gross labels) with 5-fold CV and all
-four models. The baseline, measured in the same run, does the same fits the plain way: per
-joint, per model, per fold a ``numpy.linalg.lstsq`` solve; the ridge penalty chosen by an inner
-5-fold CV of ``lstsq`` solves over the same penalty grid (plain ``lstsq`` offers no
-leave-one-out shortcut). Both see the same labels, sensors, folds and feature standardisation.
+the models (:data:`~handeyed.calibration.fit.MODELS`). The baseline, measured in the same run,
+does the same fits the plain way: per joint, per model, per fold a ``numpy.linalg.lstsq`` solve;
+the ridge penalty chosen by an inner 5-fold CV of ``lstsq`` solves over the same penalty grid
+(plain ``lstsq`` offers no leave-one-out shortcut). Both see the same labels, sensors, folds and
+feature standardisation.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from handeyed.bench import Figure, Report, median
-from handeyed.calibration.fit import FitData, FitResult, _fold_ids, fit_profile
+from handeyed.calibration.fit import MODELS, FitData, FitResult, _fold_ids, fit_profile
 from handeyed.calibration.fit_models import RIDGE_ALPHAS, Standardiser, feature_map
 from handeyed.calibration.fit_synthetic import synthetic_fit_data
 from handeyed.hand import JOINT_INDEX
@@ -115,8 +116,8 @@ def run(report: Report) -> dict[str, Figure]:
     return {
         "fit_all_models_2000_cv5": Figure(
             ours, "s", base, target="<= 1 s",
-            note=f"4 models, 25 joints, {FOLDS}-fold CV, ridge penalty by exact LOO; baseline: "
-            f"plain lstsq per joint per fold, penalty by inner {FOLDS}-fold CV. "
+            note=f"{len(MODELS)} models, 25 joints, {FOLDS}-fold CV, ridge penalty by exact LOO; "
+            f"baseline: plain lstsq per joint per fold, penalty by inner {FOLDS}-fold CV. "
             f"RMS CV RMSE of the chosen models {our_cv:.2f}° (baseline {base_cv:.2f}°)",
         ),
         "fit_paper_models_2000_cv5": Figure(

@@ -16,10 +16,13 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="calibrate a user on a running daemon (prompts, captures, fit, activate)",
         description=(
             "Drive a calibration session on a running daemon over Zenoh: for each prompted pose "
-            "(flat, fist, finger bends, spreads, thumb positions, grasps) form the pose in front "
-            "of the camera and hold still; the daemon captures the camera frame with the glove "
-            "samples of the hold, measures the angles, and stores the capture durably. Then the "
-            "map is fitted, written to <profile_dir>/<subject>.json and activated live. With an "
+            "(flat, fist, finger bends, spreads, thumb positions, grasps) move into the pose in "
+            "front of the camera and hold still; once the hand has left the previous pose and "
+            "held still near the prompt, the daemon captures a camera frame from inside the hold "
+            "with its glove samples, measures the angles, and stores the capture durably; a "
+            "frame in which the camera saw no hand is asked for again. Then the map is fitted, "
+            "written to <profile_dir>/<subject>.json and activated live (and kept active across "
+            "restarts). Ctrl-C or a timeout ends the session; --resume continues it. With an "
             "emulated glove (run --emulate) the synthetic subject follows the prompts itself."
         ),
     )
@@ -115,7 +118,7 @@ def _session(daemon: Daemon, args: argparse.Namespace, prompts_dir: Path | None)
         if prompts_dir:
             _draw_prompt(pose, prompts_dir / f"{i:02d}-{pose['name']}.png")
         for attempt in range(1, max(1, args.retakes) + 1):
-            how = "press Enter when you hold it" if args.manual else "hold still"
+            how = "press Enter when you hold it" if args.manual else "move into it, hold still"
             print(f"[{i}/{len(todo)}] {pose['name']} ({pose['view']} view): {pose['prompt']}"
                   f" — {how} …", flush=True)  # fmt: skip
             if args.manual:

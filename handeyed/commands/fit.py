@@ -6,6 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
+#: The models ``--model`` offers: the fitter's (a test keeps the two the same; importing the
+#: fitter here would load NumPy for ``--help``).
+FIT_MODELS = ("linear", "linear2", "coupled", "ridge", "poly")
+
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
@@ -13,9 +17,9 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="fit a calibration profile from a stored session",
         description=(
             "Fit the sensor-to-angle map of every joint from a calibration session directory "
-            "(the paper's linear/linear2 models, plus ridge and poly; each joint keeps the model "
-            "with the lowest cross-validated error), print the fit report, and write the profile "
-            "atomically. Reads only SESSION_DIR. See docs/fitting.md."
+            "(the paper's linear and linear2 models, plus coupled, ridge and poly; each joint "
+            "keeps the model with the lowest cross-validated error), print the fit report, and "
+            "write the profile atomically. Reads only SESSION_DIR. See docs/fitting.md."
         ),
     )
     p.add_argument("session", metavar="SESSION_DIR")
@@ -23,8 +27,8 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--model",
         action="append",
-        choices=["linear", "linear2", "coupled", "ridge", "poly"],
-        help="models to consider (repeatable; default all four)",
+        choices=FIT_MODELS,
+        help=f"models to consider (repeatable; default all {len(FIT_MODELS)})",
     )
     p.add_argument("--id", help="profile id (default: subject and time)")
     p.add_argument("--plot", metavar="PNG", help="also write the fit plot (needs opencv)")

@@ -1,4 +1,4 @@
-"""Which marker blob is which marker: identification by layout (four colours, 19 markers).
+"""Which marker blob is which marker: identification by layout (four colours, 24 markers).
 
 A colour only says a marker's joint level (see :mod:`handeyed.vision.layout`); its finger
 comes from where it sits. The pipeline knows the view and, in calibration, the prompted pose,
