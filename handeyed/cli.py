@@ -44,6 +44,7 @@ COMMANDS: dict[str, str] = {
     "evaluate": "handeyed.commands.evaluate",
     "subject": "handeyed.commands.subject",
     "render": "handeyed.commands.render",
+    "markers": "handeyed.commands.markers",
     "bench": "handeyed.commands.bench",
 }
 
