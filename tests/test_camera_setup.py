@@ -416,3 +416,26 @@ def test_a_device_source_reads_past_the_buffered_frames_and_applies_the_mode(cap
     assert device.props[cv2.CAP_PROP_FPS] == 30 and device.props[cv2.CAP_PROP_EXPOSURE] == 156
     assert device.props[cv2.CAP_PROP_AUTO_EXPOSURE] == 1  # manual, so the exposure holds
     assert "asked for 1280×720, the device gives 640×480" in caplog.text
+
+
+@pytest.mark.parametrize(("side", "thumb_on"), [("right", "left"), ("left", "right")])
+def test_the_cameras_see_a_hand_as_a_real_camera_does(side, thumb_on):
+    """A real right hand seen from its back with the fingers up has its thumb on the image's
+    left (the hand frame is left-handed for a right hand, the world a webcam films is not):
+    the vision's predictions and every render, prompts included, agree with a real camera."""
+    from handeyed.vision.identify import expected_layout
+    from handeyed.vision.layout import MARKER_NAMES
+    from handeyed.vision.markers import find_markers
+    from handeyed.vision.synthetic import SyntheticCamera
+
+    layout = expected_layout("back", hand=side)
+    u = dict(zip(MARKER_NAMES, layout.uv[:, 0], strict=True))
+    assert (u["thumb_nail"] < u["middle_nail"] < u["pinky_nail"]) == (thumb_on == "left")
+    assert (u["thumb_nail"] > u["middle_nail"] > u["pinky_nail"]) == (thumb_on == "right")
+    assert np.linalg.det(layout.camera.R) == pytest.approx(-1.0)
+    # What the synthetic camera renders is drawn through the same camera: the thumb's nail
+    # marker is where the layout says, on that side.
+    frame = SyntheticCamera(0).capture(np.zeros(25), "back", hand=side, exact=True)
+    blobs, _ = find_markers(frame.image, marker_area=np.pi * layout.marker_px**2)
+    nail = np.array([u["thumb_nail"], layout.uv[MARKER_NAMES.index("thumb_nail"), 1]])
+    assert min(np.hypot(b.x_px - nail[0], b.y_px - nail[1]) for b in blobs if b.colour == "yellow") < 3

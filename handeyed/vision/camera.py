@@ -36,16 +36,24 @@ class PinholeCamera:
         height: int = 480,
         focal_px: float = 620.0,
     ) -> PinholeCamera:
-        """A camera at ``eye`` (mm, hand frame) looking at ``target``, ``up`` toward image top."""
+        """A camera at ``eye`` (mm, hand frame) looking at ``target``, ``up`` toward image top.
+
+        The hand frame is left-handed for a right hand (``+x`` to the thumb, ``+y`` distal,
+        ``+z`` dorsal: :mod:`handeyed.hand`), while the world a real camera films is not: a
+        real right hand seen from its back with the fingers up has its thumb on the image's
+        left. So image right is ``up × z`` here, not ``z × up``: the camera's rows are a
+        reflection (``det R = -1``), and every image drawn or measured through it is what a
+        real camera would see of the hand.
+        """
         eye = np.asarray(eye, float)
         z = np.asarray(target, float) - eye
         z /= np.linalg.norm(z)
-        x = np.cross(z, np.asarray(up, float))  # image right; y down = z × x
+        x = np.cross(np.asarray(up, float), z)  # image right
         norm = np.linalg.norm(x)
         if norm < 1e-9:
             raise ValueError("camera 'up' is parallel to the viewing direction")
         x /= norm
-        y = np.cross(z, x)
+        y = np.cross(x, z)  # image down (toward -up)
         r = np.vstack([x, y, z])
         return cls(focal_px, focal_px, width / 2.0, height / 2.0, width, height, r, -r @ eye)
 
