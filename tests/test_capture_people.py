@@ -75,23 +75,27 @@ def nearest(truth: dict[str, float], poses: list) -> str:
 
 
 FIRST, SECOND = "flex-0-0-radial", "flex-60-70-radial"  # a flat hand, then a deep curl
+#: A bend close enough to the flat hand that holding the flat hand passes for it by the map
+#: (RMS within MATCH_DEG): only the movement check tells them apart.
+NEAR = "flex-30-40-radial"
 
 
-def prompts() -> list:
+def prompts(second: str = SECOND) -> list:
     by_name = {p.name: p for p in pose_set()}
-    return [by_name[FIRST], by_name[SECOND]]
+    return [by_name[FIRST], by_name[second]]
 
 
-async def test_a_lingering_user_is_not_captured_in_the_previous_pose(tmp_path):
+@pytest.mark.parametrize("second", [SECOND, NEAR])
+async def test_a_lingering_user_is_not_captured_in_the_previous_pose(tmp_path, second):
     async with calibrating(tmp_path) as (ctl, _):
         await ctl.start({"subject": "lin", "quick": True})
-        ctl.poses = prompts()
+        ctl.poses = prompts(second)
         await ctl.capture({"pose": FIRST, "timeout_s": 20})
-        ctl.prompter.linger_s = 1.5  # still holding the flat hand when the curl is prompted
-        await ctl.capture({"pose": SECOND, "timeout_s": 20})
+        ctl.prompter.linger_s = 1.5  # still holding the flat hand when the bend is prompted
+        await ctl.capture({"pose": second, "timeout_s": 20})
         caps = ctl.session.captures()
-    # The capture waited for the hand to leave the flat pose and took the curl.
-    assert [nearest(c.truth, prompts()) for c in caps] == [FIRST, SECOND]
+    # The capture waited for the hand to leave the flat pose and took the bend.
+    assert [nearest(c.truth, prompts(second)) for c in caps] == [FIRST, second]
     assert caps[1].t_ns[0] - caps[0].t_ns[-1] > 1.5e9
 
 
@@ -227,3 +231,26 @@ def test_only_a_frame_that_saw_hardly_a_marker_is_retaken():
     assert _retake_reason({"angles": {}, "markers": [marker] * 8}, None) is None  # a deep curl
     assert "found 2 marker(s)" in _retake_reason({"angles": {}, "markers": [marker] * 2}, None)
     assert "measured nothing: blurred" in _retake_reason({}, "blurred")
+
+
+async def test_the_redo_waits_for_a_lingering_user_to_leave_the_pose_they_were_in(tmp_path):
+    """--redo had the flaw too: someone still holding a bend when the re-don's flat hand is
+    prompted is not captured as the flat hand (the bend is near enough to pass the map's
+    check: the movement from the prompt is what waits)."""
+    import shutil
+
+    from handeyed.profile.store import shipped_generic_path
+
+    shutil.copy(shipped_generic_path("cg2-22"), tmp_path / "red.json")
+    by_name = {p.name: p for p in pose_set()}
+    async with calibrating(tmp_path) as (ctl, _):
+        ctl.prompter.follow(by_name[NEAR])  # holding a bend
+        await asyncio.sleep(1.0)
+        ctl.prompter.linger_s = 1.5  # and still holding it when the re-don starts
+        await ctl.redo({"subject": "red", "timeout_s": 20})
+        directory = max((tmp_path / "sessions").glob("red-redo-*"))
+        caps = Session.open(directory).captures()
+    flat = np.zeros(len(JOINT_NAMES))
+    for cap in caps:
+        held = np.array([cap.truth[j] for j in JOINT_NAMES])
+        assert np.degrees(np.abs(held - flat)).max() < 20, cap.pose  # the flat hand, not the bend

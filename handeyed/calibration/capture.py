@@ -377,7 +377,10 @@ async def prompt_and_capture(
     first notes where the hand was when the prompt appeared)."""
     check: HoldCheck | None = capture.get("check")
     if check is not None and check.moved_from is None and check.from_prompt:
-        before = capture["tap"].window(0.1)
+        tap: RecordTap = capture["tap"]
+        if not tap.newest_ns:  # a session just opened: its tap has seen no record yet
+            await tap.wait(timeout_s=1.0)
+        before = tap.window(0.1)
         if before:
             capture["check"] = replace(check, moved_from=_mean_counts(before))
     if prompter is not None:
