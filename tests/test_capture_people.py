@@ -254,3 +254,22 @@ async def test_the_redo_waits_for_a_lingering_user_to_leave_the_pose_they_were_i
     for cap in caps:
         held = np.array([cap.truth[j] for j in JOINT_NAMES])
         assert np.degrees(np.abs(held - flat)).max() < 20, cap.pose  # the flat hand, not the bend
+
+
+async def test_cancel_stops_a_capture_under_way_and_a_new_session_starts_at_once(tmp_path):
+    async with calibrating(tmp_path) as (ctl, _):
+        await ctl.start({"subject": "can", "quick": True})
+        ctl.poses = prompts()
+        await ctl.capture({"pose": FIRST, "timeout_s": 20})
+        ctl.prompter.linger_s = 60.0  # never moves on: this capture would wait its 20 s
+        waiting = asyncio.ensure_future(ctl.capture({"pose": SECOND, "timeout_s": 20}))
+        await asyncio.sleep(0.3)
+        assert not waiting.done()
+        await ctl.cancel({})
+        with pytest.raises(ControlRefused, match="cancelled during this capture"):
+            await asyncio.wait_for(waiting, 2.0)  # answered now, not after 20 s
+        ctl.prompter.linger_s = 0.0
+        again = await ctl.start({"subject": "can", "quick": True})
+        ctl.poses = prompts()
+        out = await ctl.capture({"pose": FIRST, "timeout_s": 20})  # the lock is free
+        assert again["session"] != str(tmp_path / "sessions" / "can") and out["retake"] is None

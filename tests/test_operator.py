@@ -135,3 +135,29 @@ def test_a_client_with_no_daemon_gives_up_with_one_line(zenoh_endpoint):
     out = cli("status", "--connect", zenoh_endpoint, "--wait", "1")
     assert out.returncode == 1
     assert len(out.stderr.strip().splitlines()) <= 2 and "Traceback" not in out.stderr
+
+
+def test_ctrl_c_in_calibrate_ends_the_session_and_a_new_one_starts_at_once(zenoh_endpoint, tmp_path):
+    import signal
+
+    at = ["--connect", zenoh_endpoint]
+    with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path)) as daemon:
+        running(zenoh_endpoint)
+        proc = subprocess.Popen([sys.executable, "-m", "handeyed", "calibrate", "--subject", "eve",
+                                 "--quick", *at], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)  # fmt: skip
+        assert proc.stdout is not None
+        for line in proc.stdout:  # the first prompt is up: a capture is under way
+            if line.startswith("[1/"):
+                break
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 130 and "cancelled" in err, err
+        with client(zenoh_endpoint) as session:
+            state = query(session, "handeyed/right/status")[0][1]["calibration_mode"]["state"]
+            assert state == "idle"
+            again = query(session, "handeyed/right/control/calibrate/start", '{"subject": "eve"}')
+            assert again[0][0] == "ok", again
+            query(session, "handeyed/right/control/calibrate/cancel")
+        code, err = daemon.stop()
+    assert code == 0, err

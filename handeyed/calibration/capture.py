@@ -71,10 +71,16 @@ class RecordTap:
         self._event.set()
 
     async def wait(self, timeout_s: float) -> bool:
-        """Wait for the next record; False on timeout."""
+        """Wait for the next record; False on timeout.
+
+        ``asyncio.timeout``, not ``wait_for``: on Python 3.11 ``wait_for`` can swallow a
+        cancellation that arrives as the event is set, which at 100 records/s is often, and a
+        cancelled capture would run on.
+        """
         self._event.clear()
         try:
-            await asyncio.wait_for(self._event.wait(), timeout_s)
+            async with asyncio.timeout(timeout_s):
+                await self._event.wait()
         except TimeoutError:
             return False
         return True

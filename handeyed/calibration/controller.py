@@ -96,6 +96,8 @@ class CalibrationController:
         self.state = "idle"
         self._camera: CameraSource | None = None
         self._busy = asyncio.Lock()
+        self._work: asyncio.Future[Any] | None = None  # the capture under way
+        self._stopped: asyncio.Future[Any] | None = None  # the capture cancel() stopped
         self.last_fit: dict[str, Any] | None = None
         self.sink = _SessionTap(self)
 
@@ -244,15 +246,26 @@ class CalibrationController:
             angles_of=None if manual else self.current_map,
         )
         async with self._busy:
+            # The capture runs as its own task, so that cancel() can stop it and this request
+            # still gets an answer.
+            work = asyncio.ensure_future(prompt_and_capture(
+                pose, prompter=self.prompter, tap=self.tap, camera=self._camera,
+                session=self.session,
+                hand=self.glove.hand, bits=self.bits, timeout_s=float(timeout_s),
+                keep_truth=self.keep_truth, check=check, setup=self.camera_setup,
+            ))  # fmt: skip
+            self._work = work
             try:
-                outcome = await prompt_and_capture(
-                    pose, prompter=self.prompter, tap=self.tap, camera=self._camera,
-                    session=self.session,
-                    hand=self.glove.hand, bits=self.bits, timeout_s=float(timeout_s),
-                    keep_truth=self.keep_truth, check=check, setup=self.camera_setup,
-                )  # fmt: skip
+                outcome = await work
+            except asyncio.CancelledError:
+                if work.cancelled() and self._stopped is work:
+                    raise ControlRefused("the session was cancelled during this capture") from None
+                work.cancel()  # this request was cancelled (the daemon stops): so is the capture
+                raise
             except CalibrationError as err:
                 raise ControlRefused(str(err)) from err
+            finally:
+                self._work = None
         if outcome.retake is None:
             self._last_counts, self._last_target = outcome.counts, target
             log.info("captured %s (%s): %d joints measured", pose.name, pose.view,
@@ -354,8 +367,17 @@ class CalibrationController:
                 "active": activated.get("active")}  # fmt: skip
 
     async def cancel(self, body: dict[str, Any]) -> dict[str, Any]:
-        """End the session (its captures stay on disk; start with resume to go on)."""
+        """End the session (its captures stay on disk; start with resume to go on). A capture
+        under way is stopped first (its request is answered that it was cancelled), so a new
+        session can start at once."""
         was = self.status()
+        work = self._work
+        if work is not None and not work.done():
+            self._stopped = work
+            work.cancel()
+            await asyncio.wait([work])
+            async with self._busy:  # the capture request has let go of the session
+                pass
         if self.prompter is not None:
             self.prompter.release()
         if self._camera is not None:

@@ -11,6 +11,7 @@ gone). ``open_source(spec)`` picks one from a config value (DESIGN §4.3 ``[came
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -111,6 +112,9 @@ class OpenCVSource(CameraSource):
         self.spec = spec
         self.view = view
         self.clock = clock
+        # A read runs on a worker thread; close() from the loop waits for it, never frees the
+        # device under it.
+        self._lock = threading.Lock()
         self.live = not (isinstance(spec, str) and Path(spec).is_file() and "://" not in spec)
         self._cap: Any = (open_capture or cv2.VideoCapture)(spec)
         if not self._cap.isOpened():
@@ -144,6 +148,10 @@ class OpenCVSource(CameraSource):
         self.frame_s = 1.0 / (fps if 1.0 <= fps <= 1000.0 else DEFAULT_FPS)
 
     def read(self) -> Frame:
+        with self._lock:
+            return self._read()
+
+    def _read(self) -> Frame:
         if self._cap is None:
             raise VisionError(f"camera {self.spec!r}: closed")
         if self.live:
@@ -160,9 +168,10 @@ class OpenCVSource(CameraSource):
         return Frame(image=image, t_ns=t_ns, view=self.view)
 
     def close(self) -> None:
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
+        with self._lock:
+            if self._cap is not None:
+                self._cap.release()
+                self._cap = None
 
 
 class FolderSource(CameraSource):
