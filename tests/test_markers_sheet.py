@@ -13,7 +13,7 @@ import pytest
 
 from handeyed import hand
 from handeyed.cli import main as cli_main
-from handeyed.vision import layout, sheet
+from handeyed.vision import drawing, layout, sheet
 
 SVG = "{http://www.w3.org/2000/svg}"
 PT_PER_MM = 72.0 / 25.4
@@ -101,10 +101,10 @@ def test_fills_are_the_pipeline_colours_converted_from_bgr_to_rgb():
 @pytest.mark.parametrize("hand_length", [120.0, 185.0, 260.0])
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_everything_is_drawn_inside_the_page_margins(hand_length, side):
-    printable = sheet.Box(10.0, 10.0, 200.0, 287.0)
+    printable = drawing.Box(10.0, 10.0, 200.0, 287.0)
     for page in sheet.sheet_pages(hand_length, side):
         for item in page.items:
-            assert sheet.item_bounds(item).inside(printable), item
+            assert drawing.item_bounds(item).inside(printable), item
     # and the SVG says the same of its circles (in page coordinates: each page is a shifted <g>)
     for page in _pages(hand_length, side):
         for c in page.iter(SVG + "circle"):
@@ -199,8 +199,8 @@ def test_left_hand_diagram_is_the_mirror_image_of_the_right():
 @pytest.mark.parametrize("side", ["right", "left"])
 def test_labels_cover_neither_markers_nor_each_other(hand_length, side):
     items = sheet.sheet_pages(hand_length, side)[1].items
-    labels = [sheet.item_bounds(i) for i in items if getattr(i, "kind", "") == "label"]
-    markers = [i for i in items if isinstance(i, sheet.Circle) and i.kind == "marker"]
+    labels = [drawing.item_bounds(i) for i in items if getattr(i, "kind", "") == "label"]
+    markers = [i for i in items if isinstance(i, drawing.Circle) and i.kind == "marker"]
     assert len(labels) == len(markers) == 24
     for k, box in enumerate(labels):
         assert not any(box.hits_circle(m.cx, m.cy, m.r) for m in markers)

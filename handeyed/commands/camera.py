@@ -1,5 +1,6 @@
-"""``handeyed camera calibrate|check``: set up the calibration camera.
+"""``handeyed camera board|calibrate|check``: set up the calibration camera.
 
+``board`` writes the checkerboard to print (PDF or SVG, true size; no OpenCV needed).
 ``calibrate`` measures the lens (focal lengths, principal point, distortion) from photos of a
 printed checkerboard, from files or taken live from the camera, and writes the intrinsics file
 ``[camera] intrinsics`` names. ``check`` shows what the vision sees in a frame from the camera,
@@ -28,13 +29,31 @@ if TYPE_CHECKING:
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = sub.add_parser(
         "camera",
-        help="calibrate the camera's lens, check what the vision sees",
+        help="print a checkerboard, calibrate the camera's lens, check what the vision sees",
         description=(
-            "Set up the calibration camera: measure its lens from checkerboard photos "
-            "(calibrate), and check what the vision sees of the gloved hand (check)."
+            "Set up the calibration camera: write a checkerboard to print (board), measure "
+            "its lens from photos of it (calibrate), and check what the vision sees of the "
+            "gloved hand (check)."
         ),
     )
     kinds = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    b = kinds.add_parser(
+        "board",
+        help="write a checkerboard to print for calibrate (PDF or SVG)",
+        description=(
+            "Write a checkerboard page for calibrate: (COLS+1)×(ROWS+1) squares at true size on "
+            "A4 (landscape if that fits it better), a 50 mm scale bar and instructions. Print "
+            "it at 100 % (no fit-to-page), measure a square and pass that as --square-mm to "
+            "calibrate; glue it on something flat and stiff."
+        ),
+    )
+    b.add_argument("-o", "--output", type=Path, required=True, metavar="FILE",
+                   help="board.pdf or board.svg")  # fmt: skip
+    b.add_argument("--board", default="9x6", metavar="COLSxROWS",
+                   help="inner corners of the board, each way (default 9x6: a board of 10×7 "
+                        "squares)")  # fmt: skip
+    b.add_argument("--square-mm", type=float, default=25.0, metavar="MM",
+                   help="side of one square as drawn (default 25 mm)")  # fmt: skip
     c = kinds.add_parser(
         "calibrate",
         help="lens intrinsics from checkerboard photos",
@@ -130,10 +149,47 @@ def _open(cam: CameraConfig, *, view: str = "back") -> Any:
 def main(args: argparse.Namespace) -> int:
     from handeyed.vision import require_vision
 
+    if args.action == "board":
+        return _board(args)
     require_vision()
     if args.action == "calibrate":
         return _calibrate(args)
     return _check(args)
+
+
+# --- board ------------------------------------------------------------------------------------
+
+
+def _board(args: argparse.Namespace) -> int:
+    from handeyed.files import write_atomic
+    from handeyed.vision.board_sheet import board_pdf, board_svg
+    from handeyed.vision.lens_calibration import BoardSpec
+
+    suffix = args.output.suffix.lower()
+    if suffix not in (".pdf", ".svg"):
+        kind = f"suffix {args.output.suffix!r}" if suffix else "no suffix"
+        raise ConfigError(f"{args.output}: cannot write a board with {kind}; name the file .pdf "
+                          "or .svg", key="--output")  # fmt: skip
+    if not 0.0 < args.square_mm < float("inf"):
+        raise ConfigError(f"must be > 0 mm, got {args.square_mm:g}", key="--square-mm")
+    try:
+        board = BoardSpec.parse(args.board, args.square_mm)
+    except ValueError as err:
+        raise ConfigError(str(err), key="--board") from None
+    try:  # the board is valid: what can still go wrong is that it does not fit the page
+        data = board_pdf(board) if suffix == ".pdf" else board_svg(board).encode()
+    except ValueError as err:
+        raise ConfigError(str(err), key="--square-mm") from None
+    try:
+        write_atomic(args.output, data)
+    except OSError as err:
+        raise ConfigError(f"cannot write {args.output}: {err.strerror or err}",
+                          key="--output") from err  # fmt: skip
+    print(f"checkerboard {board.cols}x{board.rows} (inner corners), {board.square_mm:g} mm "
+          f"squares, written to {args.output}: print at 100 % (check the 50 mm bar), measure "
+          f"a square, then calibrate --board {board.cols}x{board.rows} --square-mm "
+          "MEASURED")  # fmt: skip
+    return 0
 
 
 # --- calibrate --------------------------------------------------------------------------------

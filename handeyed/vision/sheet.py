@@ -8,11 +8,10 @@ Page 2 is the placement diagram: the flat hand of :func:`~handeyed.vision.layout
 projected orthographically onto the back-of-hand plane at true scale, every marker drawn at its
 ``marker_pos`` and labelled with its name, and a legend of what each colour marks.
 
-One layout step (:func:`sheet_pages`) turns all that into a list of drawing items per page
-(circles, closed Bézier paths, lines, Helvetica text; millimetres, origin at the page's top
-left, ``y`` down); :func:`sheet_svg` and :func:`sheet_pdf` only translate those items, so the two
-formats cannot disagree. The PDF is written by hand (no dependency): A4 pages, uncompressed
-content streams, the standard Helvetica font, circles as four Bézier arcs.
+This module is only the layout: :func:`sheet_pages` turns all that into A4 pages of drawing
+items (:mod:`handeyed.vision.drawing`: millimetres, origin at the page's top left, ``y`` down),
+and :func:`sheet_svg` and :func:`sheet_pdf` hand them to that module's writers, so the two
+formats cannot disagree.
 
 Seen from the back with the fingers up, a real right hand has its thumb on the *left*; the hand
 frame's ``+x`` points to the thumb (:mod:`handeyed.hand`), so the diagram's page ``x`` runs
@@ -25,25 +24,36 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from types import MappingProxyType
-from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
 from handeyed import hand as hand_model
 from handeyed.vision import layout
+from handeyed.vision.drawing import (
+    A4_MM,
+    ASCENT,
+    DESCENT,
+    RGB,
+    Box,
+    Circle,
+    Item,
+    Page,
+    Text,
+    capsule_path,
+    item_bounds,
+    pdf_document,
+    point,
+    printable,
+    scale_bar,
+    svg_document,
+)
 
-RGB = tuple[int, int, int]
-Point = tuple[float, float]
-
-PAGE_W_MM, PAGE_H_MM = 210.0, 297.0  # A4
-#: Nothing is drawn closer than this to the page edge (printers cannot print to the edge).
-MARGIN_MM = 10.0
+PAGE_W_MM, PAGE_H_MM = A4_MM
 #: The hand lengths the sheet is drawn for: the labels are laid out for, and the diagram fits
 #: one A4 page over, this range (wrist crease to the tip of the middle finger).
 HAND_LENGTH_RANGE_MM = (120.0, 260.0)
-PT_PER_MM = 72.0 / 25.4
 SCALE_BAR_MM = 50.0
 #: The cut guide ring sits this far outside the disc: cutting on it keeps the whole coloured
 #: disc (a thin white rim is no colour to the filter), cutting on the colour's edge would not.
@@ -62,219 +72,29 @@ COLOUR_ROLES: Mapping[str, str] = MappingProxyType(
     }
 )
 
-BLACK: RGB = (0, 0, 0)
 GREY: RGB = (110, 110, 110)
 PALE: RGB = (236, 236, 236)
 LABEL_MM = 2.1  # label font size, ≈ 6 pt: readable, and small enough to sit between markers
-#: Helvetica's cap height and descender (em), for text boxes: labels must not cover markers.
-ASCENT, DESCENT = 0.72, 0.21
-#: Helvetica advance widths (1/1000 em) of ASCII 32..126, from the standard font's AFM.
-_HELVETICA = (
-    278, 278, 355, 556, 556, 889, 667, 222, 333, 333, 389, 584, 278, 333, 278, 278,
-    556, 556, 556, 556, 556, 556, 556, 556, 556, 556, 278, 278, 584, 584, 584, 556,
-    1015, 667, 667, 722, 722, 667, 611, 778, 722, 278, 500, 667, 556, 833, 722, 778,
-    667, 778, 722, 667, 611, 722, 667, 944, 667, 667, 611, 278, 278, 278, 469, 556,
-    222, 556, 556, 500, 556, 556, 278, 556, 556, 222, 222, 500, 222, 833, 556, 556,
-    556, 556, 333, 500, 278, 556, 500, 722, 500, 500, 500, 334, 260, 334, 584,
-)  # fmt: skip
-#: Bézier control distance (fraction of the radius) of a quarter circle.
-_KAPPA = 4.0 * (math.sqrt(2.0) - 1.0) / 3.0
 
-
-# --- drawing items ------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True)
-class Circle:
-    """A circle, mm. ``kind``: ``disc`` (to cut out), ``cut`` (its guide ring), ``marker`` (on
-    the diagram), ``swatch`` (legend); ``tag``: the disc's colour or the marker's name."""
-
-    cx: float
-    cy: float
-    r: float
-    fill: RGB | None = None
-    stroke: RGB | None = None
-    stroke_mm: float = 0.0
-    kind: str = ""
-    tag: str = ""
-
-
-@dataclass(frozen=True, slots=True)
-class Path:
-    """A closed outline from ``start``: each segment is one point (a line to it) or three (a
-    cubic Bézier: two control points and the end), mm."""
-
-    start: Point
-    segments: tuple[tuple[Point, ...], ...]
-    fill: RGB | None = None
-    stroke: RGB | None = None
-    stroke_mm: float = 0.0
-    kind: str = ""
-    tag: str = ""
-
-
-@dataclass(frozen=True, slots=True)
-class Line:
-    """A straight stroke, mm (the scale bar and its ticks)."""
-
-    x1: float
-    y1: float
-    x2: float
-    y2: float
-    stroke: RGB = BLACK
-    stroke_mm: float = 0.2
-    kind: str = ""
-
-
-@dataclass(frozen=True, slots=True)
-class Text:
-    """One line of Helvetica: baseline at ``y``, ``anchor`` start/middle/end at ``x`` (mm)."""
-
-    x: float
-    y: float
-    text: str
-    size_mm: float
-    anchor: str = "start"
-    kind: str = ""
-    tag: str = ""
-
-
-Item = Circle | Path | Line | Text
-
-
-@dataclass(frozen=True, slots=True)
-class Box:
-    """An axis-aligned rectangle, mm."""
-
-    x0: float
-    y0: float
-    x1: float
-    y1: float
-
-    def overlaps(self, other: Box, pad: float = 0.0) -> bool:
-        return not (
-            self.x1 + pad <= other.x0
-            or other.x1 + pad <= self.x0
-            or self.y1 + pad <= other.y0
-            or other.y1 + pad <= self.y0
-        )
-
-    def hits_circle(self, cx: float, cy: float, r: float) -> bool:
-        nx, ny = min(max(cx, self.x0), self.x1), min(max(cy, self.y0), self.y1)
-        return math.hypot(cx - nx, cy - ny) < r
-
-    def inside(self, other: Box) -> bool:
-        return (
-            other.x0 <= self.x0
-            and self.x1 <= other.x1
-            and other.y0 <= self.y0
-            and self.y1 <= other.y1
-        )
-
-
-#: Where a page may be drawn on.
-PRINTABLE = Box(MARGIN_MM, MARGIN_MM, PAGE_W_MM - MARGIN_MM, PAGE_H_MM - MARGIN_MM)
+#: Where a page may be drawn on (all of A4 but the printer's margin).
+PRINTABLE = printable(PAGE_W_MM, PAGE_H_MM)
 #: Shapes are laid out this far inside PRINTABLE, so that their strokes stay on it too.
 INSET_MM = 0.5
-
-
-def text_width_mm(text: str, size_mm: float) -> float:
-    """Advance width of ``text`` in Helvetica at ``size_mm``. ``ValueError`` for anything but
-    printable ASCII: that is all the widths, and the PDF font's standard encoding, cover."""
-    if not all(32 <= ord(c) <= 126 for c in text):
-        raise ValueError(f"not printable ASCII: {text!r}")
-    return sum(_HELVETICA[ord(c) - 32] for c in text) * size_mm / 1000.0
-
-
-def _text_x0(t: Text) -> float:
-    """The left end of ``t`` (what a PDF's ``Td`` needs; SVG has ``text-anchor``)."""
-    shift = {"start": 0.0, "middle": 0.5, "end": 1.0}[t.anchor]
-    return t.x - shift * text_width_mm(t.text, t.size_mm)
-
-
-def _path_extreme_points(path: Path) -> list[np.ndarray]:
-    """The points of ``path`` where ``x`` or ``y`` can peak: the segment ends, and each cubic's
-    interior extremes (roots of its derivative). The control points themselves stick out
-    beyond a diagonal arc, and would push the hand past the margins on paper it fits."""
-    out, p0 = [np.array(path.start)], np.array(path.start)
-    for seg in path.segments:
-        if len(seg) == 3:
-            p1, p2, p3 = (np.array(p) for p in seg)
-            d0, d1, d2 = p1 - p0, p2 - p1, p3 - p2  # B'(t) / 3 = d0 (1-t)² + 2 d1 (1-t) t + d2 t²
-            for k in range(2):
-                for t in np.roots([d0[k] - 2 * d1[k] + d2[k], 2 * (d1[k] - d0[k]), d0[k]]):
-                    if np.isreal(t) and 0.0 < t.real < 1.0:
-                        u = t.real
-                        out.append((1 - u) ** 3 * p0 + 3 * (1 - u) ** 2 * u * p1
-                                   + 3 * (1 - u) * u**2 * p2 + u**3 * p3)  # fmt: skip
-        p0 = np.array(seg[-1])
-        out.append(p0)
-    return out
-
-
-def item_bounds(item: Item) -> Box:
-    """The area ``item`` inks, mm (conservatively for strokes: their full width all round)."""
-    if isinstance(item, Circle):
-        r = item.r + item.stroke_mm / 2.0
-        return Box(item.cx - r, item.cy - r, item.cx + r, item.cy + r)
-    if isinstance(item, Path):
-        pts = np.array(_path_extreme_points(item))
-        (x0, y0), (x1, y1), w = pts.min(0), pts.max(0), item.stroke_mm / 2.0
-        return Box(float(x0) - w, float(y0) - w, float(x1) + w, float(y1) + w)
-    if isinstance(item, Line):
-        w = item.stroke_mm / 2.0
-        return Box(
-            min(item.x1, item.x2) - w,
-            min(item.y1, item.y2) - w,
-            max(item.x1, item.x2) + w,
-            max(item.y1, item.y2) + w,
-        )
-    x0 = _text_x0(item)
-    return Box(
-        x0,
-        item.y - ASCENT * item.size_mm,
-        x0 + text_width_mm(item.text, item.size_mm),
-        item.y + DESCENT * item.size_mm,
-    )
-
-
-# --- geometry ---------------------------------------------------------------------------------
-
-
-def _quarter(c: np.ndarray, u: np.ndarray, v: np.ndarray, r: float) -> tuple[Point, ...]:
-    """The cubic Bézier of the quarter circle about ``c`` from ``c + r u`` to ``c + r v``."""
-    p0, p3 = c + r * u, c + r * v
-    return _pt2(p0 + _KAPPA * r * v), _pt2(p3 + _KAPPA * r * u), _pt2(p3)
-
-
-def _pt2(p: np.ndarray) -> Point:
-    return float(p[0]), float(p[1])
-
-
-def circle_segments(cx: float, cy: float, r: float) -> tuple[Point, tuple[tuple[Point, ...], ...]]:
-    """A circle as a start point and four quarter-circle Béziers (PDF has no circle)."""
-    c = np.array([cx, cy])
-    axes = [np.array(a, float) for a in ((1, 0), (0, 1), (-1, 0), (0, -1), (1, 0))]
-    return _pt2(c + r * axes[0]), tuple(_quarter(c, axes[k], axes[k + 1], r) for k in range(4))
-
-
-def capsule_path(a: np.ndarray, b: np.ndarray, r: float) -> Path:
-    """The outline of a capsule ``a``→``b`` of radius ``r`` seen along its cross axis: a
-    stadium (two sides, two half circles), which is exactly what an orthographic view of a
-    sphere-swept segment shows."""
-    d = b - a
-    length = float(np.hypot(*d))
-    u = d / length if length > 1e-9 else np.array([0.0, 1.0])
-    n = np.array([-u[1], u[0]])
-    segments = (
-        (_pt2(b + r * n),),
-        _quarter(b, n, u, r),
-        _quarter(b, u, -n, r),
-        (_pt2(a - r * n),),
-        _quarter(a, -n, -u, r),
-        _quarter(a, -u, n, r),
-    )
-    return Path(_pt2(a + r * n), segments)
+#: The SVG attribute an item's ``tag`` becomes, by its kind: the disc's colour, the marker's
+#: name or the hand part a capsule outlines.
+_TAG_ATTRS: Mapping[str, str] = MappingProxyType(
+    {
+        "disc": "data-colour",
+        "cut": "data-colour",
+        "swatch": "data-colour",
+        "heading": "data-colour",
+        "legend": "data-colour",
+        "marker": "data-marker",
+        "label": "data-marker",
+        "outline": "data-part",
+        "fill": "data-part",
+    }
+)
 
 
 # --- page 1: the discs --------------------------------------------------------------------------
@@ -306,16 +126,6 @@ def _check_hand(hand_length_mm: float, hand: str) -> None:
         raise ValueError(f"hand length {hand_length_mm:g} mm is outside {lo:g}..{hi:g} mm")
     if hand not in ("right", "left"):
         raise ValueError(f"hand must be 'right' or 'left', got {hand!r}")
-
-
-def _scale_bar(x: float, y: float) -> list[Item]:
-    """A 50 mm bar with 10 mm ticks, its left end at (``x``, ``y``)."""
-    items: list[Item] = [Line(x, y, x + SCALE_BAR_MM, y, stroke_mm=0.4, kind="scale")]
-    for k in range(6):
-        tick = 2.5 if k in (0, 5) else 1.5
-        items.append(Line(x + 10.0 * k, y - tick, x + 10.0 * k, y, stroke_mm=0.2, kind="tick"))
-    items.append(Text(x + SCALE_BAR_MM + 2.0, y + 1.0, "50 mm", 3.0))
-    return items
 
 
 def _disc_rows(x: float, y: float, colour: str, count: int, r: float) -> tuple[list[Item], float]:
@@ -362,7 +172,7 @@ def _disc_page(hand_length_mm: float, hand: str) -> list[Item]:
             "measure exactly 50 mm.",
             3.2,
         ),
-        *_scale_bar(x, 42.0),
+        *scale_bar(x, 42.0, SCALE_BAR_MM),
     ]
     y = 52.0
     for colour, (needed, spares) in counts.items():
@@ -521,7 +331,7 @@ def _placement_page(hand_length_mm: float, hand: str) -> list[Item]:
     header = _placement_header(hand_length_mm, hand, side)
     r = layout.MARKER_RADIUS * hand_length_mm
     markers = [
-        (n, *_pt2(to_page(p))) for n, p in zip(layout.MARKER_NAMES, geo.marker_pos, strict=True)
+        (n, *point(to_page(p))) for n, p in zip(layout.MARKER_NAMES, geo.marker_pos, strict=True)
     ]
     discs: list[Item] = [
         Circle(
@@ -540,13 +350,6 @@ def _placement_page(hand_length_mm: float, hand: str) -> list[Item]:
     return [*header, *_hand_outline(geo, to_page, keep), *discs, *labels]
 
 
-@dataclass(frozen=True, slots=True)
-class Page:
-    """One A4 page's items, drawn in order (later items on top)."""
-
-    items: tuple[Item, ...]
-
-
 def sheet_pages(hand_length_mm: float = 185.0, hand: str = "right") -> tuple[Page, Page]:
     """The two pages of the sheet for a ``hand`` (right/left) ``hand_length_mm`` long.
 
@@ -559,192 +362,17 @@ def sheet_pages(hand_length_mm: float = 185.0, hand: str = "right") -> tuple[Pag
     )
 
 
-# --- SVG ----------------------------------------------------------------------------------------
-
-
-def _num(v: float) -> str:
-    text = f"{v:.3f}".rstrip("0").rstrip(".")
-    return "0" if text == "-0" else text
-
-
-def _hex(c: RGB | None) -> str:
-    return "none" if c is None else "#{:02x}{:02x}{:02x}".format(*c)
-
-
-def _svg_style(fill: RGB | None, stroke: RGB | None, stroke_mm: float) -> str:
-    style = f'fill="{_hex(fill)}" stroke="{_hex(stroke)}"'
-    return style + (f' stroke-width="{_num(stroke_mm)}"' if stroke else "")
-
-
-#: The attribute an item's ``tag`` becomes, by its kind.
-_TAG_ATTR = {
-    "marker": "data-marker",
-    "label": "data-marker",
-    "outline": "data-part",
-    "fill": "data-part",
-}
-
-
-def _svg_tags(kind: str, tag: str) -> str:
-    """`` class=…`` and the colour, marker or capsule the item is (each with its leading space),
-    so a test, or a person editing the drawing, can find the items."""
-    attrs = [f' class="{kind}"'] if kind else []
-    if tag:
-        attrs.append(f" {_TAG_ATTR.get(kind, 'data-colour')}={quoteattr(tag)}")
-    return "".join(attrs)
-
-
-def _svg_item(item: Item) -> str:
-    if isinstance(item, Circle):
-        return (
-            f'<circle cx="{_num(item.cx)}" cy="{_num(item.cy)}" r="{_num(item.r)}" '
-            f"{_svg_style(item.fill, item.stroke, item.stroke_mm)}"
-            f"{_svg_tags(item.kind, item.tag)}/>"
-        )
-    if isinstance(item, Path):
-        d = [f"M{_num(item.start[0])} {_num(item.start[1])}"]
-        for seg in item.segments:
-            d.append(
-                ("L" if len(seg) == 1 else "C") + " ".join(f"{_num(x)} {_num(y)}" for x, y in seg)
-            )
-        return (
-            f'<path d="{" ".join(d)}Z" {_svg_style(item.fill, item.stroke, item.stroke_mm)}'
-            f"{_svg_tags(item.kind, item.tag)}/>"
-        )
-    if isinstance(item, Line):
-        return (
-            f'<line x1="{_num(item.x1)}" y1="{_num(item.y1)}" x2="{_num(item.x2)}" '
-            f'y2="{_num(item.y2)}" stroke="{_hex(item.stroke)}" '
-            f'stroke-width="{_num(item.stroke_mm)}"{_svg_tags(item.kind, "")}/>'
-        )
-    return (
-        f'<text x="{_num(item.x)}" y="{_num(item.y)}" font-size="{_num(item.size_mm)}" '
-        f'text-anchor="{item.anchor}"{_svg_tags(item.kind, item.tag)}>'
-        f"{escape(item.text)}</text>"
-    )
+def _title(hand_length_mm: float, hand: str) -> str:
+    return f"handeyed marker sheet, {hand} hand, {hand_length_mm:g} mm"
 
 
 def sheet_svg(hand_length_mm: float = 185.0, hand: str = "right") -> str:
     """The sheet as one SVG drawing at true scale (1 user unit = 1 mm): the A4 pages stacked
     top to bottom, each a ``<g class="page">`` shifted down by its page's height."""
     pages = sheet_pages(hand_length_mm, hand)
-    height = PAGE_H_MM * len(pages)
-    out = [
-        '<?xml version="1.0" encoding="UTF-8"?>',
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{_num(PAGE_W_MM)}mm" '
-        f'height="{_num(height)}mm" viewBox="0 0 {_num(PAGE_W_MM)} {_num(height)}" '
-        'font-family="Helvetica, Arial, sans-serif">',
-        f"<title>handeyed marker sheet, {hand} hand, {hand_length_mm:g} mm</title>",
-        f'<rect width="{_num(PAGE_W_MM)}" height="{_num(height)}" fill="#ffffff"/>',
-    ]
-    for k, page in enumerate(pages):
-        out.append(f'<g class="page" transform="translate(0 {_num(k * PAGE_H_MM)})">')
-        out.extend(_svg_item(item) for item in page.items)
-        out.append("</g>")
-    out.append("</svg>")
-    return "\n".join(out) + "\n"
-
-
-# --- PDF ----------------------------------------------------------------------------------------
-
-
-def _pt(x_mm: float, y_mm: float) -> str:
-    """A page point in PDF user space: points, origin bottom left, ``y`` up."""
-    return f"{x_mm * PT_PER_MM:.3f} {(PAGE_H_MM - y_mm) * PT_PER_MM:.3f}"
-
-
-def _pdf_colour(c: RGB, op: str) -> str:
-    return " ".join(f"{v / 255:.4f}" for v in c) + f" {op}"
-
-
-def _pdf_paint(fill: RGB | None, stroke: RGB | None, stroke_mm: float) -> tuple[list[str], str]:
-    """The colour operators and the painting operator (f, S or B) of a filled/stroked path."""
-    ops = []
-    if fill is not None:
-        ops.append(_pdf_colour(fill, "rg"))
-    if stroke is not None:
-        ops += [_pdf_colour(stroke, "RG"), f"{stroke_mm * PT_PER_MM:.3f} w"]
-    if fill is not None:
-        return ops, "f" if stroke is None else "B"
-    return ops, "S"
-
-
-def _pdf_path(start: Point, segments: Sequence[tuple[Point, ...]]) -> list[str]:
-    ops = [f"{_pt(*start)} m"]
-    for seg in segments:
-        ops.append(" ".join(_pt(*p) for p in seg) + (" l" if len(seg) == 1 else " c"))
-    return [*ops, "h"]
-
-
-def _pdf_string(text: str) -> str:
-    return "(" + text.replace("\\", "\\\\").replace("(", "\\(").replace(")", "\\)") + ")"
-
-
-def _pdf_item(item: Item) -> list[str]:
-    if isinstance(item, Circle | Path):
-        start, segments = (
-            circle_segments(item.cx, item.cy, item.r)
-            if isinstance(item, Circle)
-            else (item.start, item.segments)
-        )
-        colours, paint = _pdf_paint(item.fill, item.stroke, item.stroke_mm)
-        return [*colours, *_pdf_path(start, segments), paint]
-    if isinstance(item, Line):
-        return [
-            _pdf_colour(item.stroke, "RG"),
-            f"{item.stroke_mm * PT_PER_MM:.3f} w",
-            f"{_pt(item.x1, item.y1)} m {_pt(item.x2, item.y2)} l S",
-        ]
-    return [
-        _pdf_colour(BLACK, "rg"),
-        f"BT /F1 {item.size_mm * PT_PER_MM:.3f} Tf {_pt(_text_x0(item), item.y)} Td "
-        f"{_pdf_string(item.text)} Tj ET",
-    ]
-
-
-def _pdf_objects(contents: Sequence[bytes], title: str) -> list[bytes]:
-    """The bodies of objects 1…N: catalog, page tree, font, info, then each page and its
-    content stream."""
-    n = len(contents)
-    page_ids = [5 + 2 * k for k in range(n)]
-    media = f"[0 0 {PAGE_W_MM * PT_PER_MM:.3f} {PAGE_H_MM * PT_PER_MM:.3f}]"
-    objects = [
-        b"<< /Type /Catalog /Pages 2 0 R >>",
-        f"<< /Type /Pages /Kids [{' '.join(f'{i} 0 R' for i in page_ids)}] /Count {n} >>".encode(),
-        b"<< /Type /Font /Subtype /Type1 /BaseFont /Helvetica >>",
-        f"<< /Title {_pdf_string(title)} /Producer (handeyed) >>".encode(),
-    ]
-    for pid, data in zip(page_ids, contents, strict=True):
-        objects.append(
-            f"<< /Type /Page /Parent 2 0 R /MediaBox {media} /Contents {pid + 1} 0 R "
-            "/Resources << /Font << /F1 3 0 R >> >> >>".encode()
-        )
-        objects.append(b"<< /Length %d >>\nstream\n" % len(data) + data + b"\nendstream")
-    return objects
-
-
-def _pdf_file(objects: Sequence[bytes]) -> bytes:
-    """Objects numbered from 1, the cross-reference table of their byte offsets, the trailer."""
-    out = bytearray(b"%PDF-1.4\n%\xe2\xe3\xcf\xd3\n")  # the binary comment marks it not text
-    offsets = []
-    for number, body in enumerate(objects, start=1):
-        offsets.append(len(out))
-        out += b"%d 0 obj\n" % number + body + b"\nendobj\n"
-    xref = len(out)
-    out += b"xref\n0 %d\n0000000000 65535 f \n" % (len(objects) + 1)
-    out += b"".join(b"%010d 00000 n \n" % off for off in offsets)
-    out += b"trailer\n<< /Size %d /Root 1 0 R /Info 4 0 R >>\n" % (len(objects) + 1)
-    out += b"startxref\n%d\n%%%%EOF\n" % xref
-    return bytes(out)
+    return svg_document(pages, _title(hand_length_mm, hand), _TAG_ATTRS)
 
 
 def sheet_pdf(hand_length_mm: float = 185.0, hand: str = "right") -> bytes:
     """The sheet as a two-page A4 PDF at true scale (1 mm = 72/25.4 pt)."""
-    pages = sheet_pages(hand_length_mm, hand)
-    contents = [
-        "\n".join(op for item in page.items for op in _pdf_item(item)).encode("ascii") + b"\n"
-        for page in pages
-    ]
-    return _pdf_file(
-        _pdf_objects(contents, f"handeyed marker sheet, {hand} hand, {hand_length_mm:g} mm")
-    )
+    return pdf_document(sheet_pages(hand_length_mm, hand), _title(hand_length_mm, hand))
