@@ -34,6 +34,7 @@ class Pipeline:
         self.kalman = kalman
         self.glove = glove
         self._mapped = np.zeros(_N)
+        self._limited = np.zeros(_N)  # the angles within the range of motion, scratch
 
     def process(self, record: RawRecord) -> JointSample:
         """The joint sample of one record: calibrated (and, when enabled, smoothed) angles,
@@ -45,10 +46,14 @@ class Pipeline:
         else:
             angles = kalman.step(mapper.map(record.sensors, out=self._mapped), out=out)
         clamped: tuple[str, ...] = ()
-        if (angles < JOINT_LOWER).any() or (angles > JOINT_UPPER).any():
-            clamped = tuple(_NAMES[(angles < JOINT_LOWER) | (angles > JOINT_UPPER)])
-            np.minimum(angles, JOINT_UPPER, out=angles)
-            np.maximum(angles, JOINT_LOWER, out=angles)
+        # Two ufuncs into scratch and one byte compare: the cheapest test on this path (a NaN
+        # stays NaN and equal, for the encoder to report).
+        limited = self._limited
+        np.minimum(angles, JOINT_UPPER, out=limited)
+        np.maximum(limited, JOINT_LOWER, out=limited)
+        if limited.tobytes() != angles.tobytes():
+            clamped = tuple(_NAMES[limited != angles])
+            angles[:] = limited
         # positional: the per-record path
         return JointSample(record.seq, record.t_ns, self.glove, mapper.profile_id,
                            kalman is not None, JOINT_NAMES, angles, clamped)  # fmt: skip

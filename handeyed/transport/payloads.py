@@ -46,6 +46,7 @@ class JointsEncoder:
             for filtered in (False, True)
         }  # fmt: skip
         self._calibration = ("", '""')  # (profile id, its JSON): ids change only on reloads
+        self._clamped: dict[tuple[str, ...], str] = {(): "[]"}  # a few sets recur: their JSON
 
     def encode(self, sample: JointSample) -> bytes:
         values = sample.angles.tolist()
@@ -54,7 +55,11 @@ class JointsEncoder:
         if all(map(math.isfinite, values)):
             head = self._head % (sample.seq, sample.t_ns)
             tail = self._tails[sample.filtered] % tuple(values)
-            clamped = json.dumps(list(sample.clamped)) if sample.clamped else "[]"
+            clamped = self._clamped.get(sample.clamped)
+            if clamped is None:
+                if len(self._clamped) > 1024:  # a wild map: do not grow without bound
+                    self._clamped = {(): "[]"}
+                clamped = self._clamped[sample.clamped] = json.dumps(list(sample.clamped))
             return (head + self._calibration[1] + tail + clamped + "}").encode()
         cleaned = [v if math.isfinite(v) else None for v in values]
         return _ENC.encode(
