@@ -118,6 +118,7 @@ def calibration_factory(
             camera=camera, camera_name="synthetic" if world is not None else spec,
             activate=activate, prompter=prompter, keep_truth=world is not None,
             current_map=current_map, camera_setup=setup,
+            hand_length_mm=world.subject.hand_length_mm if world is not None else 185.0,
         )  # fmt: skip
 
     return make

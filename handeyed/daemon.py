@@ -384,14 +384,17 @@ class Daemon:
             source=source, remembered=remembered,
         )  # fmt: skip
 
-    def _remember(self, name: str) -> None:
-        """Keep a switch across restarts (``status`` says when it could not be kept)."""
+    async def _remember(self, name: str) -> None:
+        """Keep a switch across restarts (``status`` says when it could not be kept). The
+        durable write (two fsyncs) runs off the loop: records keep flowing meanwhile."""
         assert self._store is not None and self.calibration is not None
+        calibration = self.calibration
         try:
-            where = self._store.remember(name, base=self.config.calibration.active)
-            self.calibration.remembered = str(where)
+            where = await asyncio.to_thread(self._store.remember, name,
+                                            base=self.config.calibration.active)  # fmt: skip
+            calibration.remembered = str(where)
         except CalibrationError as err:
-            self.calibration.remembered = f"not kept: {err}"
+            calibration.remembered = f"not kept: {err}"
             log.warning("the switch to %s lasts until a restart: %s", name, err)
 
     def _refuse(self, reason: str) -> None:
@@ -437,7 +440,7 @@ class Daemon:
             source = reason if switched else (self.calibration.source if self.calibration else "")
             self._set_calibration(profile, path, source=source)
             if switched:
-                self._remember(target)
+                await self._remember(target)
             self.counters.reloads += 1
             self.notifier.ready()
             log.info("calibration %s (%s) active after %s", profile.id, path, reason)

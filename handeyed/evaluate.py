@@ -153,6 +153,7 @@ async def run_captures(
         for i, pose in enumerate(poses, 1):
             outcome = await prompt_and_capture(pose, prompter=user, tap=tap, camera=camera,
                                                session=session, hand=world.subject.hand,
+                                               hand_length_mm=world.subject.hand_length_mm,
                                                keep_truth=True)  # fmt: skip
             done += 1
             note = (
@@ -198,7 +199,7 @@ def evaluate(
             glove={"model": model, "sensors": list(glove.sensors), "hand": subject.hand,
                    "bits": 8},
             camera={"source": "synthetic", "seed": seed},
-            poses=prompts,
+            poses=prompts, hand_length_mm=subject.hand_length_mm,
         )  # fmt: skip
         progress(f"calibrating {subject.name} on an emulated {model}: {len(prompts)} prompts")
         world = stack.enter_context(SyntheticWorld(subject, model=model, seed=seed))

@@ -175,7 +175,7 @@ async def test_frames_from_before_the_hold_are_read_past_or_refused(tmp_path):
         ctl.poses = prompts()
         made[-1].left = -1
         with pytest.raises(ControlRefused, match="older than the hold"):
-            await ctl.capture({"pose": FIRST, "timeout_s": 20})
+            await ctl.capture({"pose": FIRST, "timeout_s": 3})
 
 
 class Blank(Wrapped):
@@ -273,3 +273,149 @@ async def test_cancel_stops_a_capture_under_way_and_a_new_session_starts_at_once
         ctl.poses = prompts()
         out = await ctl.capture({"pose": FIRST, "timeout_s": 20})  # the lock is free
         assert again["session"] != str(tmp_path / "sessions" / "can") and out["retake"] is None
+
+
+async def test_a_retake_waits_for_the_hand_to_leave_the_failed_hold_and_come_back(tmp_path):
+    """Without this the retakes fire at once, all in the same failed framing: the person must
+    have time to fix what the camera could not see."""
+    async with calibrating(tmp_path) as (ctl, world):
+        ctl.open_camera = lambda: Blank(world.camera())
+        await ctl.start({"subject": "ret", "quick": True})
+        ctl.poses = prompts()
+        first = await ctl.capture({"pose": FIRST, "timeout_s": 20})
+        assert first["retake"]
+        ctl.prompter.linger_s = 60.0  # stays as it is
+        with pytest.raises(ControlRefused, match="did not move away"):
+            await ctl.capture({"pose": FIRST, "timeout_s": 1.5})
+        ctl.prompter.linger_s = 0.0
+        ctl.prompter.follow(prompts()[1])  # out of the pose …
+        await asyncio.sleep(1.0)
+        again = await ctl.capture({"pose": FIRST, "timeout_s": 20})  # … and back into it
+        assert again["retake"] and len(ctl.session.captures()) == 2
+
+
+async def test_the_same_pose_in_another_view_gives_time_to_turn_the_hand(tmp_path):
+    from handeyed.calibration.controller import TURN_S
+
+    by_name = {p.name: p for p in pose_set()}
+    two_views = [by_name["flex-0-0-radial"], by_name["flex-0-0-ulnar"]]
+    async with calibrating(tmp_path) as (ctl, _):
+        await ctl.start({"subject": "turn", "quick": True})
+        ctl.poses = two_views
+        await ctl.capture({"pose": two_views[0].name, "timeout_s": 20})
+        asked = __import__("time").time_ns()
+        await ctl.capture({"pose": two_views[1].name, "timeout_s": 20})
+        caps = ctl.session.captures()
+    # The glove cannot tell a turned forearm: only the time after the prompt says it is done.
+    assert caps[1].t_ns[-1] - asked >= TURN_S * 1e9
+
+
+async def test_someone_already_holding_the_first_prompt_need_not_move(tmp_path):
+    by_name = {p.name: p for p in pose_set()}
+    async with calibrating(tmp_path) as (ctl, _):
+        ctl.prompter.follow(by_name[FIRST])  # a flat hand before the session starts
+        await asyncio.sleep(1.0)
+        ctl.prompter.linger_s = 60.0  # and it stays there
+        await ctl.start({"subject": "rdy", "quick": True})
+        ctl.poses = prompts()
+        out = await ctl.capture({"pose": FIRST, "timeout_s": 5})
+    assert out["retake"] is None
+
+
+async def test_cancel_during_the_fit_leaves_calibration_ready_for_a_new_session(tmp_path,
+                                                                              monkeypatch):  # fmt: skip
+    import threading
+
+    from handeyed.calibration import refit
+    from handeyed.errors import CalibrationError
+
+    release = threading.Event()
+
+    def slow_fit(*args, **kwargs):  # a fit still running when the person presses Ctrl-C
+        release.wait(10)
+        raise CalibrationError("too few captures")
+
+    monkeypatch.setattr(refit, "fit_session", slow_fit)
+    async with calibrating(tmp_path) as (ctl, _):
+        await ctl.start({"subject": "fit", "quick": True})
+        ctl.poses = prompts()
+        await ctl.capture({"pose": FIRST, "timeout_s": 20})
+        fitting = asyncio.ensure_future(ctl.fit({}))
+        await asyncio.sleep(0.1)  # the fit is under way on its worker thread
+        await ctl.cancel({})
+        release.set()
+        with pytest.raises(ControlRefused, match="fit failed"):
+            await fitting
+        assert ctl.state == "idle"
+        again = await ctl.start({"subject": "fit", "quick": True})
+        assert again["state"] == "capturing"
+
+
+async def test_resume_never_takes_another_subjects_session(tmp_path):
+    async with calibrating(tmp_path) as (ctl, _):
+        mine = await ctl.start({"subject": "anna", "quick": True})
+        await ctl.cancel({})
+        await ctl.start({"subject": "anna-b", "quick": True})  # newer, and its name starts alike
+        await ctl.cancel({})
+        resumed = await ctl.start({"subject": "anna", "quick": True, "resume": True})
+    assert resumed["session"] == mine["session"]
+
+
+async def test_the_session_records_the_hand_length_the_vision_uses(tmp_path):
+    async with calibrating(tmp_path) as (ctl, _):
+        with pytest.raises(ControlRefused, match="hand_length_mm"):
+            await ctl.start({"subject": "len", "hand_length_mm": 50})
+        started = await ctl.start({"subject": "len", "quick": True, "hand_length_mm": 172.5})
+        await ctl.cancel({})
+        resumed = await ctl.start({"subject": "len", "resume": True})
+        assert ctl.hand_length_mm == 172.5  # the session's, not the request's default
+    assert Session.open(started["session"]).meta["hand_length_mm"] == 172.5
+    assert resumed["session"] == started["session"]
+
+
+class Twitch(Wrapped):
+    """A camera whose first frame is taken while the person twitches: the hand leaves the
+    pose and comes back as the frame is read."""
+
+    def __init__(self, inner: CameraSource, world: SyntheticWorld) -> None:
+        super().__init__(inner)
+        self.world, self.twitched = world, False
+
+    def read(self) -> Any:
+        if not self.twitched:
+            self.twitched = True
+            glove = self.world.glove
+            held = glove.pose_at(__import__("time").time_ns())
+            glove.hold(held + np.radians(25.0), transition_s=0.1)
+            __import__("time").sleep(0.3)
+            glove.hold(held, transition_s=0.1)
+            __import__("time").sleep(0.2)
+        return self.inner.read()
+
+
+async def test_a_twitch_while_the_frame_is_taken_is_followed_by_the_next_hold(tmp_path):
+    made: list[Twitch] = []
+    async with calibrating(tmp_path) as (ctl, world):
+        ctl.open_camera = lambda: made.append(Twitch(world.camera(), world)) or made[-1]
+        await ctl.start({"subject": "twi", "quick": True})
+        ctl.poses = prompts()
+        out = await ctl.capture({"pose": FIRST, "timeout_s": 20})
+    assert made[-1].twitched and out["retake"] is None  # not an error that ends the session
+
+
+class Unplugged(Wrapped):
+    """A camera pulled out after the session opened."""
+
+    def read(self) -> Any:
+        from handeyed.errors import VisionError
+
+        raise VisionError("camera 0: no frame (end of video or device lost)")
+
+
+async def test_a_camera_lost_mid_session_is_one_clear_refusal(tmp_path):
+    async with calibrating(tmp_path) as (ctl, world):
+        ctl.open_camera = lambda: Unplugged(world.camera())
+        await ctl.start({"subject": "lost", "quick": True})
+        with pytest.raises(ControlRefused, match="the camera failed: camera 0: no frame"):
+            await ctl.capture({"timeout_s": 20})
+        assert ctl.session.captures() == []  # nothing half-stored

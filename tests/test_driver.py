@@ -277,6 +277,29 @@ async def test_a_port_the_user_may_not_open_is_refused_at_once(monkeypatch) -> N
     assert err.value.key == "glove.port"
 
 
+async def test_a_port_refused_just_after_it_appeared_is_waited_for(monkeypatch, tmp_path) -> None:
+    """A glove plugged in while the daemon waits: udev sets the node's group a moment after it
+    appears, and an open in between is refused. That is retried, not final."""
+    import serial
+    import serial_asyncio_fast
+
+    from handeyed.errors import DeviceInitError
+    from handeyed.glove import serial_port
+
+    node = tmp_path / "ttyUSB0"
+    node.touch()  # just made
+
+    async def refuse(*args, **kwargs):
+        raise serial.SerialException(13, f"could not open port {node}: [Errno 13] Permission denied")
+
+    monkeypatch.setattr(serial_asyncio_fast, "create_serial_connection", refuse)
+    with pytest.raises(DeviceInitError, match="cannot open the serial port"):
+        await GloveDriver(str(node)).start(retry=False)  # retryable: a retry=True start waits
+    changed = node.stat().st_ctime
+    assert serial_port._just_appeared(str(node), now=changed + 1.0)
+    assert not serial_port._just_appeared(str(node), now=changed + serial_port.UDEV_GRACE_S + 1)
+
+
 @pytest.mark.parametrize(("args", "key"), [
     (["--model", "cg2-18"], "glove.model"),
     (["--mode", "stream16"], "glove.mode"),

@@ -158,6 +158,11 @@ def test_ctrl_c_in_calibrate_ends_the_session_and_a_new_one_starts_at_once(zenoh
             assert state == "idle"
             again = query(session, "handeyed/right/control/calibrate/start", '{"subject": "eve"}')
             assert again[0][0] == "ok", again
+            # A second terminal's calibrate is refused and leaves eve's session alone.
+            other = cli("calibrate", "--subject", "bob", *at)
+            assert other.returncode == 2 and "cancel it first" in other.stderr, other.stderr
+            mode = query(session, "handeyed/right/status")[0][1]["calibration_mode"]
+            assert (mode["state"], mode["subject"]) == ("capturing", "eve")
             query(session, "handeyed/right/control/calibrate/cancel")
         code, err = daemon.stop()
     assert code == 0, err

@@ -130,6 +130,7 @@ def test_units_allow_the_glove_and_the_camera_and_write_only_their_state_directo
     assert d["StateDirectory"][0].startswith("handeyed")  # profiles and sessions (handeyed.paths)
     assert "ReadWritePaths" not in d  # ProtectSystem=strict: the state directory is all it writes
     assert d["ExecStart"][0].split()[1:3] == ["run", "--config"]
+    assert d["RestartPreventExitStatus"] == ["2"]  # a bad configuration does not loop
 
 
 def test_the_readme_installs_the_service_with_the_vision_extra():

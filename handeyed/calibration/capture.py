@@ -54,6 +54,14 @@ MATCH_DEG = 40.0
 FRAME_TRIES = 8
 #: Fewer markers than this in a frame that measured no joint means the hand was not seen.
 MIN_MARKERS_IN_VIEW = 4
+#: A hand already this close to the first prompt (RMS degrees by the current map) need not move
+#: first: someone asked for a flat hand who holds one is ready.
+READY_DEG = 15.0
+
+
+class HoldBroken(CalibrationError):
+    """The hold ended before a frame inside it was taken (the hand moved, or the camera gave
+    only older frames): the capture waits for the next hold, until its deadline."""
 
 
 class RecordTap:
@@ -140,6 +148,20 @@ class HoldCheck:
     target: np.ndarray | None = None
     joints: tuple[int, ...] = ()
     match_deg: float = MATCH_DEG
+    #: No hold counts until this long after the prompt (s): time to turn the hand to a view.
+    not_before_s: float = 0.0
+
+    def for_pose(self, pose: CapturePose, bits: int) -> HoldCheck:
+        """This check for ``pose``: its angles, the joints its view measures, the movement
+        threshold at the record resolution (``bits``)."""
+        from handeyed.vision.views import get_view
+
+        if self.target is not None:
+            return self
+        target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
+        joints = tuple(JOINT_INDEX[j] for j in get_view(pose.view).measures)
+        scale = 16.0 if bits == 12 else 1.0
+        return replace(self, target=target, joints=joints, move_counts=self.move_counts * scale)
 
     def moved(self, counts: np.ndarray) -> bool:
         if self.moved_from is None or len(self.moved_from) != len(counts):
@@ -199,12 +221,16 @@ async def wait_still(
     hand never moved, never held still, or held something far from the prompt).
     """
     check = check or HoldCheck()
-    deadline = time.monotonic() + timeout_s
+    started = time.monotonic()
+    deadline = started + timeout_s
     needed = max(3, int(hold_s * min_rate_hz))
     moved = False
     why = "no glove records arrived"
     while time.monotonic() < deadline:
         if not await tap.wait(min(1.0, max(0.01, deadline - time.monotonic()))):
+            continue
+        if time.monotonic() - started < check.not_before_s:
+            why = "the hand was not turned to the view in time"
             continue
         if not moved:
             moved = check.moved(_mean_counts(tap.window(0.1)))
@@ -232,12 +258,19 @@ async def frame_in_hold(
     """A frame taken inside the hold that ``window`` began: newer than its start (older ones,
     a webcam's buffer, are read past), and with the glove still still when it was taken.
 
+    The age check holds for sources that stamp a frame when it was exposed; an OpenCV device
+    stamps it when read, and makes that the same by grabbing past its driver's buffer first
+    (:func:`~handeyed.vision.sources.grab_fresh`).
+
     CalibrationError when the camera gives only old frames, or the hand moved meanwhile.
     """
     start_ns = window[0].t_ns
     stale = 0
     for _ in range(tries):
-        frame = await asyncio.to_thread(_read_view, camera, view)
+        try:
+            frame = await asyncio.to_thread(_read_view, camera, view)
+        except VisionError as err:
+            raise CalibrationError(f"the camera failed: {err}") from None
         if frame.t_ns < start_ns:
             stale += 1
             continue
@@ -246,9 +279,9 @@ async def frame_in_hold(
             await tap.wait(settle_s)
         held = [r for r in tap.since(start_ns) if r.t_ns <= max(frame.t_ns, window[-1].t_ns)]
         if not is_still(held, max_std_counts):
-            raise CalibrationError("the hand moved while the frame was taken (hold still)")
+            raise HoldBroken("the hand moved while the frame was taken (hold still)")
         return frame
-    raise CalibrationError(
+    raise HoldBroken(
         f"the camera gave {stale} frame(s) older than the hold and no newer one "
         "(a buffered or frozen camera?)"
     )
@@ -291,6 +324,7 @@ async def capture_pose(
     keep_truth: bool = False,
     check: HoldCheck | None = None,
     setup: CameraSetup = NOMINAL,
+    hand_length_mm: float = 185.0,
 ) -> CaptureOutcome:
     """Wait for a hold of ``pose`` (see :func:`wait_still`), take a frame inside it, measure
     it, store it durably.
@@ -299,26 +333,38 @@ async def capture_pose(
     cannot use, or in which it measured no joint although it expected markers in sight, is
     still stored (its glove samples are kept) but marked unusable, and the outcome says why
     (``retake``). ``keep_truth`` stores the synthetic frame's truth (evaluation and tests only).
-    ``setup`` is the camera's lens and distance, for the vision.
+    ``setup`` is the camera's lens and distance, ``hand_length_mm`` the user's hand, for the
+    vision. A hold that breaks before its frame is taken (the hand moved, only old frames) is
+    followed by the next one until ``timeout_s``.
     """
     from handeyed.vision.pipeline import measure
     from handeyed.vision.render import encode_png
-    from handeyed.vision.views import get_view
 
     scale = 16.0 if bits == 12 else 1.0
     target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
-    view = get_view(pose.view)
-    if check is not None:  # the prompt's joints are the ones the view measures
-        check = replace(check, target=target, joints=tuple(JOINT_INDEX[j] for j in view.measures),
-                        move_counts=check.move_counts * scale)  # fmt: skip
-    window = await wait_still(tap, hold_s=hold_s, max_std_counts=STILL_STD_COUNTS * scale,
-                              timeout_s=timeout_s, check=check)  # fmt: skip
-    frame = await frame_in_hold(camera, pose.view, tap, window,
-                                max_std_counts=STILL_STD_COUNTS * scale)  # fmt: skip
+    if check is not None:
+        check = check.for_pose(pose, bits)
+    deadline = time.monotonic() + timeout_s
+    while True:  # a hold broken before its frame (a twitch) is followed by the next one
+        window = await wait_still(tap, hold_s=hold_s, max_std_counts=STILL_STD_COUNTS * scale,
+                                  timeout_s=max(0.01, deadline - time.monotonic()),
+                                  check=check)  # fmt: skip
+        try:
+            frame = await frame_in_hold(camera, pose.view, tap, window,
+                                        max_std_counts=STILL_STD_COUNTS * scale)  # fmt: skip
+            break
+        except HoldBroken:
+            if time.monotonic() >= deadline:
+                raise
+    h, w = frame.image.shape[:2]
+    try:
+        setup.intrinsics_at(w, h)  # the lens file must fit the frames (not a retake's matter)
+    except VisionError as err:
+        raise CalibrationError(str(err)) from None
     vision_error = None
     try:
         result = await asyncio.to_thread(measure, frame.image, pose.view, hand=hand, prompt=target,
-                                         setup=setup)  # fmt: skip
+                                         hand_length_mm=hand_length_mm, setup=setup)  # fmt: skip
         vision = _vision_json(result)
     except VisionError as err:
         vision_error = str(err)
@@ -384,11 +430,17 @@ async def prompt_and_capture(
     check: HoldCheck | None = capture.get("check")
     if check is not None and check.moved_from is None and check.from_prompt:
         tap: RecordTap = capture["tap"]
+        check = check.for_pose(pose, capture.get("bits", 8))
         if not tap.newest_ns:  # a session just opened: its tap has seen no record yet
             await tap.wait(timeout_s=1.0)
         before = tap.window(0.1)
+        # The hand must leave where it was, unless it already holds the prompt.
         if before:
-            capture["check"] = replace(check, moved_from=_mean_counts(before))
+            counts = _mean_counts(before)
+            ready = check.angles_of is not None and check.off_prompt_deg(counts) <= READY_DEG
+            if not ready:
+                check = replace(check, moved_from=counts)
+        capture["check"] = check
     if prompter is not None:
         await prompter.show(pose)
     return await capture_pose(pose, **capture)

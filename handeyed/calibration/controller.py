@@ -45,6 +45,9 @@ log = logging.getLogger(__name__)
 SAME_POSE_DEG = 10.0
 #: Attempts at one pose whose captures the vision could not use, before going on without it.
 RETAKES = 3
+#: A prompt of the same hand pose in another view gives this long to turn the hand (seconds):
+#: turning the forearm moves no glove sensor, so nothing else says the person is ready.
+TURN_S = 3.0
 
 
 class CalibrationController:
@@ -57,7 +60,8 @@ class CalibrationController:
     person). ``keep_truth`` stores a synthetic frame's truth with each capture (evaluation).
     ``activate(name)`` is the daemon's reload-by-name; ``current_map(counts)`` maps mean counts
     with the daemon's active profile (radians), to refuse holds far from the prompt.
-    ``camera_setup`` is the camera's lens and distance as the vision assumes them.
+    ``camera_setup`` is the camera's lens and distance as the vision assumes them;
+    ``hand_length_mm`` the hand length a session assumes when its start does not give one.
     :attr:`sink` is the controller's tap on the stream (a sink the daemon adds to its outputs).
     """
 
@@ -75,6 +79,7 @@ class CalibrationController:
         keep_truth: bool = False,
         current_map: Callable[[np.ndarray], np.ndarray] | None = None,
         camera_setup: CameraSetup = NOMINAL,
+        hand_length_mm: float = 185.0,
     ) -> None:
         self.profile_dir = profile_dir
         self.sessions_dir = sessions_dir
@@ -89,6 +94,8 @@ class CalibrationController:
         self.camera_setup = camera_setup
         self._last_counts: np.ndarray | None = None  # the last usable hold's mean counts
         self._last_target: np.ndarray | None = None  # and the angles its prompt asked for
+        self._last_view = ""  # and the view it was in
+        self._retake: tuple[str, np.ndarray] | None = None  # a pose to retake, its failed hold
         self.tap: RecordTap | None = None
         self.session: Session | None = None
         self.subject = ""
@@ -96,6 +103,8 @@ class CalibrationController:
         self.state = "idle"
         self._camera: CameraSource | None = None
         self._busy = asyncio.Lock()
+        #: The session's hand length (a start request may say; this is the default).
+        self.default_hand_length_mm = self.hand_length_mm = hand_length_mm
         self._work: asyncio.Future[Any] | None = None  # the capture under way
         self._stopped: asyncio.Future[Any] | None = None  # the capture cancel() stopped
         self.last_fit: dict[str, Any] | None = None
@@ -127,40 +136,49 @@ class CalibrationController:
         subject = body.get("subject")
         if not isinstance(subject, str) or not valid_profile_name(subject):
             raise ControlRefused(f"'subject' must be a profile name, got {subject!r}")
-        unknown = set(body) - {"subject", "quick", "resume"}
+        unknown = set(body) - {"subject", "quick", "resume", "hand_length_mm"}
         if unknown:
             raise ControlRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
+        hand_length = _hand_length(body, self.default_hand_length_mm)
         if self.state != "idle":
             raise ControlRefused(f"a session for {self.subject!r} is open; cancel it first")
         if not _writable(self.profile_dir):
             raise ControlRefused(
                 f"calibration needs a writable calibration.profile_dir (now {self.profile_dir})"
             )
-        poses = pose_set(quick=bool(body.get("quick", False)))
-        latest = self._latest_session(subject)
-        if body.get("resume", False) and latest is not None:
-            session = Session.open(latest, for_writing=True)
-            poses = session.poses
-            usable = [c for c in session.captures() if c.usable]
-            self._last_counts = usable[-1].counts if usable else None
-            self._last_target = None
-        else:
-            session = self._new_session(self._fresh_directory(subject), subject, poses)
-            self._last_counts = self._last_target = None
-        self._open(session, subject, poses)
+        camera = await self._open_camera()  # before any session is made: a refusal leaves none
+        try:
+            poses = pose_set(quick=bool(body.get("quick", False)))
+            latest = self._latest_session(subject)
+            self._forget_last()
+            if body.get("resume", False) and latest is not None:
+                session = Session.open(latest, for_writing=True)
+                poses = session.poses
+                hand_length = float(session.meta.get("hand_length_mm", hand_length))
+                usable = [c for c in session.captures() if c.usable]
+                self._last_counts = usable[-1].counts if usable else None
+            else:
+                session = self._new_session(self._fresh_directory(subject), subject, poses,
+                                            hand_length)  # fmt: skip
+        except BaseException:
+            await asyncio.to_thread(camera.close)
+            raise
+        self._open(session, subject, poses, camera, hand_length)
         return {**self.status(), "poses": [p.to_json() for p in poses]}
 
     def _latest_session(self, subject: str) -> Path | None:
-        """The subject's most recent full session (not a re-don), or None."""
+        """The subject's most recent full session (not a re-don, not another subject's whose
+        name starts the same), or None."""
         found = []
         for d in [self.sessions_dir / subject, *self.sessions_dir.glob(f"{subject}-*")]:
             if "-redo-" in d.name or not (d / "session.json").is_file():
                 continue
             try:
-                created = str(Session.open(d).meta.get("created", ""))
+                meta = Session.open(d).meta
             except SessionError:
                 continue  # a damaged session is not resumed
-            found.append((created, d.name, d))
+            if meta.get("subject") == subject:
+                found.append((str(meta.get("created", "")), d.name, d))
         return max(found)[2] if found else None
 
     def _fresh_directory(self, subject: str) -> Path:
@@ -171,7 +189,8 @@ class CalibrationController:
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S%f")
         return self.sessions_dir / f"{subject}-{stamp}"
 
-    def _new_session(self, directory: Path, subject: str, poses: list[CapturePose]) -> Session:
+    def _new_session(self, directory: Path, subject: str, poses: list[CapturePose],
+                     hand_length_mm: float) -> Session:  # fmt: skip
         directory.parent.mkdir(parents=True, exist_ok=True)
         return Session.create(
             directory,
@@ -181,26 +200,57 @@ class CalibrationController:
             camera={"source": self.camera_name, "distance_mm": self.camera_setup.distance_mm,
                     "intrinsics": (self.camera_setup.intrinsics.to_json()
                                    if self.camera_setup.intrinsics else None)},
-            poses=poses,
+            poses=poses, hand_length_mm=hand_length_mm,
         )  # fmt: skip
 
-    def _open(self, session: Session, subject: str, poses: list[CapturePose]) -> None:
-        """Make ``session`` the open one: camera and record tap."""
-        self._camera = self._open_camera()
+    def _open(self, session: Session, subject: str, poses: list[CapturePose],
+              camera: CameraSource, hand_length_mm: float) -> None:  # fmt: skip
+        """Make ``session`` the open one, with its camera and a record tap."""
+        self._camera, self.hand_length_mm = camera, hand_length_mm
         self.session, self.subject, self.poses = session, subject, poses
         self.tap = RecordTap()
         self.state = "capturing"
         log.info("calibration session for %s in %s (%d poses)", subject, session.directory,
                  len(poses))  # fmt: skip
 
-    def _open_camera(self) -> CameraSource:
+    async def _open_camera(self) -> CameraSource:
+        """The session's camera, opened off the loop (a device takes seconds to open and set
+        its mode; the stream must not wait for it)."""
         from handeyed.vision import require_vision
 
         try:
             require_vision()
-            return self.open_camera()
+            return await asyncio.to_thread(self.open_camera)
         except (VisionError, ConfigError) as err:
             raise ControlRefused(str(err)) from None
+
+    def _hold_check(self, pose: CapturePose, manual: bool) -> HoldCheck:
+        """What the hold for ``pose`` must be besides still.
+
+        Someone still holding the last pose is not in the next one: the hand must move away
+        from it first. A retake waits for the hand to leave the failed hold and come back (time
+        to fix what the camera could not see). A prompt of the same hand pose in another view
+        needs no movement, but gives the person :data:`TURN_S` to turn the hand. With
+        ``manual`` (the person pressed a key when ready) only stillness counts.
+        """
+        if manual:
+            return HoldCheck()
+        target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
+        if self._retake is not None and self._retake[0] == pose.name:
+            return HoldCheck(moved_from=self._retake[1], angles_of=self.current_map)
+        same_pose = self._last_target is not None and bool(
+            np.degrees(np.abs(target - self._last_target).max()) < SAME_POSE_DEG
+        )
+        if same_pose:
+            turn = TURN_S if pose.view != self._last_view else 0.0
+            return HoldCheck(angles_of=self.current_map, not_before_s=turn)
+        return HoldCheck(moved_from=self._last_counts, from_prompt=True,
+                         angles_of=self.current_map)  # fmt: skip
+
+    def _forget_last(self) -> None:
+        """A new session: no previous capture to move away from."""
+        self._last_counts = self._last_target = None
+        self._last_view, self._retake = "", None
 
     def _next_pose(self) -> CapturePose | None:
         done = self.session.captured_poses() if self.session else set()
@@ -236,15 +286,7 @@ class CalibrationController:
         # Someone still holding the last pose is not the next one: the hand must move first
         # (unless the prompt is the same hand pose, only in another view). With "manual" (the
         # person pressed a key when ready) only stillness counts.
-        target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
-        same_pose = self._last_target is not None and bool(
-            np.degrees(np.abs(target - self._last_target).max()) < SAME_POSE_DEG
-        )
-        check = HoldCheck(
-            moved_from=None if manual or same_pose else self._last_counts,
-            from_prompt=not (manual or same_pose),
-            angles_of=None if manual else self.current_map,
-        )
+        check = self._hold_check(pose, manual)
         async with self._busy:
             # The capture runs as its own task, so that cancel() can stop it and this request
             # still gets an answer.
@@ -253,6 +295,7 @@ class CalibrationController:
                 session=self.session,
                 hand=self.glove.hand, bits=self.bits, timeout_s=float(timeout_s),
                 keep_truth=self.keep_truth, check=check, setup=self.camera_setup,
+                hand_length_mm=self.hand_length_mm,
             ))  # fmt: skip
             self._work = work
             try:
@@ -267,10 +310,13 @@ class CalibrationController:
             finally:
                 self._work = None
         if outcome.retake is None:
-            self._last_counts, self._last_target = outcome.counts, target
+            self._last_counts = outcome.counts
+            self._last_target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
+            self._last_view, self._retake = pose.view, None
             log.info("captured %s (%s): %d joints measured", pose.name, pose.view,
                      len(outcome.measured))  # fmt: skip
         else:
+            self._retake = (pose.name, outcome.counts) if outcome.counts is not None else None
             log.info("capture of %s kept but to be retaken: %s", pose.name, outcome.retake)
         return {**outcome.as_json(), "progress": self.status()}
 
@@ -303,7 +349,8 @@ class CalibrationController:
             except CalibrationError as err:
                 raise ControlRefused(f"fit failed: {err}") from err
             finally:
-                self.state = "capturing"
+                if self.session is session:  # not cancelled meanwhile
+                    self.state = "capturing"
         self.last_fit = {"profile": subject, "id": fit.profile.id, "path": str(path),
                          "plot": str(plot) if plot else None}  # fmt: skip
         joints = {j: {"model": m, "cv_rmse_deg": fit.result.fit_of(j).cv_rmse_deg}
@@ -328,10 +375,10 @@ class CalibrationController:
         subject = body.get("subject")
         if not isinstance(subject, str) or not valid_profile_name(subject):
             raise ControlRefused(f"'subject' must be a profile name, got {subject!r}")
-        if set(body) - {"subject", "timeout_s"}:
-            raise ControlRefused(
-                f"unknown field(s): {', '.join(sorted(set(body) - {'subject', 'timeout_s'}))}"
-            )
+        unknown = set(body) - {"subject", "timeout_s", "hand_length_mm"}
+        if unknown:
+            raise ControlRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
+        hand_length = _hand_length(body, self.default_hand_length_mm)
         if self.state != "idle":
             raise ControlRefused(f"a session for {self.subject!r} is open; cancel it first")
         path = self.profile_dir / f"{subject}.json"
@@ -341,9 +388,15 @@ class CalibrationController:
             raise ControlRefused(f"no profile to re-don: {err}") from err
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
         poses = redo_poses()
-        self._last_counts = self._last_target = None
-        session = self._new_session(self.sessions_dir / f"{subject}-redo-{stamp}", subject, poses)
-        self._open(session, subject, poses)
+        camera = await self._open_camera()
+        self._forget_last()
+        try:
+            session = self._new_session(self.sessions_dir / f"{subject}-redo-{stamp}", subject,
+                                        poses, hand_length)  # fmt: skip
+        except BaseException:
+            await asyncio.to_thread(camera.close)
+            raise
+        self._open(session, subject, poses, camera, hand_length)
         try:
             for pose in poses:
                 for _ in range(RETAKES):
@@ -380,11 +433,21 @@ class CalibrationController:
                 pass
         if self.prompter is not None:
             self.prompter.release()
-        if self._camera is not None:
-            self._camera.close()
-        self.session, self.tap, self._camera = None, None, None
+        camera, self._camera = self._camera, None
+        self.session, self.tap = None, None
+        if camera is not None:
+            # Off the loop: closing waits for a read still under way on its worker thread.
+            await asyncio.to_thread(camera.close)
         self.poses, self.subject, self.state = [], "", "idle"
         return {"ok": True, "ended": was}
+
+
+def _hand_length(body: dict[str, Any], default: float) -> float:
+    """``hand_length_mm`` of a start request (wrist crease to middle fingertip)."""
+    value = body.get("hand_length_mm", default)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 120 <= value <= 260:
+        raise ControlRefused(f"'hand_length_mm' must be 120..260 mm, got {value!r}")
+    return float(value)
 
 
 def _writable(directory: Path) -> bool:

@@ -83,6 +83,7 @@ class Session:
         glove: Mapping[str, Any],
         camera: Mapping[str, Any],
         poses: Sequence[CapturePose],
+        hand_length_mm: float = 185.0,
     ) -> Session:
         path = Path(directory)
         if (path / "session.json").exists():
@@ -96,6 +97,7 @@ class Session:
             "subject": subject,
             "glove": dict(glove),
             "camera": dict(camera),
+            "hand_length_mm": float(hand_length_mm),
             "poses": [p.to_json() for p in poses],
         }
         _write_json_atomic(path / "session.json", meta)

@@ -61,6 +61,14 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         metavar="N",
         help="attempts at a pose the camera could not measure before moving on (default 3)",
     )
+    p.add_argument(
+        "--hand-length",
+        type=float,
+        default=None,
+        metavar="MM",
+        help="the user's hand, wrist crease to the tip of the middle finger (the marker sheet's "
+        "--hand-length; default 185, or the emulated subject's)",
+    )
     add_daemon_arguments(p)
     return p
 
@@ -81,9 +89,18 @@ def main(args: argparse.Namespace) -> int:
                   f"{len(ended['captured'])} captures are kept")  # fmt: skip
             return 0
         if args.redo:
-            return _redo(daemon, args)
+            try:
+                return _redo(daemon, args)
+            except KeyboardInterrupt:
+                daemon.request("calibrate/cancel", {})
+                print("re-don cancelled; the profile is unchanged", file=sys.stderr)
+                return 130
+        # A refused start (another session open, no camera) ends here: that session is not ours.
+        started = daemon.request("calibrate/start", {
+            "subject": args.subject, "quick": args.quick, "resume": args.resume, **_hand(args),
+        })  # fmt: skip
         try:
-            return _session(daemon, args, prompts_dir)
+            return _session(daemon, args, started, prompts_dir)
         except KeyboardInterrupt:
             daemon.request("calibrate/cancel", {})
             print("cancelled; the captures so far are kept (go on with --resume)", file=sys.stderr)
@@ -97,19 +114,29 @@ def main(args: argparse.Namespace) -> int:
             raise
 
 
+def _hand(args: argparse.Namespace) -> dict[str, float]:
+    """The hand length for the daemon, when the command line gives one (else its default)."""
+    return {} if args.hand_length is None else {"hand_length_mm": args.hand_length}
+
+
 def _redo(daemon: Daemon, args: argparse.Namespace) -> int:
-    print("re-don: hold a flat hand, seen from the little-finger side, then from the back")
-    out = daemon.request("calibrate/redo", {"subject": args.subject, "timeout_s": args.timeout},
-                         timeout=4 * args.timeout + 30.0)  # fmt: skip
+    from handeyed.calibration.controller import RETAKES, TURN_S
+
+    print("re-don: hold a flat hand with its little-finger side to the camera; once it is "
+          f"captured, turn the back of the hand to the camera (within {TURN_S:g} s) and hold "
+          "it there", flush=True)  # fmt: skip
+    body = {"subject": args.subject, "timeout_s": args.timeout, **_hand(args)}
+    # Every attempt the daemon may make at both poses, and the turn between them.
+    wait = 2 * RETAKES * (args.timeout + TURN_S) + 30.0
+    out = daemon.request("calibrate/redo", body, timeout=wait)
     for joint, shift in sorted(out["shifts_deg"].items()):
         print(f"  {joint:14} offset {shift:+6.2f}°")
     print(f"active calibration: {out['id']}")
     return 0
 
 
-def _session(daemon: Daemon, args: argparse.Namespace, prompts_dir: Path | None) -> int:
-    started = daemon.request("calibrate/start", {"subject": args.subject, "quick": args.quick,
-                                                 "resume": args.resume})  # fmt: skip
+def _session(daemon: Daemon, args: argparse.Namespace, started: dict[str, Any],
+             prompts_dir: Path | None) -> int:  # fmt: skip
     poses = started["poses"]
     todo = [p for p in poses if p["name"] not in set(started["captured"])]
     print(f"session {started['session']}: {len(poses)} poses, {len(todo)} to capture")
@@ -129,7 +156,8 @@ def _session(daemon: Daemon, args: argparse.Namespace, prompts_dir: Path | None)
                 print(f"    captured {out['samples']} samples, measured "
                       f"{len(out['measured'])} joints")  # fmt: skip
                 break
-            print(f"    again ({attempt}/{args.retakes}): {out['retake']}")
+            print(f"    again ({attempt}/{args.retakes}): {out['retake']}; then move the hand "
+                  "out of the pose and back into it")  # fmt: skip
         else:
             skipped.append(pose["name"])
     if skipped:

@@ -12,6 +12,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import errno
+import os
+import time
 
 from handeyed.clock import Clock
 from handeyed.errors import DeviceInitError, DeviceIOError, DeviceUnsupported
@@ -70,7 +72,7 @@ class SerialPort(Port):
                 loop, lambda: _SerialLink(on_data, clock, self.name), self.path, baudrate=self.baud
             )
         except (serial.SerialException, OSError, ValueError) as err:
-            if _denied(err):
+            if _denied(err) and not _just_appeared(self.path):
                 raise DeviceUnsupported(
                     f"{self.name}: glove.port: permission denied: the user running handeyed "
                     "must be in the port's group (usually dialout: sudo usermod -aG dialout "
@@ -85,6 +87,21 @@ class SerialPort(Port):
             with contextlib.suppress(Exception):
                 device.reset_input_buffer()
         return link
+
+
+#: A device node younger than this (s) may still be getting its group and mode from udev: being
+#: refused it is retried like an absent port, not final.
+UDEV_GRACE_S = 5.0
+
+
+def _just_appeared(path: str, now: float | None = None) -> bool:
+    """Whether the node at ``path`` changed (was made, or had its owner or mode set) within
+    :data:`UDEV_GRACE_S`."""
+    try:
+        changed = os.stat(path).st_ctime
+    except OSError:
+        return False
+    return (time.time() if now is None else now) - changed < UDEV_GRACE_S
 
 
 def _denied(err: BaseException) -> bool:
