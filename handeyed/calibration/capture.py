@@ -29,7 +29,7 @@ import numpy as np
 
 from handeyed.calibration.session import Session
 from handeyed.errors import CalibrationError, VisionError
-from handeyed.hand import JOINT_INDEX, JOINT_NAMES
+from handeyed.hand import JOINT_INDEX, JOINT_NAMES, angles_vector
 from handeyed.records import CapturePose, RawRecord
 from handeyed.vision.intrinsics import NOMINAL, CameraSetup
 
@@ -158,7 +158,7 @@ class HoldCheck:
 
         if self.target is not None:
             return self
-        target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
+        target = angles_vector(pose.target)
         joints = tuple(JOINT_INDEX[j] for j in get_view(pose.view).measures)
         scale = 16.0 if bits == 12 else 1.0
         return replace(self, target=target, joints=joints, move_counts=self.move_counts * scale)
@@ -341,7 +341,7 @@ async def capture_pose(
     from handeyed.vision.render import encode_png
 
     scale = 16.0 if bits == 12 else 1.0
-    target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
+    target = angles_vector(pose.target)
     if check is not None:
         check = check.for_pose(pose, bits)
     deadline = time.monotonic() + timeout_s

@@ -27,7 +27,7 @@ from handeyed.calibration.capture import HoldCheck, Prompter, RecordTap, prompt_
 from handeyed.calibration.session import Session
 from handeyed.config import valid_profile_name
 from handeyed.errors import CalibrationError, ConfigError, ControlRefused, SessionError, VisionError
-from handeyed.hand import JOINT_NAMES
+from handeyed.hand import angles_vector
 from handeyed.poses import pose_set, redo_poses
 from handeyed.profile.format import Profile, save_profile
 from handeyed.profile.store import shipped_dir
@@ -235,7 +235,7 @@ class CalibrationController:
         """
         if manual:
             return HoldCheck()
-        target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
+        target = angles_vector(pose.target)
         if self._retake is not None and self._retake[0] == pose.name:
             return HoldCheck(moved_from=self._retake[1], angles_of=self.current_map)
         same_pose = self._last_target is not None and bool(
@@ -311,7 +311,7 @@ class CalibrationController:
                 self._work = None
         if outcome.retake is None:
             self._last_counts = outcome.counts
-            self._last_target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
+            self._last_target = angles_vector(pose.target)
             self._last_view, self._retake = pose.view, None
             log.info("captured %s (%s): %d joints measured", pose.name, pose.view,
                      len(outcome.measured))  # fmt: skip

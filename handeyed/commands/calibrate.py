@@ -176,10 +176,6 @@ def _session(daemon: Daemon, args: argparse.Namespace, started: dict[str, Any],
 
 
 def _draw_prompt(pose: dict[str, Any], path: Path) -> None:
-    import numpy as np
-
-    from handeyed.hand import JOINT_NAMES
     from handeyed.vision.render import render_prompt, save_png
 
-    angles = np.array([pose["target"].get(j, 0.0) for j in JOINT_NAMES])
-    save_png(path, render_prompt(angles, pose["view"]))
+    save_png(path, render_prompt(pose["target"], pose["view"]))

@@ -310,9 +310,8 @@ def _calibrate(args: argparse.Namespace) -> int:
 def _prompt(args: argparse.Namespace) -> tuple[np.ndarray, str]:
     """The posture held and the view: a named pose with ``--view``, or a calibration pose
     name, which has its own view."""
-    import numpy as np
 
-    from handeyed.hand import JOINT_NAMES
+    from handeyed.hand import angles_vector
     from handeyed.poses import NAMED_POSES, named_pose, pose_set, redo_poses
     from handeyed.vision.views import VIEWS
 
@@ -325,7 +324,7 @@ def _prompt(args: argparse.Namespace) -> tuple[np.ndarray, str]:
         raise ConfigError(f"unknown pose {args.pose!r}: a named pose ({', '.join(NAMED_POSES)}) "
                           "or a calibration pose name", key="--pose")  # fmt: skip
     pose = by_name[args.pose]
-    return np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES]), pose.view
+    return angles_vector(pose.target), pose.view
 
 
 def _check_frame(image: np.ndarray, view: str, prompt: np.ndarray, args: argparse.Namespace,

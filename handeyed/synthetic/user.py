@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from handeyed.hand import JOINT_NAMES, clip_to_range
+from handeyed.hand import angles_vector, clip_to_range
 from handeyed.records import CapturePose
 
 
@@ -58,7 +58,7 @@ class SimulatedUser:
 
     def follow(self, pose: CapturePose) -> np.ndarray:
         """Start holding this user's rendition of ``pose``; returns the held angles (radians)."""
-        target = np.array([pose.target.get(j, 0.0) for j in JOINT_NAMES])
+        target = angles_vector(pose.target)
         target = self.emulator.subject.true_dip(target)
         held = user_rendition(target, self.rng, self.finger_deg)
         self._pose_id += 1
