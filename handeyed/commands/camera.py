@@ -337,13 +337,13 @@ def _check_frame(image: np.ndarray, view: str, prompt: np.ndarray, args: argpars
 
     check_image(image)
     h, w = image.shape[:2]
-    lens = setup.intrinsics_at(w, h)
-    shown = lens.undistort(image) if setup.intrinsics is not None else image
+    # Undistorted once: the overlay is drawn on, and the vision measures, the same image.
+    shown, setup = setup.undistorted(image)
     layout = expected_layout(view, hand=args.hand, prompt=prompt, hand_length=args.hand_length,
                              width=w, height=h, setup=setup)  # fmt: skip
     result, error = None, None
     try:
-        result = measure(image, view, hand=args.hand, prompt=prompt,
+        result = measure(shown, view, hand=args.hand, prompt=prompt,
                          hand_length_mm=args.hand_length, setup=setup)  # fmt: skip
     except VisionError as err:
         error = str(err)

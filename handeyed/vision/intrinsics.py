@@ -198,6 +198,17 @@ class CameraSetup:
         lens = Intrinsics.load(Path(cam.intrinsics).expanduser()) if cam.intrinsics else None
         return cls(lens, cam.distance_mm)
 
+    def undistorted(self, image: np.ndarray) -> tuple[np.ndarray, CameraSetup]:
+        """``image`` as a distortion-free lens would have taken it, and the setup that
+        describes that image (the same camera matrix, no distortion): what the views' pinhole
+        model predicts. Without distortion, both come back as they are."""
+        h, w = image.shape[:2]
+        lens = self.intrinsics_at(w, h)
+        if self.intrinsics is None or not lens.distorted:
+            return image, self
+        pinhole = Intrinsics(lens.width, lens.height, lens.fx, lens.fy, lens.cx, lens.cy)
+        return lens.undistort(image), CameraSetup(pinhole, self.distance_mm)
+
     def intrinsics_at(self, width: int, height: int) -> Intrinsics:
         """The intrinsics for a frame of this size (the nominal webcam when none were given)."""
         if self.intrinsics is None:

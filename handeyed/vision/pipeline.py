@@ -45,8 +45,7 @@ def measure(
         raise VisionError(f"hand must be 'right' or 'left', got {hand!r}")
     check_image(image)
     h, w = image.shape[:2]
-    if setup.intrinsics is not None:
-        image = setup.intrinsics_at(w, h).undistort(image)
+    image, setup = setup.undistorted(image)
     layout = expected_layout(view, hand=hand, prompt=prompt, hand_length=hand_length_mm,
                              width=w, height=h, setup=setup)  # fmt: skip
     blobs, rejected = find_markers(image, thresholds, marker_area=np.pi * layout.marker_px**2)
