@@ -59,6 +59,12 @@ MIN_MARKERS_IN_VIEW = 4
 READY_DEG = 15.0
 
 
+def counts_scale(bits: int) -> float:
+    """How many counts of a ``bits``-bit record make one 8-bit count: the thresholds here are
+    in 8-bit counts."""
+    return 16.0 if bits == 12 else 1.0
+
+
 class HoldBroken(CalibrationError):
     """The hold ended before a frame inside it was taken (the hand moved, or the camera gave
     only older frames): the capture waits for the next hold, until its deadline."""
@@ -160,8 +166,8 @@ class HoldCheck:
             return self
         target = angles_vector(pose.target)
         joints = tuple(JOINT_INDEX[j] for j in get_view(pose.view).measures)
-        scale = 16.0 if bits == 12 else 1.0
-        return replace(self, target=target, joints=joints, move_counts=self.move_counts * scale)
+        return replace(self, target=target, joints=joints,
+                       move_counts=self.move_counts * counts_scale(bits))  # fmt: skip
 
     def moved(self, counts: np.ndarray) -> bool:
         if self.moved_from is None or len(self.moved_from) != len(counts):
@@ -340,7 +346,7 @@ async def capture_pose(
     from handeyed.vision.pipeline import measure
     from handeyed.vision.render import encode_png
 
-    scale = 16.0 if bits == 12 else 1.0
+    scale = counts_scale(bits)
     target = angles_vector(pose.target)
     if check is not None:
         check = check.for_pose(pose, bits)

@@ -133,38 +133,39 @@ class CalibrationController:
         }
 
     async def start(self, body: dict[str, Any]) -> dict[str, Any]:
+        subject, hand_length = self._opening(body, {"quick", "resume"})
+        if not _writable(self.profile_dir):
+            raise ControlRefused(
+                f"calibration needs a writable calibration.profile_dir (now {self.profile_dir})"
+            )
+
+        def session() -> tuple[Session, float]:
+            latest = self._latest_session(subject)
+            if body.get("resume", False) and latest is not None:
+                resumed = Session.open(latest, for_writing=True)
+                usable = [c for c in resumed.captures() if c.usable]
+                self._last_counts = usable[-1].counts if usable else None
+                return resumed, float(resumed.meta.get("hand_length_mm", hand_length))
+            poses = pose_set(quick=bool(body.get("quick", False)))
+            directory = self._fresh_directory(subject)
+            return self._new_session(directory, subject, poses, hand_length), hand_length
+
+        opened = await self._open(subject, session)
+        return {**self.status(), "poses": [p.to_json() for p in opened.poses]}
+
+    def _opening(self, body: dict[str, Any], fields: set[str]) -> tuple[str, float]:
+        """The subject and hand length of a request that opens a session (start, redo; its
+        own ``fields`` besides those); ControlRefused for a bad one, or while one is open."""
         subject = body.get("subject")
         if not isinstance(subject, str) or not valid_profile_name(subject):
             raise ControlRefused(f"'subject' must be a profile name, got {subject!r}")
-        unknown = set(body) - {"subject", "quick", "resume", "hand_length_mm"}
+        unknown = set(body) - {"subject", "hand_length_mm", *fields}
         if unknown:
             raise ControlRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
         hand_length = _hand_length(body, self.default_hand_length_mm)
         if self.state != "idle":
             raise ControlRefused(f"a session for {self.subject!r} is open; cancel it first")
-        if not _writable(self.profile_dir):
-            raise ControlRefused(
-                f"calibration needs a writable calibration.profile_dir (now {self.profile_dir})"
-            )
-        camera = await self._open_camera()  # before any session is made: a refusal leaves none
-        try:
-            poses = pose_set(quick=bool(body.get("quick", False)))
-            latest = self._latest_session(subject)
-            self._forget_last()
-            if body.get("resume", False) and latest is not None:
-                session = Session.open(latest, for_writing=True)
-                poses = session.poses
-                hand_length = float(session.meta.get("hand_length_mm", hand_length))
-                usable = [c for c in session.captures() if c.usable]
-                self._last_counts = usable[-1].counts if usable else None
-            else:
-                session = self._new_session(self._fresh_directory(subject), subject, poses,
-                                            hand_length)  # fmt: skip
-        except BaseException:
-            await asyncio.to_thread(camera.close)
-            raise
-        self._open(session, subject, poses, camera, hand_length)
-        return {**self.status(), "poses": [p.to_json() for p in poses]}
+        return subject, hand_length
 
     def _latest_session(self, subject: str) -> Path | None:
         """The subject's most recent full session (not a re-don, not another subject's whose
@@ -203,15 +204,24 @@ class CalibrationController:
             poses=poses, hand_length_mm=hand_length_mm,
         )  # fmt: skip
 
-    def _open(self, session: Session, subject: str, poses: list[CapturePose],
-              camera: CameraSource, hand_length_mm: float) -> None:  # fmt: skip
-        """Make ``session`` the open one, with its camera and a record tap."""
+    async def _open(self, subject: str, make: Callable[[], tuple[Session, float]]) -> Session:
+        """Open the camera, then the session ``make`` returns with its hand length (mm), and
+        make it the open one with a record tap. The camera comes first, so a camera that
+        will not open leaves no session behind; one that did is closed if ``make`` fails."""
+        camera = await self._open_camera()
+        self._forget_last()
+        try:
+            session, hand_length_mm = make()
+        except BaseException:
+            await asyncio.to_thread(camera.close)
+            raise
         self._camera, self.hand_length_mm = camera, hand_length_mm
-        self.session, self.subject, self.poses = session, subject, poses
+        self.session, self.subject, self.poses = session, subject, session.poses
         self.tap = RecordTap()
         self.state = "capturing"
         log.info("calibration session for %s in %s (%d poses)", subject, session.directory,
-                 len(poses))  # fmt: skip
+                 len(session.poses))  # fmt: skip
+        return session
 
     async def _open_camera(self) -> CameraSource:
         """The session's camera, opened off the loop (a device takes seconds to open and set
@@ -372,33 +382,19 @@ class CalibrationController:
         save it atomically and activate it (see :mod:`handeyed.calibration.redo`)."""
         from handeyed.calibration.redo import refit_offsets
 
-        subject = body.get("subject")
-        if not isinstance(subject, str) or not valid_profile_name(subject):
-            raise ControlRefused(f"'subject' must be a profile name, got {subject!r}")
-        unknown = set(body) - {"subject", "timeout_s", "hand_length_mm"}
-        if unknown:
-            raise ControlRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
-        hand_length = _hand_length(body, self.default_hand_length_mm)
-        if self.state != "idle":
-            raise ControlRefused(f"a session for {self.subject!r} is open; cancel it first")
+        subject, hand_length = self._opening(body, {"timeout_s"})
         path = self.profile_dir / f"{subject}.json"
         try:
             profile = Profile.load(path)
         except CalibrationError as err:
             raise ControlRefused(f"no profile to re-don: {err}") from err
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
-        poses = redo_poses()
-        camera = await self._open_camera()
-        self._forget_last()
+        directory = self.sessions_dir / f"{subject}-redo-{stamp}"
+        session = await self._open(subject, lambda: (
+            self._new_session(directory, subject, redo_poses(), hand_length), hand_length,
+        ))  # fmt: skip
         try:
-            session = self._new_session(self.sessions_dir / f"{subject}-redo-{stamp}", subject,
-                                        poses, hand_length)  # fmt: skip
-        except BaseException:
-            await asyncio.to_thread(camera.close)
-            raise
-        self._open(session, subject, poses, camera, hand_length)
-        try:
-            for pose in poses:
+            for pose in session.poses:
                 for _ in range(RETAKES):
                     taken = await self.capture(
                         {"pose": pose.name, "timeout_s": body.get("timeout_s", 15.0)}
