@@ -60,10 +60,16 @@ class RecordingWriter:
         self.count = 0
 
     def write(self, stream: str, msg: dict[str, Any], rx_ns: int | None = None) -> None:
+        self.write_payload(stream, json.dumps(msg, separators=(",", ":")), rx_ns)
+
+    def write_payload(self, stream: str, payload: bytes | str, rx_ns: int | None = None) -> None:
+        """Write a message that is already a JSON object's text (a stream payload as the
+        daemon encodes it), without parsing and encoding it again."""
         if stream not in STREAMS:
             raise ValueError(f"unknown stream {stream!r}")
-        line = {"stream": stream, "rx_ns": time.time_ns() if rx_ns is None else rx_ns, "msg": msg}
-        self._file.write(json.dumps(line, separators=(",", ":")) + "\n")
+        text = payload.decode() if isinstance(payload, bytes) else payload
+        rx = time.time_ns() if rx_ns is None else rx_ns
+        self._file.write(f'{{"stream":"{stream}","rx_ns":{rx},"msg":{text}}}\n')
         self._file.flush()
         self.count += 1
 

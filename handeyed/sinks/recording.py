@@ -11,10 +11,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from handeyed.errors import ConfigError
-from handeyed.recording import RecordingWriter
+from handeyed.recording import STREAMS, RecordingWriter
 from handeyed.records import JointSample, RawRecord
 from handeyed.sinks.base import Sink, SinkContext
-from handeyed.transport.payloads import JointsEncoder, decode, encode_raw
+from handeyed.transport.payloads import JointsEncoder, encode_raw
 
 
 @dataclass(frozen=True, slots=True)
@@ -22,7 +22,7 @@ class RecordingOptions:
     """``path`` of the recording (required; replaced if it exists); ``streams`` to write."""
 
     path: str = ""
-    streams: tuple[str, ...] = ("raw", "joints")
+    streams: tuple[str, ...] = STREAMS
 
 
 class RecordingSink(Sink):
@@ -35,7 +35,7 @@ class RecordingSink(Sink):
         key = f"outputs.{self.name}"
         if not opts.path:
             raise ConfigError("needs a path", key=f"{key}.path")
-        bad = [s for s in opts.streams if s not in ("raw", "joints")]
+        bad = [s for s in opts.streams if s not in STREAMS]
         if bad or not opts.streams:
             raise ConfigError(f"streams must be raw and/or joints, got {bad}", key=f"{key}.streams")
         self._glove = context.keys.glove
@@ -49,11 +49,11 @@ class RecordingSink(Sink):
 
     def on_sample(self, sample: JointSample) -> None:
         if "joints" in self._streams:
-            self._writer.write("joints", decode(self._encoder.encode(sample)), self._time_ns())
+            self._writer.write_payload("joints", self._encoder.encode(sample), self._time_ns())
 
     def on_raw(self, record: RawRecord) -> None:
         if "raw" in self._streams:
-            self._writer.write("raw", decode(encode_raw(record, self._glove)), self._time_ns())
+            self._writer.write_payload("raw", encode_raw(record, self._glove), self._time_ns())
 
     def status(self) -> dict[str, Any]:
         writer = getattr(self, "_writer", None)
