@@ -27,9 +27,9 @@ from handeyed.config import valid_profile_name
 from handeyed.errors import CalibrationError, ControlRefused
 from handeyed.hand import JOINT_NAMES
 from handeyed.profile.format import Profile, save_profile
+from handeyed.transport.keys import QUERIES
 from handeyed.transport.payloads import PayloadError, decode
 
-QUERIES = ("status", "calibration")
 VERBS = ("reload", "gain", "profile")
 CALIBRATE_VERBS = ("start", "capture", "fit", "activate", "cancel", "redo")
 #: The largest live gain trim accepted (paper §8 trims are a few tens of percent).

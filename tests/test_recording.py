@@ -72,3 +72,42 @@ def test_record_then_replay(zenoh_endpoint, tmp_path):
     recorded = [m.msg["seq"] for m in msgs if m.stream == "raw"]
     seqs = [m["seq"] for m in got]
     assert all(s in recorded for s in seqs)
+
+
+@pytest.mark.slow
+def test_replay_with_a_profile_publishes_joints_as_the_daemon_would(tmp_path):
+    """--profile remaps the raw records through the daemon's own per-record path: angles within
+    the ranges of motion, the clamped joints named, one payload shape for both."""
+    import numpy as np
+
+    from handeyed.hand import JOINT_LOWER, JOINT_NAMES, JOINT_UPPER
+    from handeyed.profile.store import shipped_generic_path
+
+    out = tmp_path / "rec.jsonl"
+    with RecordingWriter(out, source="test", keys=["handeyed/right/raw"]) as w:
+        for i in range(40):  # extreme counts, far past the generic map's range
+            w.write("raw", {"seq": i, "t_ns": i * 10_000_000, "glove": "right",
+                            "sensors": [255 if i % 2 else 1] * 22}, rx_ns=i * 10_000_000)  # fmt: skip
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    replay = subprocess.Popen([sys.executable, "-m", "handeyed", "replay", str(out), "--listen",
+                               endpoint, "--loop", "--profile", str(shipped_generic_path("cg2-22"))],
+                              stderr=subprocess.PIPE, text=True)  # fmt: skip
+    got: list[dict] = []
+    done = threading.Event()
+
+    def on_sample(payload):
+        got.append(json.loads(payload))
+        if len(got) >= 10:
+            done.set()
+
+    try:
+        with open_client([endpoint], wait_s=20) as session:
+            subscribe(session, "handeyed/right/joints", on_sample)
+            assert done.wait(20)
+    finally:
+        replay.terminate()
+        replay.communicate(timeout=10)
+    for msg in got:
+        angles = np.array([msg["angles"][j] for j in JOINT_NAMES])
+        assert ((angles >= JOINT_LOWER) & (angles <= JOINT_UPPER)).all()
+    assert any(msg["clamped"] for msg in got)

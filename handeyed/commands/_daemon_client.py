@@ -106,8 +106,8 @@ def find_glove(session: Any, namespace: str, wait_s: float | None) -> str:
             for k in liveliness_keys(session, Keys.alive_pattern(namespace))
         }
         if not found:
-            status = query_keys(session, f"{namespace}/*/status", timeout=1.0)
-            found = {k.split("/")[-2] for k in status}
+            status = query_keys(session, Keys.pattern("status", namespace), timeout=1.0)
+            found = {Keys.from_key(k, "status").glove for k in status}
         if len(found) == 1:
             return found.pop()
         if len(found) > 1:

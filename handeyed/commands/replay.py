@@ -50,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 def main(args: argparse.Namespace) -> int:
     from handeyed.errors import ConfigError
     from handeyed.recording import RecordingReader
-    from handeyed.transport.keys import Keys
+    from handeyed.transport.keys import DEFAULT_ENDPOINT, Keys
     from handeyed.transport.session import open_session, session_config, stream_publisher
 
     if not args.speed > 0:
@@ -66,25 +66,28 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError("the recording holds no messages", source=args.recording)
     remap = None
     if args.profile:
+        from handeyed.pipeline import Pipeline
         from handeyed.profile import Mapper, Profile
-        from handeyed.records import JointSample
+        from handeyed.records import RawRecord
         from handeyed.transport.payloads import JointsEncoder
 
         profile = Profile.load(args.profile)
         mapper = Mapper.from_profile(profile, profile.sensors)
         messages = [m for m in messages if m.stream == "raw"]
+        # The daemon's own per-record path (unfiltered): the same map, range clamp and payload.
+        by_glove: dict[str, tuple[Pipeline, JointsEncoder]] = {}
 
         def remap(msg: dict, glove: str) -> bytes:
-            sample = JointSample(
-                seq=msg["seq"], t_ns=msg["t_ns"], glove=glove, calibration=mapper.profile_id,
-                filtered=False, names=mapper.names, angles=mapper.map(msg["sensors"]),
-            )  # fmt: skip
-            return JointsEncoder(glove).encode(sample)
+            if glove not in by_glove:
+                by_glove[glove] = (Pipeline(mapper, None, glove), JointsEncoder(glove))
+            pipeline, encoder = by_glove[glove]
+            record = RawRecord(msg["seq"], msg["t_ns"], tuple(msg["sensors"]))
+            return encoder.encode(pipeline.process(record))
 
     if args.connect:
         conf = session_config("client", connect=args.connect)
     else:
-        conf = session_config("peer", listen=args.listen or ["tcp/127.0.0.1:7447"])
+        conf = session_config("peer", listen=args.listen or [DEFAULT_ENDPOINT])
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

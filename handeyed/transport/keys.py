@@ -12,6 +12,9 @@ from dataclasses import dataclass
 DEFAULT_NAMESPACE = "handeyed"
 #: Where a client looks for a daemon unless told otherwise (the daemon's default listen).
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+#: The control service's read-only names, served at ``<ns>/<glove>/<name>``; its verbs are
+#: under ``control/``.
+QUERIES = ("status", "calibration")
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,17 +58,27 @@ class Keys:
         return self.key(f"control/{verb}")
 
     def query(self, name: str) -> str:
-        """The queryable key of a control-service name: ``status``, ``calibration`` as they are,
-        every verb under ``control/``."""
-        return self.key(name) if name in ("status", "calibration") else self.control(name)
+        """The queryable key of a control-service name: the :data:`QUERIES` as they are, every
+        verb under ``control/``."""
+        return self.key(name) if name in QUERIES else self.control(name)
+
+    @staticmethod
+    def pattern(suffix: str, namespace: str = DEFAULT_NAMESPACE) -> str:
+        """The key expression matching ``suffix`` (``alive``, ``status`` …) of every glove."""
+        return f"{namespace}/*/{suffix}"
+
+    @staticmethod
+    def from_key(key: str, suffix: str) -> Keys:
+        """The keys of the glove whose ``suffix`` key is ``key`` (``ns/glove/suffix``)."""
+        namespace, _, glove = key.removesuffix(f"/{suffix}").rpartition("/")
+        return Keys(namespace, glove)
 
     @staticmethod
     def alive_pattern(namespace: str = DEFAULT_NAMESPACE) -> str:
         """The key expression matching every glove's liveliness token."""
-        return f"{namespace}/*/alive"
+        return Keys.pattern("alive", namespace)
 
     @staticmethod
     def from_alive(key: str) -> Keys:
         """The keys of the glove whose liveliness token is ``key`` (``ns/glove/alive``)."""
-        namespace, _, rest = key.rpartition("/alive")[0].rpartition("/")
-        return Keys(namespace, rest)
+        return Keys.from_key(key, "alive")
