@@ -514,3 +514,31 @@ def test_a_different_glove_coming_back_is_refused_until_the_first_one_returns(_r
             other18.close()
 
     run_virtual(main())
+
+
+def test_a_different_glove_found_when_a_stalled_stream_restarts_is_not_streamed(_round: int) -> None:
+    """The check that a reconnect makes holds for a stream restart on the same open line too:
+    a glove that answers as another hand after a stall is refused, not configured and streamed."""
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        glove = VirtualGlove("cg2-22", SUBJECT, motion=MotionGenerator(SUBJECT, 3))
+        watch = Watch()
+        driver = GloveDriver(VirtualPort(glove), mode="stream", clock=loop.clock,
+                             on_state=watch, reply_timeout_s=0.2)  # fmt: skip
+        await driver.start()
+        records = driver.records()
+        try:
+            await anext(records)
+            glove._settings.right_hand = False  # now another glove answers on this line
+            glove.stall(0.5)
+            await watch.until(LinkState.STALLED)
+            await watch.until(LinkState.DISCONNECTED)  # refused: start over, and keep refusing
+            await asyncio.sleep(3.0)
+            assert driver.state is not LinkState.STREAMING and driver.stats.reconnects == 0
+            assert driver.info.hand == "right"
+        finally:
+            await driver.close()
+            glove.close()
+
+    run_virtual(main())

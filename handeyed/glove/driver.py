@@ -408,21 +408,30 @@ class GloveDriver:
         """Open, probe, configure, begin delivery (one connection)."""
         await self._open()
         self._set_state(LinkState.PROBING)
-        # A glove left streaming by an earlier host would drown the probe: stop it first.
+        await self._handshake()
+        self._set_state(LinkState.STREAMING)
+
+    async def _identify(self) -> GloveInfo:
+        """Who is on the line: stop a stream left running (it would drown the probe), probe.
+        DeviceUnsupported when it is not the glove this driver first found: everything
+        downstream (profile, keys, record length) is made for that one."""
         await self._settle_stop()
         info = await self._probe()
         known = self._info
         if known is not None and (info.model, info.hand) != (known.model, known.hand):
-            # Everything downstream (profile, keys, record length) is made for the first glove.
             raise DeviceUnsupported(
                 f"{self.name}: a different glove came back ({info.model}, {info.hand} hand; "
                 f"was {known.model}, {known.hand}): restart handeyed to use it",
                 key="glove.port",
             )
         self._info = info
-        await self._configure(info)
+        return info
+
+    async def _handshake(self) -> None:
+        """Identify the glove and configure it to stream or answer polls: on a new connection,
+        and to restart a stalled stream on the same one."""
+        await self._configure(await self._identify())
         self._last_record_s = asyncio.get_running_loop().time()
-        self._set_state(LinkState.STREAMING)
 
     async def _drop_link(self) -> None:
         link, self._link, self._conn = self._link, None, None
@@ -719,10 +728,7 @@ class GloveDriver:
             self._set_state(LinkState.STALLED)
             self._timeouts += 1
             try:
-                await self._settle_stop()
-                info = await self._probe()
-                await self._configure(info)
-                self._last_record_s = loop.time()
+                await self._handshake()
             except DeviceTimeout:
                 continue  # still silent: try again after another timeout
             except DeviceError as err:  # it answered, but wrongly: reopen and probe afresh
@@ -741,7 +747,6 @@ async def probe(
     driver = GloveDriver(port, reply_timeout_s=timeout_s, clock=clock)
     try:
         await driver._open()
-        await driver._settle_stop()
-        return await driver._probe()
+        return await driver._identify()
     finally:
         await driver._drop_link()
