@@ -40,7 +40,7 @@ def replay(path: Path, n: int, **driver_kw) -> tuple[list, GloveDriver]:
         it = driver.records()
         got = [await anext(it) for _ in range(n)]
         await driver.close()
-        port.close()
+        assert port.glove is None  # the driver released the replayed glove with its port
         return got, driver
 
     return run_virtual(main())

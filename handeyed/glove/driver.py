@@ -390,6 +390,7 @@ class GloveDriver:
             with contextlib.suppress(Exception):
                 link.write(c.encode(c.Stop()))
         await self._drop_link()
+        self.port.close()  # what the port holds between connections (a replayed glove's timers)
         self._set_state(LinkState.CLOSED)
 
     # -- connection ------------------------------------------------------------------------------

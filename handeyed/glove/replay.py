@@ -284,5 +284,6 @@ class ReplayPort(Port):
         return self.glove.open_line(lambda data: on_data(data, time_ns()))
 
     def close(self) -> None:
-        if self.glove is not None:
-            self.glove.close()
+        glove, self.glove = self.glove, None
+        if glove is not None:
+            glove.close()
