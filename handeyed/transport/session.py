@@ -60,10 +60,7 @@ def build_zenoh_config(cfg: ZenohConfig) -> zenoh.Config:
     """
     defaults = ZenohConfig()
     if cfg.config_file:
-        try:
-            conf = zenoh.Config.from_file(cfg.config_file)
-        except Exception as err:  # zenoh raises ZError with the parser's message
-            raise ConfigError(f"not a valid Zenoh config: {err}", source=cfg.config_file) from err
+        conf = _native_config(cfg.config_file)
         overrides = {
             "mode": (cfg.mode, defaults.mode),
             "listen/endpoints": (list(cfg.listen), list(defaults.listen)),
@@ -80,7 +77,20 @@ def session_config(
     mode: str, *, listen: Iterable[str] = (), connect: Iterable[str] = ()
 ) -> zenoh.Config:
     """A config in ``mode`` (peer, client, router) on exactly these endpoints, no scouting."""
-    conf = zenoh.Config()
+    return _on_endpoints(zenoh.Config(), mode, listen, connect)
+
+
+def _native_config(path: str) -> zenoh.Config:
+    """A native Zenoh JSON5 file (``[zenoh] config_file``); ConfigError naming it if bad."""
+    try:
+        return zenoh.Config.from_file(path)
+    except Exception as err:  # zenoh raises ZError with the parser's message
+        raise ConfigError(f"not a valid Zenoh config: {err}", source=path) from err
+
+
+def _on_endpoints(conf: zenoh.Config, mode: str, listen: Iterable[str],
+                  connect: Iterable[str]) -> zenoh.Config:  # fmt: skip
+    """``conf`` in ``mode`` on exactly these endpoints, multicast scouting off."""
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
@@ -112,17 +122,8 @@ def daemon_endpoints(cfg: ZenohConfig) -> list[str]:
 def client_config_for(cfg: ZenohConfig, endpoints: Iterable[str]) -> zenoh.Config:
     """A client config to ``endpoints`` with the daemon's native Zenoh file (``config_file``:
     TLS, credentials) as its base when there is one."""
-    if not cfg.config_file:
-        return client_config(endpoints)
-    try:
-        conf = zenoh.Config.from_file(cfg.config_file)
-    except Exception as err:
-        raise ConfigError(f"not a valid Zenoh config: {err}", source=cfg.config_file) from err
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    conf.insert_json5("listen/endpoints", "[]")
-    conf.insert_json5("connect/endpoints", json.dumps(list(endpoints)))
-    return conf
+    base = _native_config(cfg.config_file) if cfg.config_file else zenoh.Config()
+    return _on_endpoints(base, "client", (), endpoints)
 
 
 def open_session(conf: zenoh.Config) -> zenoh.Session:
@@ -156,8 +157,8 @@ def open_client(
     warned = False
     while True:
         try:
-            return zenoh.open(conf if conf is not None else client_config(endpoints))
-        except zenoh.ZError as err:
+            return open_session(conf if conf is not None else client_config(endpoints))
+        except TransportError as err:
             if deadline is not None and time.monotonic() >= deadline:
                 raise TransportError(
                     f"nothing answers on {', '.join(endpoints)} (is the daemon running?)"
