@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Awaitable, Callable, Mapping
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -97,18 +97,16 @@ class ControlService:
             return QUERIES
         return (*QUERIES, *VERBS, *(f"calibrate/{v}" for v in CALIBRATE_VERBS))
 
-    async def handle(
-        self, name: str, payload: bytes | str | Mapping[str, Any] = b"", parameters: str = ""
-    ) -> Reply:
-        """The reply to request ``name`` with ``payload`` (JSON bytes, or an already parsed
-        object); ControlRefused with the reason when it cannot be carried out."""
+    async def handle(self, name: str, payload: bytes | str = b"") -> Reply:
+        """The reply to request ``name`` with ``payload`` (JSON bytes); ControlRefused with the
+        reason when it cannot be carried out."""
         if name not in self.names:
             raise ControlRefused(f"unknown request {name!r} (known: {', '.join(self.names)})")
         if name == "status":  # the two queries take no payload, and ignore one
             return self.target.status()
         if name == "calibration":
             return self._calibration_file()
-        body = dict(payload) if isinstance(payload, Mapping) else _body(payload)
+        body = _body(payload)
         if name.startswith("calibrate/"):
             return await self._calibrate(name.partition("/")[2], body)
         handler: Callable[[dict[str, Any]], Awaitable[dict[str, Any]]] = getattr(self, f"_{name}")

@@ -107,15 +107,19 @@ class _Worker:
             self.entry.deliver(item)
 
 
+def _queue_limit(sink: Sink) -> int:
+    """How many records a blocking ``sink`` may fall behind: its own limit, or QUEUE_LIMIT."""
+    return sink.queue_limit or QUEUE_LIMIT
+
+
 class SinkSet:
     """Every configured sink, fed from the stream (see the module docstring)."""
 
-    def __init__(self, sinks: Sequence[Sink], *, queue_limit: int = QUEUE_LIMIT) -> None:
+    def __init__(self, sinks: Sequence[Sink]) -> None:
         names = [s.name for s in sinks]
         if len(set(names)) != len(names):
             raise ValueError(f"sink names repeat: {names}")
         self._entries = [_Entry(s) for s in sinks]
-        self._queue_limit = queue_limit  # a sink's own ``queue_limit`` wins
         self._inline: list[_Entry] = []
         self._workers: list[_Worker] = []
 
@@ -134,7 +138,7 @@ class SinkSet:
                 continue
             entry.opened = True
             if entry.sink.blocking:
-                worker = _Worker(entry, entry.sink.queue_limit or self._queue_limit)
+                worker = _Worker(entry, _queue_limit(entry.sink))
                 worker.thread.start()
                 self._workers.append(worker)
             else:
@@ -164,7 +168,7 @@ class SinkSet:
                 own = {"status_error": str(err)}
             out[e.sink.name] = {
                 "blocking": e.sink.blocking,
-                "queue": (e.sink.queue_limit or self._queue_limit) if e.sink.blocking else None,
+                "queue": _queue_limit(e.sink) if e.sink.blocking else None,
                 "delivered": e.delivered,
                 "dropped": e.dropped,
                 "errors": e.errors,

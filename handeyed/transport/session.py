@@ -34,9 +34,10 @@ log = logging.getLogger(__name__)
 JSON = zenoh.Encoding.APPLICATION_JSON
 Session = zenoh.Session
 
-#: A query handler runs on the loop; it gets the query's parameters (str) and payload (bytes,
-#: empty when none) and returns a JSON-able reply (or raw bytes), or raises ControlRefused.
-QueryHandler = Callable[[str, bytes], Awaitable[Any] | Any]
+#: A query handler is a coroutine on the loop; it gets the query's parameters (str) and payload
+#: (bytes, empty when none) and returns a JSON-able reply (or raw bytes), or raises
+#: ControlRefused.
+QueryHandler = Callable[[str, bytes], Awaitable[Any]]
 
 
 class Service(Protocol):
@@ -45,7 +46,7 @@ class Service(Protocol):
     @property
     def names(self) -> tuple[str, ...]: ...
 
-    async def handle(self, name: str, payload: bytes, parameters: str = "") -> Any: ...
+    async def handle(self, name: str, payload: bytes) -> Any: ...
 
 
 # --- configs ------------------------------------------------------------------------------------
@@ -318,7 +319,7 @@ class ZenohSession:
         for name in service.names:
 
             async def handler(params: str, payload: bytes, name: str = name) -> Any:
-                return await service.handle(name, payload, params)
+                return await service.handle(name, payload)
 
             self.declare_queryable(keys.query(name), handler)
 
@@ -345,9 +346,7 @@ class ZenohSession:
         key = str(query.key_expr)
         try:
             payload = query.payload.to_bytes() if query.payload is not None else b""
-            result = handler(str(query.parameters), payload)
-            if asyncio.iscoroutine(result) or isinstance(result, asyncio.Future):
-                result = await result
+            result = await handler(str(query.parameters), payload)
             body = result if isinstance(result, bytes) else payloads.encode(result)
             query.reply(key, body, encoding=JSON)
         except ControlRefused as err:
