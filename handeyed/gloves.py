@@ -17,6 +17,10 @@ from handeyed.hand import SENSORS_18, SENSORS_22
 
 #: Line rate of every CyberGlove II/III serial link (protocol notes §1), bits/s.
 BAUD = 115200
+#: Firmware version hi/lo and info-format version hi/lo a glove handeyed plays (the emulator,
+#: a replayed recording) returns to ``?V``, by generation (no zero bytes, so NUL-delimited
+#: readers cope).
+FIRMWARE_VERSION = {2: bytes((2, 10, 1, 1)), 3: bytes((3, 2, 1, 1))}
 #: Baud rates a CyberGlove can be set to (``?B``/``B``).
 BAUD_RATES = (9600, 19200, 38400, 57600, 115200)
 #: Bits on the wire per byte at 8N1 (start + 8 data + stop).

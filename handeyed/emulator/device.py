@@ -40,7 +40,7 @@ from handeyed.emulator.pty import LinePacer
 from handeyed.emulator.settings import GloveSettings
 from handeyed.emulator.subject import Subject
 from handeyed.errors import ConfigError
-from handeyed.gloves import BAUD, CG3_BASE_FPS, glove_model
+from handeyed.gloves import BAUD, CG3_BASE_FPS, FIRMWARE_VERSION, glove_model
 from handeyed.protocol import commands as c
 from handeyed.protocol.device import (
     DeviceCodec,
@@ -59,9 +59,6 @@ from handeyed.protocol.frames import TICKS_PER_SECOND
 
 log = logging.getLogger(__name__)
 
-#: Firmware version hi/lo and info-format version hi/lo returned by ``?V`` (no zero bytes, so
-#: NUL-delimited readers cope).
-_VERSION = {2: bytes((2, 10, 1, 1)), 3: bytes((3, 2, 1, 1))}
 #: How long Ctrl-R takes before the glove answers (real CG II: ~1.75 s; §10.3 asks < 200 ms so
 #: VTI's 350 ms budget holds).
 RESTART_NS = 50_000_000
@@ -583,7 +580,7 @@ class GloveDevice:
         if L == "T":
             return s.w1.to_bytes(2, "big") + s.w2.to_bytes(2, "big")
         if L == "V":
-            return _VERSION[m.generation]
+            return FIRMWARE_VERSION[m.generation]
         if L == "B":
             return bytes((s.baud_code,))
         if L in "FJLUDWQZY":
@@ -595,7 +592,7 @@ class GloveDevice:
         m = self.model
         name = "CyberGlove III" if m.generation == 3 else "CyberGlove II"
         hand = "right" if self._settings.right_hand else "left"
-        v = _VERSION[m.generation]
+        v = FIRMWARE_VERSION[m.generation]
         return (
             f"CG{m.generation} {name}, {m.n_sensors} sensors, {hand} hand, "
             f"firmware {v[0]}.{v[1]} (handeyed emulator)"

@@ -31,7 +31,7 @@ from handeyed.clock import Clock
 from handeyed.errors import SessionError
 from handeyed.glove.loop_device import LoopDevice, loop_clock
 from handeyed.glove.ports import DataCallback, Link, Port
-from handeyed.gloves import BAUD
+from handeyed.gloves import BAUD, FIRMWARE_VERSION
 from handeyed.protocol import commands as c
 from handeyed.protocol.device import (
     DeviceCodec,
@@ -45,8 +45,6 @@ from handeyed.protocol.device import (
 from handeyed.protocol.events import NEED_DATA
 from handeyed.recording import RecordingReader
 
-#: Firmware and info-format version a replayed glove reports (``?V``).
-_VERSION = bytes((2, 10, 1, 1))
 #: Status byte of a replayed record whose recording has none: always-on bit, glove in, light.
 _STATUS = 0x85
 
@@ -231,7 +229,7 @@ class ReplayGlove(LoopDevice):
                     "S": bytes((self.n_sensors,)),
                     "N": bytes((self.n_sensors,)),
                     "R": bytes((0 if self.hand == "left" else 1,)),
-                    "V": _VERSION,
+                    "V": FIRMWARE_VERSION[2],
                 }[letter]
                 return encode_reply_query(letter, value)
             case c.Query(letter="i"):
