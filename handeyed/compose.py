@@ -19,7 +19,8 @@ from handeyed import paths
 from handeyed.config import Config
 from handeyed.daemon import Daemon
 from handeyed.errors import ConfigError, VisionError
-from handeyed.glove import GloveDriver, GloveInfo, Port, make_port
+from handeyed.glove import GloveDriver, GloveInfo, Port
+from handeyed.glove.serial_port import SerialPort
 from handeyed.sinks import build_sinks
 from handeyed.synthetic.world import SyntheticWorld
 from handeyed.systemd import Notifier
@@ -77,8 +78,10 @@ def glove_port(config: Config) -> Port:
         raise ConfigError("the virtual glove is the emulated one: use handeyed run --emulate",
                           source=config.source, key="glove.interface")  # fmt: skip
     if g.interface == "replay":
-        return make_port("replay", g.port)
-    return make_port("serial", g.port, g.baud)
+        from handeyed.glove.replay import ReplayPort  # reads the recording now: a bad one fails
+
+        return ReplayPort(g.port)
+    return SerialPort(g.port, g.baud)
 
 
 Activate = Callable[[str], Awaitable[dict[str, Any]]]

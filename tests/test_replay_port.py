@@ -9,7 +9,7 @@ import pytest
 
 from handeyed.clock import run_virtual
 from handeyed.errors import SessionError
-from handeyed.glove import GloveDriver, make_port
+from handeyed.glove import GloveDriver
 from handeyed.glove.replay import ReplayPort
 from handeyed.hand import SENSORS_22
 from handeyed.recording import RecordingWriter
@@ -34,7 +34,7 @@ def write_recording(path: Path, seqs: list[int], *, period_ns: int = 10_000_000,
 def replay(path: Path, n: int, **driver_kw) -> tuple[list, GloveDriver]:
     async def main():
         loop = asyncio.get_running_loop()
-        port = make_port("replay", path)
+        port = ReplayPort(path)
         driver = GloveDriver(port, clock=loop.clock, **driver_kw)
         await driver.start()
         it = driver.records()

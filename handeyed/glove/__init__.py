@@ -15,10 +15,9 @@ from handeyed.glove.driver import (
     retryable,
     stream16_settings,
 )
-from handeyed.glove.ports import INTERFACES, DataCallback, Link, Port, make_port, port_class
+from handeyed.glove.ports import DataCallback, Link, Port
 
 __all__ = [
-    "INTERFACES",
     "Backoff",
     "DataCallback",
     "GloveDriver",
@@ -26,9 +25,7 @@ __all__ = [
     "Link",
     "LinkStats",
     "Port",
-    "make_port",
     "period_words",
-    "port_class",
     "probe",
     "retryable",
     "stream16_settings",

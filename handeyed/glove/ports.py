@@ -1,32 +1,29 @@
-"""Ports: where a glove is connected. One small interface, backends chosen by name.
+"""Ports: where a glove is connected. One small interface, three backends.
 
 A :class:`Port` is opened once per connection and gives a :class:`Link` that moves bytes and
 nothing else: ``write`` sends command bytes, the ``on_data(data, t_ns)`` callback given to
 :meth:`Port.open` receives the glove's bytes stamped with the clock's wall time, and ``lost``
 resolves when the connection ends. The driver (:mod:`handeyed.glove.driver`) supervises a port;
-the protocol lives in the codec. Backends, imported only when chosen (python-can's habit):
+the protocol lives in the codec. The backends (the composition root picks one by
+``[glove] interface``):
 
-* ``serial``: a serial device or pty through pyserial-asyncio-fast (``channel`` is the path or a
-  pyserial URL);
-* ``virtual``: an in-process null modem to an emulated glove on the event loop
-  (:class:`handeyed.emulator.virtual.VirtualGlove`; on a virtual-time loop, exact and
-  independent of machine load);
-* ``replay``: a recording's raw records served as a glove, at recorded timing
-  (``channel`` is the recording).
+* :class:`~handeyed.glove.serial_port.SerialPort`: a serial device or pty through
+  pyserial-asyncio-fast (a path or a pyserial URL);
+* :class:`~handeyed.glove.virtual_port.VirtualPort`: an in-process null modem to an emulated
+  glove on the event loop (:class:`handeyed.emulator.virtual.VirtualGlove`; on a virtual-time
+  loop, exact and independent of machine load);
+* :class:`~handeyed.glove.replay.ReplayPort`: a recording's raw records served as a glove, at
+  recorded timing.
 """
 
 from __future__ import annotations
 
 import abc
 import asyncio
-import importlib
-from collections.abc import Callable, Mapping
-from types import MappingProxyType
-from typing import Any, Protocol
+from collections.abc import Callable
+from typing import Protocol
 
 from handeyed.clock import Clock
-from handeyed.errors import ConfigError
-from handeyed.gloves import INTERFACES as INTERFACE_NAMES
 
 #: The glove's bytes, and the host wall clock (ns) when they were read.
 DataCallback = Callable[[bytes, int], None]
@@ -57,32 +54,3 @@ class Port(abc.ABC):
 
     def close(self) -> None:  # noqa: B027 - most ports hold nothing between connections
         """Release what the port holds between connections (default: nothing)."""
-
-
-_BACKENDS = {
-    "serial": "handeyed.glove.serial_port:SerialPort",
-    "virtual": "handeyed.glove.virtual_port:VirtualPort",
-    "replay": "handeyed.glove.replay:ReplayPort",
-}
-#: Interface name (:data:`handeyed.gloves.INTERFACES`) → ``module:class`` of its Port,
-#: imported when chosen.
-INTERFACES: Mapping[str, str] = MappingProxyType({n: _BACKENDS[n] for n in INTERFACE_NAMES})
-
-
-def port_class(interface: str) -> type[Port]:
-    """The Port class of ``interface`` (ConfigError naming ``glove.interface`` if unknown)."""
-    try:
-        target = INTERFACES[interface]
-    except KeyError:
-        known = ", ".join(INTERFACES)
-        raise ConfigError(
-            f"unknown interface {interface!r} (known: {known})", key="glove.interface"
-        ) from None
-    module, _, name = target.partition(":")
-    cls: type[Port] = getattr(importlib.import_module(module), name)
-    return cls
-
-
-def make_port(interface: str, *args: Any, **kwargs: Any) -> Port:
-    """A Port of ``interface`` built with ``args``/``kwargs`` (the backend's own)."""
-    return port_class(interface)(*args, **kwargs)
