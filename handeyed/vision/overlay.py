@@ -63,7 +63,6 @@ def draw_overlay(image: np.ndarray, layout: ExpectedLayout, result: VisionResult
     """A copy of ``image`` (BGR uint8) with the check drawn on it (``error``: why the vision
     measured nothing, written in the header)."""
     import cv2
-    import numpy as np
 
     out = np.ascontiguousarray(image.copy())
     scale = max(0.35, out.shape[1] / 1600.0)
