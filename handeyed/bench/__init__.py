@@ -19,6 +19,7 @@ SECTIONS: dict[str, str] = {
     "daemon": "handeyed.bench.daemon",
     "vision": "handeyed.bench.vision",
     "fit": "handeyed.bench.fit",
+    "camera": "handeyed.bench.camera",
 }
 
 
