@@ -131,4 +131,3 @@ def calibration_factory(
         )  # fmt: skip
 
     return make
-

@@ -404,8 +404,11 @@ def _validate_console(console: ConsoleConfig, fail: Callable[[str, str], typing.
     if console.token and (len(console.token) < 16 or not console.token.isprintable()):
         fail("console.token", "a token must be at least 16 printable characters")
     if not is_loopback_host(host) and not console.token:
-        fail("console.token", f"the console listens on {console.listen}, which other machines "
-             "reach: set a token (or listen on 127.0.0.1)")
+        fail(
+            "console.token",
+            f"the console listens on {console.listen}, which other machines "
+            "reach: set a token (or listen on 127.0.0.1)",
+        )
 
 
 def _validate_camera(cam: CameraConfig, fail: Callable[[str, str], typing.NoReturn]) -> None:

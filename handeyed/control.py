@@ -120,8 +120,10 @@ class ControlService:
         if name == "status":  # the queries take no payload, and ignore one
             return self.target.status()
         if not self.target.ready:
-            raise ControlRefused("the glove has not answered yet: "
-                                 f"{self.target.status().get('waiting_for_glove') or 'starting'}")
+            raise ControlRefused(
+                "the glove has not answered yet: "
+                f"{self.target.status().get('waiting_for_glove') or 'starting'}"
+            )
         if name == "calibration":
             return self._calibration_file()
         if name == "profiles":

@@ -343,11 +343,14 @@ class Daemon:
     # --- the stream --------------------------------------------------------------------------
 
     async def _records_loop(self) -> None:
-        pipeline, sinks = self.pipeline, self.sinks
+        pipeline, sinks, count = self.pipeline, self.sinks, self._count
         assert pipeline is not None
-        async for record in self.driver.records():
-            self._count(record)
+
+        def on_record(record: RawRecord) -> None:
+            count(record)
             sinks.on_record(pipeline.process(record), record)
+
+        await self.driver.deliver(on_record)
 
     def _count(self, record: RawRecord) -> None:
         c = self.counters

@@ -139,4 +139,3 @@ class RecordingReader:
                     return
                 raise RecordingError(f"{self.path}:{number}: malformed line: {err}") from err
             yield RecordedMessage(stream, rx_ns, msg)
-

@@ -29,7 +29,8 @@ from handeyed.emulator.subject import Subject
 from handeyed.emulator.virtual import VirtualGlove
 from handeyed.errors import DeviceTimeout, DeviceUnsupported
 from handeyed.glove import Backoff, GloveDriver
-from handeyed.glove.driver import QUEUE_LIMIT, TIMER_LEAD_S
+from handeyed.glove.driver import QUEUE_LIMIT
+from handeyed.glove.poll_schedule import TIMER_LEAD_S
 from handeyed.glove.virtual_port import VirtualPort
 from handeyed.gloves import BAUD, SAMPLE_NS_PER_SENSOR
 from handeyed.records import LinkState, RawRecord

@@ -384,7 +384,28 @@ def _stop(proc: subprocess.Popen[str]) -> None:
         proc.communicate()
 
 
+class _Counter:
+    """A subscriber callback that counts what it got (on Zenoh's thread)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+
+    def __call__(self, payload: bytes) -> None:
+        self.n += 1
+
+
+def _cpu_over(pid: int, seconds: float) -> float:
+    """``pid``'s CPU over ``seconds`` after a settling second, % of one core."""
+    time.sleep(1.0)
+    cpu0, t0 = _cpu_s(pid), time.monotonic()
+    time.sleep(seconds)
+    cpu1, t1 = _cpu_s(pid), time.monotonic()
+    return 100.0 * (cpu1 - cpu0) / (t1 - t0)
+
+
 def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
+    from handeyed.transport.session import subscribe
+
     seconds = max(4.0, LATENCY_S)
     with tempfile.TemporaryDirectory(prefix="handeyed-bench-") as tmp:
         link = str(Path(tmp) / "glove")
@@ -412,17 +433,25 @@ def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
                 session = _client(endpoint)
                 try:
                     _wait_running(session, "handeyed/right")
-                    time.sleep(1.0)
-                    cpu0, t0 = _cpu_s(daemon.pid), time.monotonic()
-                    time.sleep(seconds)
-                    cpu1, t1 = _cpu_s(daemon.pid), time.monotonic()
+                    # An engine's usual use: one subscriber, on the joints.
+                    joints = _Counter()
+                    subs = [subscribe(session, "handeyed/right/joints", joints)]
+                    daemon_cpu = _cpu_over(daemon.pid, seconds)
+                    report("  … and with every stream subscribed (joints, raw, pose) …")
+                    others = _Counter()
+                    subs += [subscribe(session, f"handeyed/right/{k}", others)
+                             for k in ("raw", "pose")]  # fmt: skip
+                    all_cpu = _cpu_over(daemon.pid, seconds)
                     rss = _rss_mb(daemon.pid)
+                    if not (joints.n and others.n):
+                        raise RuntimeError("the bench's subscribers received nothing")
+                    for sub in subs:
+                        sub.undeclare()
                 finally:
                     session.close()
             finally:
                 daemon.send_signal(signal.SIGTERM)
                 daemon.wait(timeout=10)
-            daemon_cpu = 100.0 * (cpu1 - cpu0) / (t1 - t0)
 
             report("  baseline: plain blocking pyserial poll loop on the same glove …")
             loop = subprocess.Popen(
@@ -445,9 +474,15 @@ def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
             daemon_cpu,
             "% core",
             baseline=loop_cpu,
-            target="<= 3 %",
-            note="daemon with Kalman and Zenoh publishing; baseline: a bare "
+            target="<= 3 %, <= 2x baseline",
+            note="daemon with Kalman, one subscriber on the joints; baseline: a bare "
             "pyserial G-poll loop that does nothing with the records",
+        ),
+        "daemon_cpu_every_stream": Figure(
+            all_cpu,
+            "% core",
+            baseline=loop_cpu,
+            note="the same daemon with subscribers on joints, raw and pose",
         ),
         "daemon_rss_steady": Figure(rss, "MB", target="<= 120 MB"),
         "idle_loop_with_zenoh_cpu": Figure(

@@ -65,4 +65,3 @@ def measure_joint_state_encode() -> tuple[float, float]:
         store.serialize_cdr(message, JOINT_STATE_TYPE)
 
     return _per_message_us(handeyed), _per_message_us(rosbags)
-

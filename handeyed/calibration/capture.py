@@ -315,8 +315,10 @@ def _retake_reason(vision: dict[str, Any], error: str | None) -> str | None:
     found = len(vision.get("markers", []))
     if found >= MIN_MARKERS_IN_VIEW:
         return None
-    return (f"the camera measured no joint and found {found} marker(s): check that the hand "
-            "is in view, the markers and the light")
+    return (
+        f"the camera measured no joint and found {found} marker(s): check that the hand "
+        "is in view, the markers and the light"
+    )
 
 
 def _vision_json(result: Any) -> dict[str, Any]:

@@ -70,8 +70,10 @@ class Daemon:
             if ok:
                 return answer
             raise ControlRefused(str(answer.get("error", "refused")))
-        raise TransportError(f"no answer on {key} (is the daemon running with control enabled, "
-                             "and do the router's access rules let you call it?)")
+        raise TransportError(
+            f"no answer on {key} (is the daemon running with control enabled, "
+            "and do the router's access rules let you call it?)"
+        )
 
 
 @contextmanager

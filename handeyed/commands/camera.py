@@ -391,8 +391,14 @@ def _check(args: argparse.Namespace) -> int:
                 if frames:  # the end of a video or image list: the last frame is the result
                     break
                 raise
-            report, overlay = check_frame(frame.image, view, prompt=prompt, hand=args.hand,
-                                          hand_length_mm=args.hand_length, setup=setup)
+            report, overlay = check_frame(
+                frame.image,
+                view,
+                prompt=prompt,
+                hand=args.hand,
+                hand_length_mm=args.hand_length,
+                setup=setup,
+            )
             _write_png(args.output, overlay)
             frames += 1
             if not args.every:

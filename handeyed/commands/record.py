@@ -29,8 +29,11 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="FILE",
                    help="recording to write (FILE.mcap: MCAP, else JSON Lines)")  # fmt: skip
     add_daemon_arguments(p)
-    p.add_argument("--streams", default=None,
-                   help="comma-separated: raw, joints, and in MCAP pose (default: all of them)")
+    p.add_argument(
+        "--streams",
+        default=None,
+        help="comma-separated: raw, joints, and in MCAP pose (default: all of them)",
+    )
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds")
     p.add_argument("--count", type=int, default=0, metavar="N", help="stop after N messages")
     return p

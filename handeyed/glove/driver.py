@@ -54,6 +54,7 @@ from handeyed.errors import (
     DeviceTimeout,
     DeviceUnsupported,
 )
+from handeyed.glove.poll_schedule import PollSchedule
 from handeyed.glove.ports import Link, Port
 from handeyed.glove.serial_port import SerialPort
 from handeyed.gloves import (
@@ -74,10 +75,6 @@ log = logging.getLogger(__name__)
 
 #: Records buffered for a slow consumer before the oldest is dropped (10 s at 100 Hz).
 QUEUE_LIMIT = 1000
-#: How early the poll timer is set before each deadline (half the selector's 1 ms granularity).
-TIMER_LEAD_S = 0.0005
-#: Poll send times kept for :attr:`GloveDriver.poll_lateness_s`.
-LATENESS_KEPT = 4096
 #: How long the Ctrl-C that stops a glove left streaming may take to be echoed, s.
 STOP_SETTLE_S = 0.3
 
@@ -245,21 +242,19 @@ class GloveDriver:
         self._codec = HostCodec()
         self._link: Link | None = None
         self._request_waiter: _Waiter | None = None
-        self._poll_waiter: asyncio.Future[RawRecord | None] | None = None
+        self._schedule: PollSchedule | None = None  # poll mode, made on the first link
         self._queue: deque[RawRecord] = deque()
+        self._consumer: Callable[[RawRecord], None] | None = None
+        self._delivered: asyncio.Future[None] | None = None  # ends deliver()
         self._queue_event = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
         self._closing = False
         self._glove_connected = True
         self._multiplier, self._divider = 1, 1
-        self._poll_t0: float | None = None
-        self._last_slot: int | None = None
         self._conn: object | None = None  # identity of the open connection
         self._last_record_s = 0.0  # loop time of the last record
-        self._lateness: deque[float] = deque(maxlen=LATENESS_KEPT)
         # Counters the codec does not keep.
         self._frames = 0
-        self._missed_slots = 0
         self._reconnects = 0
         self._timeouts = 0
         self._overflow = 0
@@ -296,9 +291,9 @@ class GloveDriver:
         """How late each recent ``G`` left after its absolute deadline, s (poll mode only).
 
         The loop's period jitter: 0 means the poll went out exactly on its slot; negative values
-        (at most :data:`TIMER_LEAD_S`) are polls sent just before it.
+        (at most :data:`~handeyed.glove.poll_schedule.TIMER_LEAD_S`) are polls sent just before it.
         """
-        return tuple(self._lateness)
+        return () if self._schedule is None else tuple(self._schedule.lateness_s)
 
     @property
     def stats(self) -> LinkStats:
@@ -307,7 +302,7 @@ class GloveDriver:
             state=self._state,
             frames=self._frames,
             dropped=codec.lost_records,
-            missed_slots=self._missed_slots,
+            missed_slots=0 if self._schedule is None else self._schedule.missed_slots,
             resyncs=codec.resyncs,
             dropped_bytes=codec.dropped_bytes,
             reconnects=self._reconnects,
@@ -376,10 +371,49 @@ class GloveDriver:
             self._queue_event.clear()
             await self._queue_event.wait()
 
+    async def deliver(self, consumer: Callable[[RawRecord], None]) -> None:
+        """Hand every record to ``consumer(record)`` as it arrives, until :meth:`close`.
+
+        The push form of :meth:`records` for a consumer that does its work at once (the
+        daemon's pipeline and sinks): ``consumer`` is called on the loop, inside the port's
+        read callback, so a record costs no queue, no task switch and no future. Records that
+        arrived before the call are handed over first. If ``consumer`` raises, delivery stops
+        and the exception is raised here; so is the supervisor's, if it failed (a bug).
+        """
+        if self._consumer is not None:
+            raise RuntimeError(f"{self.name}: records are already being delivered")
+        done: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        while self._queue:
+            consumer(self._queue.popleft())
+        task = self._task
+        if self._closing or task is None:
+            return
+        self._consumer, self._delivered = consumer, done
+        task.add_done_callback(self._end_delivery)
+        try:
+            await done
+        finally:
+            task.remove_done_callback(self._end_delivery)
+            self._consumer = self._delivered = None
+
+    def _end_delivery(
+        self, task: asyncio.Task[None] | None = None, err: Exception | None = None
+    ) -> None:
+        done = self._delivered
+        if done is None or done.done():
+            return
+        if err is None and task is not None and not task.cancelled():
+            err = task.exception()  # type: ignore[assignment]
+        if err is not None:
+            done.set_exception(err)
+        else:
+            done.set_result(None)
+
     async def close(self) -> None:
         """Stop streaming (Ctrl-C), close the port; returns within about a second."""
         self._closing = True
         self._queue_event.set()
+        self._end_delivery()
         task, self._task = self._task, None
         if task is not None:
             task.cancel()
@@ -559,8 +593,6 @@ class GloveDriver:
         waiter, self._request_waiter = self._request_waiter, None
         if waiter is not None and not waiter.future.done():
             waiter.future.set_exception(err)
-        if self._poll_waiter is not None and not self._poll_waiter.done():
-            self._poll_waiter.set_result(None)
 
     # -- bytes in --------------------------------------------------------------------------------
 
@@ -579,8 +611,8 @@ class GloveDriver:
                 self._on_reply(event)
             elif isinstance(event, FrameDropped):
                 log.debug("%s: %s", self.name, event)
-                if isinstance(event.command, c.Poll):
-                    self._poll_answered(None)  # damaged: poll again at the next slot
+                if isinstance(event.command, c.Poll) and self._schedule is not None:
+                    self._schedule.answered()  # damaged: poll again at the next slot
 
     def _on_reply(self, event: Reply | ErrorReply) -> None:
         waiter = self._request_waiter
@@ -591,15 +623,10 @@ class GloveDriver:
         else:
             waiter.future.set_exception(DeviceReportedError(event.code, f"{self.name}: {event}"))
 
-    def _poll_answered(self, record: RawRecord | None) -> None:
-        waiter = self._poll_waiter
-        if waiter is not None and not waiter.done():
-            waiter.set_result(record)
-
     def _on_record(self, record: RawRecord) -> None:
         self._last_record_s = asyncio.get_running_loop().time()
-        if self.mode == "poll":
-            self._poll_answered(record)
+        if self._schedule is not None:
+            self._schedule.answered()
         if "s" in record.errors:
             self._too_fast_records += 1
         if "g" in record.errors:
@@ -614,6 +641,14 @@ class GloveDriver:
             self._glove_connected = True
         self._set_state(LinkState.STREAMING)
         self._frames += 1
+        consumer = self._consumer
+        if consumer is not None:
+            try:
+                consumer(record)
+            except Exception as err:  # the consumer's bug: deliver() raises it
+                self._consumer = None
+                self._end_delivery(err=err)
+            return
         if len(self._queue) >= QUEUE_LIMIT:
             self._queue.popleft()
             self._overflow += 1
@@ -672,49 +707,36 @@ class GloveDriver:
             return
 
     async def _poll_until_lost(self, link: Link) -> None:
-        """Poll on absolute deadlines until the port is lost (returns) or close."""
+        """Poll on absolute deadlines (:class:`PollSchedule`, timer callbacks on the loop)
+        until the port is lost (returns) or close."""
         loop = asyncio.get_running_loop()
-        period = 1.0 / self.rate_hz
-        if self._poll_t0 is None:  # the first slot is now: its poll leaves on time too
-            self._poll_t0 = loop.time() + TIMER_LEAD_S
-        t0 = self._poll_t0
-        # After a reconnect the same schedule resumes at the next slot.
-        k = 0 if self._last_slot is None else math.floor((loop.time() - t0) / period) + 1
-        while not link.lost.done():
-            deadline = t0 + k * period
-            # The selector rounds its timeout up to whole ms, so a timer fires 0..1 ms late;
-            # aiming half a ms early centres the send on the deadline (±0.5 ms).
-            delay = deadline - TIMER_LEAD_S - loop.time()
-            if delay > 0:
-                await asyncio.wait([link.lost], timeout=delay)
-                if link.lost.done():
-                    break
-            self._last_slot = k
-            waiter: asyncio.Future[RawRecord | None] = loop.create_future()
-            self._poll_waiter = waiter
-            self._send(c.Poll())
-            self._lateness.append(loop.time() - deadline)
-            # One poll outstanding at a time (the glove answers in order): a slow answer makes
-            # the following slots missed, a damaged one is reported by the codec at once
-            # (FrameDropped), and only silence for reply_timeout_s gives the poll up.
-            both: list[asyncio.Future[Any]] = [waiter, link.lost]
-            await asyncio.wait(
-                both, timeout=self.reply_timeout_s, return_when=asyncio.FIRST_COMPLETED
-            )
-            self._poll_waiter = None
-            if not waiter.done():
-                waiter.cancel()
-                if not link.lost.done():
-                    self._abandon(c.Poll())
-                    self._timeouts += 1
-                    self._set_state(LinkState.STALLED)
-            # The next slot is the one whose window [deadline, deadline + period) we are in or
-            # before: a poll that is a little late still serves its slot; a slot whose whole
-            # window has passed is skipped and counted, never made up with a burst.
-            current = math.floor((loop.time() - t0) / period)
-            nxt = max(k + 1, current)
-            self._missed_slots += nxt - k - 1
-            k = nxt
+        failed: asyncio.Future[None] = loop.create_future()
+
+        def send() -> bool:
+            try:
+                self._send(c.Poll())
+            except DeviceIOError:
+                if not failed.done():
+                    failed.set_result(None)
+                return False
+            return True
+
+        def silence() -> None:
+            # Silence for reply_timeout_s gives the poll up; the glove may be back by the next.
+            if link.lost.done():
+                return
+            self._abandon(c.Poll())
+            self._timeouts += 1
+            self._set_state(LinkState.STALLED)
+
+        schedule = self._schedule
+        if schedule is None:
+            schedule = self._schedule = PollSchedule(loop, 1.0 / self.rate_hz, self.reply_timeout_s)
+        schedule.resume(send, silence)
+        try:
+            await asyncio.wait([link.lost, failed], return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            schedule.stop()
         raise DeviceIOError(f"{self.name}: port closed")
 
     async def _watch_stream(self, link: Link) -> None:

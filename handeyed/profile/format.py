@@ -499,9 +499,7 @@ class _Validator:
         fit = self.fit(value["fit"], f"{key}.fit") if "fit" in value else None
         return JointMap(model, sensors, features, intercept, coef, gain, fit)
 
-    def piecewise(
-        self, value: dict, key: str, sensors: tuple[str, ...], features: str
-    ) -> JointMap:
+    def piecewise(self, value: dict, key: str, sensors: tuple[str, ...], features: str) -> JointMap:
         if "points" not in value:
             raise self.fail(f"{key}.points", "missing required key")
         if value.get("coef", []) != []:

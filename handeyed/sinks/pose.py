@@ -11,7 +11,8 @@ wrist pose applying to each sample. A wrist message that is not valid is counted
 and ignored (the previous wrist pose stays).
 
 Runs inline: the pose is vectorised numpy (tens of µs, ``handeyed bench outputs``) and the
-``put`` drops under congestion rather than wait.
+``put`` drops under congestion rather than wait. While no subscriber matches the key the
+pose is not computed at all.
 """
 
 from __future__ import annotations
@@ -112,6 +113,8 @@ class PoseSink(Sink):
         return self._wrist
 
     def on_sample(self, sample: JointSample) -> None:
+        if not self._publisher.matching:
+            return  # nobody subscribes to the poses: nothing to compute
         angles = sample.angles
         if not math.isfinite(angles.sum()):  # one sum is the cheapest test for a NaN or inf
             # a joint the map gave no number (listed as invalid in joints) stays at rest
@@ -128,6 +131,7 @@ class PoseSink(Sink):
         return {
             "key": self._key,
             "sent": self.sent,
+            "subscribed": bool(getattr(self, "_publisher", None) and self._publisher.matching),
             "invalid": self.invalid,
             "hand_length_mm": opts.hand_length_mm,
             "skeleton": "generic",

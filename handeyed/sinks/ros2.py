@@ -121,6 +121,8 @@ class Ros2Sink(Sink):
         self.tokens = [node_entity.key, publisher.key]
 
     def on_sample(self, sample: JointSample) -> None:
+        if not self._publisher.matching:
+            return  # no ROS 2 subscriber: nothing to encode
         velocity = sample.rates if sample.filtered else None
         payload = self._encoder.encode(sample.t_ns, sample.angles, velocity)
         # rmw_zenoh numbers a publisher's messages from 1

@@ -1,9 +1,10 @@
 """``[outputs.zenoh]``: the JSON ``joints`` and ``raw`` streams and the ``alive`` token.
 
 DESIGN §4.2. On by default. Runs inline (``put`` with congestion control DROP never waits
-more than a moment). The liveliness token is held while frames flow: declared with the first sample,
-dropped when the link stops streaming (stalled, unplugged, disconnected), declared again with
-the next sample.
+more than a moment). A stream nobody subscribes to is not encoded (its publisher's matching
+status, :class:`~handeyed.transport.session.StreamPublisher`). The liveliness token is held
+while frames flow: declared with the first sample, dropped when the link stops streaming
+(stalled, unplugged, disconnected), declared again with the next sample.
 """
 
 from __future__ import annotations
@@ -47,13 +48,15 @@ class ZenohJsonSink(Sink):
     def on_sample(self, sample: JointSample) -> None:
         if self._token is None:
             self._token = self._zenoh.token(self._keys.alive)
-        if self._joints is not None:
-            self._joints.put(self._encoder.encode(sample))
+        joints = self._joints
+        if joints is not None and joints.matching:
+            joints.put(self._encoder.encode(sample))
             self.published += 1
 
     def on_raw(self, record: RawRecord) -> None:
-        if self._raw is not None:
-            self._raw.put(encode_raw(record, self._glove))
+        raw = self._raw
+        if raw is not None and raw.matching:
+            raw.put(encode_raw(record, self._glove))
 
     def on_link(self, state: LinkState) -> None:
         if state is not LinkState.STREAMING:
@@ -68,6 +71,13 @@ class ZenohJsonSink(Sink):
         return {
             "alive": self.alive,
             "published": getattr(self, "published", 0),
+            "subscribed": {
+                name: bool(pub is not None and pub.matching)
+                for name, pub in (
+                    ("joints", getattr(self, "_joints", None)),
+                    ("raw", getattr(self, "_raw", None)),
+                )
+            },  # fmt: skip
             "key_prefix": keys.prefix if keys else None,
         }
 

@@ -61,9 +61,11 @@ def board_poses(lens: Intrinsics, board: BoardSpec, count: int, rng: np.random.G
                             [x0 - m, y1 + m, 0]], float)  # fmt: skip
         uv = _project(outline, rot, tvec, lens)
         margin = 10.0
-        if (uv.min(0) > margin).all() and (uv[:, 0] < lens.width - margin).all() and (
-            uv[:, 1] < lens.height - margin
-        ).all():
+        if (
+            (uv.min(0) > margin).all()
+            and (uv[:, 0] < lens.width - margin).all()
+            and (uv[:, 1] < lens.height - margin).all()
+        ):
             poses.append((rvec, tvec))
     return poses
 

@@ -113,6 +113,7 @@ class Qos:
 
     def keyexpr(self) -> str:
         """The token's qos part: ``::,10:,:,:,,`` for the default."""
+
         def part(name: str) -> str:
             value = getattr(self, name)
             return "" if value == _DEFAULT[name] else str(value)

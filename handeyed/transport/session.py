@@ -208,6 +208,42 @@ def stream_publisher(session: zenoh.Session, key: str, *, binary: bool = False) 
     )
 
 
+class StreamPublisher:
+    """A :func:`stream_publisher` that knows whether anybody listens.
+
+    ``matching`` is true while at least one subscriber anywhere in the Zenoh network matches
+    the key (Zenoh's matching status, kept current by a matching listener on Zenoh's thread:
+    a plain attribute write). A sink checks it before building a payload, so a stream nobody
+    subscribes to costs the hot path one attribute read. A subscriber that has just been
+    declared is matched within a round trip to its session; what was published before that
+    could not have reached it either.
+    """
+
+    __slots__ = ("key", "matching", "_publisher", "_listener")
+
+    def __init__(self, session: zenoh.Session, key: str, *, binary: bool = False) -> None:
+        self.key = key
+        self._publisher = stream_publisher(session, key, binary=binary)
+        self._listener = self._publisher.declare_matching_listener(self._on_matching)
+        # Read after the listener exists: a change after this read reaches the listener.
+        self.matching: bool = bool(self._publisher.matching_status.matching)  # type: ignore[attr-defined]
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self.matching = bool(status.matching)
+
+    def put(self, payload: bytes, *, attachment: bytes | None = None) -> None:
+        if attachment is None:
+            self._publisher.put(payload)
+        else:
+            self._publisher.put(payload, attachment=attachment)
+
+    def undeclare(self) -> None:
+        with contextlib.suppress(zenoh.ZError):
+            self._listener.undeclare()
+        with contextlib.suppress(zenoh.ZError):
+            self._publisher.undeclare()
+
+
 def subscribe(session: zenoh.Session, key: str, on_payload: Callable[[bytes], None]) -> Any:
     """Call ``on_payload(bytes)`` for every sample on ``key`` (on Zenoh's thread: keep it
     short, copy and hand over). Returns the subscriber; it lives as long as the session."""
@@ -390,9 +426,9 @@ class ZenohSession:
             raise TransportError("the Zenoh session is not open")
         return self._session
 
-    def stream_publisher(self, key: str, *, binary: bool = False) -> zenoh.Publisher:
-        """A publisher for a stream (see :func:`stream_publisher`)."""
-        return stream_publisher(self.session, key, binary=binary)
+    def stream_publisher(self, key: str, *, binary: bool = False) -> StreamPublisher:
+        """A stream's publisher that knows whether anybody listens (:class:`StreamPublisher`)."""
+        return StreamPublisher(self.session, key, binary=binary)
 
     def subscriber(self, key: str, on_payload: Callable[[bytes], None]) -> Any:
         """Call ``on_payload(bytes)`` for every sample on ``key``, on Zenoh's thread (see

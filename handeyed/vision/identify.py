@@ -72,7 +72,12 @@ def _occluded(geom: HandGeometry, cam: PinholeCamera) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _cached_layout(
-    view: str, hand: str, prompt_bytes: bytes, hand_length: float, width: int, height: int,
+    view: str,
+    hand: str,
+    prompt_bytes: bytes,
+    hand_length: float,
+    width: int,
+    height: int,
     setup: CameraSetup,
 ) -> ExpectedLayout:
     prompt = np.frombuffer(prompt_bytes, dtype=float).copy()

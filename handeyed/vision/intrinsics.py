@@ -140,8 +140,10 @@ class Intrinsics:
         for key, kind in (("width", int), ("height", int), ("fx", float), ("fy", float),
                           ("cx", float), ("cy", float)):  # fmt: skip
             v = data.get(key)
-            if isinstance(v, bool) or not isinstance(v, int | float) or (
-                kind is int and not isinstance(v, int)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or (kind is int and not isinstance(v, int))
             ):
                 raise fail(key, f"expected {'an integer' if kind is int else 'a number'}, "
                                 f"got {v!r}")  # fmt: skip
