@@ -394,54 +394,54 @@ class _Counter:
         self.n += 1
 
 
-def _cpu_over(pid: int, seconds: float) -> float:
-    """``pid``'s CPU over ``seconds`` after a settling second, % of one core."""
+def _cpu_over(pids: tuple[int, ...], seconds: float) -> tuple[float, ...]:
+    """Each of ``pids``' CPU over the same ``seconds`` after a settling second, % of a core."""
     time.sleep(1.0)
-    cpu0, t0 = _cpu_s(pid), time.monotonic()
+    cpu0, t0 = [_cpu_s(p) for p in pids], time.monotonic()
     time.sleep(seconds)
-    cpu1, t1 = _cpu_s(pid), time.monotonic()
-    return 100.0 * (cpu1 - cpu0) / (t1 - t0)
+    cpu1, t1 = [_cpu_s(p) for p in pids], time.monotonic()
+    return tuple(100.0 * (b - a) / (t1 - t0) for a, b in zip(cpu0, cpu1, strict=True))
 
 
 def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
+    """The daemon and the bare pyserial loop, each on its own emulated glove, measured over
+    the same seconds (so a busy machine weighs on both alike)."""
     from handeyed.transport.session import subscribe
 
     seconds = max(4.0, LATENCY_S)
     with tempfile.TemporaryDirectory(prefix="handeyed-bench-") as tmp:
-        link = str(Path(tmp) / "glove")
-        report(f"  daemon CPU at {RATE_HZ:.0f} Hz, emulator in its own process ({seconds:.0f} s) …")
-        emu = _emulator(link)
+        link, loop_link = str(Path(tmp) / "glove"), str(Path(tmp) / "glove-baseline")
+        report(f"  daemon CPU at {RATE_HZ:.0f} Hz beside a bare pyserial poll loop, each on its "
+               f"own emulated glove, over the same {seconds:.0f} s windows …")  # fmt: skip
+        emu, loop_emu = _emulator(link), _emulator(loop_link)
         try:
             endpoint = f"tcp/127.0.0.1:{_free_port()}"
             daemon = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "handeyed",
-                    "run",
-                    "--port",
-                    link,
-                    "--listen",
-                    endpoint,
-                    "--rate",
-                    str(RATE_HZ),
-                ],
+                [sys.executable, "-m", "handeyed", "run", "--port", link, "--listen", endpoint,
+                 "--rate", str(RATE_HZ)],
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
-            )
+            )  # fmt: skip
+            loop: subprocess.Popen[str] | None = None
             try:
                 session = _client(endpoint)
                 try:
                     _wait_running(session, "handeyed/right")
+                    loop = subprocess.Popen(
+                        [sys.executable, "-c", _PYSERIAL_LOOP, loop_link, str(RATE_HZ),
+                         str(2 * seconds + 3.0)],
+                        stdout=subprocess.PIPE,
+                        text=True,
+                    )  # fmt: skip
                     # An engine's usual use: one subscriber, on the joints.
                     joints = _Counter()
                     subs = [subscribe(session, "handeyed/right/joints", joints)]
-                    daemon_cpu = _cpu_over(daemon.pid, seconds)
+                    daemon_cpu, loop_cpu = _cpu_over((daemon.pid, loop.pid), seconds)
                     report("  … and with every stream subscribed (joints, raw, pose) …")
                     others = _Counter()
                     subs += [subscribe(session, f"handeyed/right/{k}", others)
                              for k in ("raw", "pose")]  # fmt: skip
-                    all_cpu = _cpu_over(daemon.pid, seconds)
+                    all_cpu, loop_cpu2 = _cpu_over((daemon.pid, loop.pid), seconds)
                     rss = _rss_mb(daemon.pid)
                     if not (joints.n and others.n):
                         raise RuntimeError("the bench's subscribers received nothing")
@@ -449,26 +449,17 @@ def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
                         sub.undeclare()
                 finally:
                     session.close()
+                out, _ = loop.communicate(timeout=30)
             finally:
                 daemon.send_signal(signal.SIGTERM)
                 daemon.wait(timeout=10)
-
-            report("  baseline: plain blocking pyserial poll loop on the same glove …")
-            loop = subprocess.Popen(
-                [sys.executable, "-c", _PYSERIAL_LOOP, link, str(RATE_HZ), str(seconds + 1.0)],
-                stdout=subprocess.PIPE,
-                text=True,
-            )
-            time.sleep(1.0)
-            c0, s0 = _cpu_s(loop.pid), time.monotonic()
-            time.sleep(seconds - 0.5)
-            c1, s1 = _cpu_s(loop.pid), time.monotonic()
-            out, _ = loop.communicate(timeout=30)
-            loop_cpu = 100.0 * (c1 - c0) / (s1 - s0)
+                if loop is not None and loop.poll() is None:
+                    loop.kill()
             stamps = np.asarray(json.loads(out))
             loop_jitter = np.abs(np.diff(stamps) / 1e6 - 1000.0 / RATE_HZ)
         finally:
             _stop(emu)
+            _stop(loop_emu)
     return {
         "daemon_cpu": Figure(
             daemon_cpu,
@@ -481,7 +472,7 @@ def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
         "daemon_cpu_every_stream": Figure(
             all_cpu,
             "% core",
-            baseline=loop_cpu,
+            baseline=loop_cpu2,
             note="the same daemon with subscribers on joints, raw and pose",
         ),
         "daemon_rss_steady": Figure(rss, "MB", target="<= 120 MB"),

@@ -219,6 +219,19 @@ def run(report: Report) -> dict[str, Figure]:
     return asyncio.run(_measure(report, names, data, records, samples))
 
 
+async def _matched(sink: Any, timeout_s: float = 5.0) -> None:
+    """Wait until each of ``sink``'s stream publishers sees the subscriber (a sink publishes
+    nothing to a stream nobody listens to: the cost measured would be the skip's)."""
+    from handeyed.transport.session import StreamPublisher
+
+    publishers = [v for v in vars(sink).values() if isinstance(v, StreamPublisher)]
+    deadline = time.monotonic() + timeout_s
+    while not all(p.matching for p in publishers):
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"sink {sink.name}: the subscriber never matched its publishers")
+        await asyncio.sleep(0.01)
+
+
 async def _measure(report: Report, names: tuple[str, ...], data: bytes, records: list[Any],
                    samples: list[Any]) -> dict[str, Figure]:  # fmt: skip
     from handeyed.bench.daemon import parsed_records
@@ -252,6 +265,7 @@ async def _measure(report: Report, names: tuple[str, ...], data: bytes, records:
         for sink in _build(names, osc_port):
             report(f"  sink {sink.name} …")
             sink.open(context)
+            await _matched(sink)
 
             def each(sink: Any = sink) -> int:
                 for s, r in zip(samples, records, strict=True):
