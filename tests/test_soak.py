@@ -166,6 +166,26 @@ def test_the_window_opens_just_before_the_fault():
     assert account(seq, t_ns, rx_ns, {}, [Injected(Fault("drop", 1.0), start, start)]).silent
 
 
+def test_a_cut_subscriber_owns_what_was_in_flight_however_long():
+    # On a loaded machine the last records before the subscriber left were 200 ms in flight:
+    # the window opens at the last record it had, not BEFORE_S before the leave.
+    seq, t_ns, rx_ns = _stream([*range(0, 100), *range(180, 300)])
+    leave = _at(120)
+
+    def subscriber(cut_after_ns: int | None) -> Injected:
+        fault = Injected(Fault("subscriber", 1.0, 0.5), leave, _at(170))
+        fault.cut_after_ns = cut_after_ns
+        return fault
+
+    assert account(seq, t_ns, rx_ns, {}, [subscriber(None)]).silent
+    acc = account(seq, t_ns, rx_ns, {}, [subscriber(_at(99))])
+    assert acc.silent == [] and [g.fault for g in acc.gaps] == [0]
+    # only what came after the last record it had: a gap before that is not the cut's
+    seq, t_ns, rx_ns = _stream([*range(0, 50), *range(52, 100), *range(180, 300)])
+    assert [(g.after_seq, g.before_seq) for g in
+            account(seq, t_ns, rx_ns, {}, [subscriber(_at(99))]).silent] == [(49, 52)]  # fmt: skip
+
+
 def test_an_undeclared_fault_and_a_lossless_one_account_for_nothing():
     seq, t_ns, rx_ns = _stream([*range(0, 100), *range(103, 200)])
     undeclared = Injected(Fault("stall", 1.0, 0.5, declared=False), _at(100), _at(101))

@@ -64,6 +64,11 @@ class SeqRecorder:
         with self._lock:
             return len(self.seq)
 
+    def last_t_ns(self) -> int | None:
+        """The read time (``t_ns``) of the last record that arrived, None before any."""
+        with self._lock:
+            return self.t_ns[-1] if self.t_ns else None
+
     def wait_count(self, n: int, timeout_s: float) -> bool:
         """Wait until ``n`` records have arrived in all; False after ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
@@ -103,11 +108,18 @@ class Injected:
     end_ns: int
     profile_id: str | None = None
     problems: list[str] = field(default_factory=list)
+    #: For a fault between the daemon and the subscriber: the read time of the last record
+    #: the subscriber had when the link was cut. Everything after it that was still in flight
+    #: is that fault's loss, however long it had been under way (a loaded machine).
+    cut_after_ns: int | None = None
 
     def window_ns(self) -> tuple[int, int]:
         """The declared loss window, wall ns (see :mod:`handeyed.soak.schedule`)."""
         after_ns = round(self.fault.allowance_s * NS)
-        return (self.start_ns - round(BEFORE_S * NS), self.end_ns + after_ns)
+        opens = self.start_ns - round(BEFORE_S * NS)
+        if self.cut_after_ns is not None:
+            opens = min(opens, self.cut_after_ns)
+        return (opens, self.end_ns + after_ns)
 
 
 @dataclass(frozen=True, slots=True)

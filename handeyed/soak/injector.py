@@ -126,6 +126,7 @@ class Injector:
 
     def _subscriber(self, fault: Fault, injected: Injected) -> None:
         self.subscriber.leave()
+        injected.cut_after_ns = self.subscriber.recorder.last_t_ns()
         self._hold(fault)
         self.subscriber.join()
 
@@ -134,6 +135,7 @@ class Injector:
             injected.problems.append("no router: the daemon is not in client mode")
             return
         self.router.kill()
+        injected.cut_after_ns = self.subscriber.recorder.last_t_ns()
         self._hold(fault)
         self.router.start()
 
