@@ -1,7 +1,7 @@
 """Bent thumbs: the ``thumb_bent`` view (carried with the prompted TM abduction) against the
 fixed ``thumb`` view, on the calibration thumb grid (TM flexion × TM abduction × MCP/IP bends).
 
-Stated, for labels with confidence >= 0.3 over the grid below (synthetic user, 3° per joint):
+Stated, for marker labels (``outlines=False``) with confidence >= 0.3 over the grid below (synthetic user, 3° per joint):
 ``thumb_bent`` measures at least twice as many thumb MCP and IP labels as ``thumb`` (measured:
 MCP 10 vs 4, IP 3 vs 1 of 18), with thumb MCP RMS <= 3° and IP RMS <= 3°, and TM flexion RMS
 <= 6.5° (measured 5.9°: worse than ``thumb``, which keeps its 5° bound on well-presented
@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from handeyed import hand
+from handeyed.vision.pipeline import measure
 from handeyed.vision.synthetic import SyntheticCamera
 from handeyed.vision.views import VIEWS, view_geometry
 
@@ -41,7 +42,8 @@ def grid():
         for tm in TM:
             for bend in BENDS:
                 frame = camera.capture(_thumb(*tm, *bend), view)
-                result = camera.measure(frame)
+                # The views' marker labels (outline labels of curled links: test_vision_links)
+                result = measure(frame.image, view, prompt=frame.prompt, outlines=False)
                 for j in JOINTS:
                     if j in result.angles and result.confidence[j] >= CONFIDENT:
                         errs[j].append(

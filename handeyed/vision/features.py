@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from handeyed import hand as hand_model
+from handeyed.vision import links
 from handeyed.vision.edges import edge_map
 from handeyed.vision.identify import ExpectedLayout, Identification
 from handeyed.vision.layout import FINGER_MARKERS, MARKER_NAMES, metacarpal_radius
@@ -73,7 +74,8 @@ class _Measured:
 class FeatureExtractor:
     """Measures the joints of one view from identified markers (and the image, for tips)."""
 
-    def __init__(self, image: np.ndarray, layout: ExpectedLayout, ident: Identification) -> None:
+    def __init__(self, image: np.ndarray, layout: ExpectedLayout, ident: Identification, *,
+                 outlines: bool = True) -> None:  # fmt: skip
         self.image = image
         self.layout = layout
         self.ident = ident
@@ -82,6 +84,8 @@ class FeatureExtractor:
         self.length = layout.hand_length
         self.axes = layout.axes  # right-hand frame
         self.out = _Measured({}, {}, {}, {}, {})
+        self.outlines = outlines
+        self._outline: links.OutlineMap | None = None
 
     # --- geometry helpers ------------------------------------------------------------------
 
@@ -136,13 +140,15 @@ class FeatureExtractor:
     # --- joint centres from dorsal markers --------------------------------------------------
 
     def _joints_from_markers(
-        self, finger: str, m: list[np.ndarray | None], axis: np.ndarray
-    ) -> list[np.ndarray | None]:
+        self, finger: str, m: list[np.ndarray | None], axis: np.ndarray,
+        known: list[np.ndarray | None] | None = None,
+    ) -> list[np.ndarray | None]:  # fmt: skip
         """Points on the bones (right frame) under markers ``m`` (meta, knuckles…, nail).
 
         Returns [metacarpal point, MCP, (PIP, DIP | IP), distal-phalanx point]: the meta and
         nail markers sit straight above their bone, knuckle markers along the bisector of the
-        two links; the links' directions come from the previous pass.
+        two links; the links' directions come from the previous pass, or from ``known`` (link
+        directions measured otherwise, e.g. from outlines) where a link's markers are missing.
         """
         r_m = metacarpal_radius(finger) * self.length
         r_f = hand_model.LINK_RADIUS[finger] * self.length
@@ -153,7 +159,8 @@ class FeatureExtractor:
             dirs: list[np.ndarray | None] = []
             for k in range(last):
                 a, b = joints[k], joints[k + 1]
-                dirs.append(None if a is None or b is None else _unit(b - a))
+                hint = known[k] if known is not None else None
+                dirs.append(hint if a is None or b is None else _unit(b - a))
             normals = [None if d is None else _unit(_cross(axis, d)) for d in dirs]
             new: list[np.ndarray | None] = []
             for k, mk in enumerate(m):
@@ -252,16 +259,10 @@ class FeatureExtractor:
 
     # --- views ------------------------------------------------------------------------------
 
-    def chain(self, finger: str) -> None:
-        """Flexion of one finger's chain from its markers on its flexion plane."""
+    def _markers_on_plane(self, finger: str, axis: np.ndarray,
+                          through: np.ndarray) -> list[np.ndarray | None]:  # fmt: skip
+        """The finger's identified markers (None where missing) on its flexion plane."""
         names = FINGER_MARKERS[finger]
-        axis = self.axes[finger][0]
-        joints: tuple[str, ...]
-        if finger == "thumb":
-            joints = ("thumb_mcp", "thumb_ip")
-        else:
-            joints = (f"{finger}_mcp", f"{finger}_pip", f"{finger}_dip")
-        through = self._marker_expected(names[1])
         seen = tuple(n for n in names if n in self.ident.points)
         on_plane = (dict(zip(seen, self._on_plane(self._uv(seen), axis, through), strict=True))
                     if seen else {})  # fmt: skip
@@ -272,6 +273,19 @@ class FeatureExtractor:
             # both planes scale together when the hand is nearer or farther than predicted).
             knuckle = m[1] if m[1] is not None else through
             m[0] = self._on_plane(self._uv((names[0],)), self._metacarpal_axis(finger), knuckle)[0]
+        return m
+
+    def chain(self, finger: str) -> None:
+        """Flexion of one finger's chain from its markers on its flexion plane."""
+        names = FINGER_MARKERS[finger]
+        axis = self.axes[finger][0]
+        joints: tuple[str, ...]
+        if finger == "thumb":
+            joints = ("thumb_mcp", "thumb_ip")
+        else:
+            joints = (f"{finger}_mcp", f"{finger}_pip", f"{finger}_dip")
+        through = self._marker_expected(names[1])
+        m = self._markers_on_plane(finger, axis, through)
         pts = self._joints_from_markers(finger, m, axis)
         # The fingertip (edge map), from the last joint along the distal phalanx.
         last_joint, nail = pts[-2], pts[-1]
@@ -296,6 +310,115 @@ class FeatureExtractor:
             conf = self._quality(tuple(n for n in needed if n in self.ident.points)) * view_factor
             self._set(joint, theta, conf)
         self._link_lengths(finger, pts, tip)
+        if self.outlines and any(j in self.out.unmeasured for j in joints):
+            self._outline_chain(finger, joints, m, pts, axis, through, view_factor)
+
+    # --- curled fingers from the phalanges' outlines (links.py) --------------------------------
+
+    def _marker_shift(self) -> np.ndarray:
+        """Median displacement (pixels) of the identified markers from their prediction."""
+        names = list(self.ident.points)
+        k = [MARKER_NAMES.index(n) for n in names]
+        return np.median(self._uv(tuple(names)) - self.layout.uv[k], axis=0)
+
+    def _outline_map(self) -> links.OutlineMap:
+        """The outline edge map around the hand (computed once a frame, when needed)."""
+        if self._outline is None:
+            h, w = self.image.shape[:2]
+            pts = np.array(list(self.layout.geometry.points.values()))
+            uv, _ = self.cam.project(pts)
+            uv = uv + self._marker_shift()
+            pad = 40.0 * w / 640.0
+            x0, y0 = (max(0, int(v)) for v in uv.min(axis=0) - pad)
+            x1, y1 = int(min(w, uv[:, 0].max() + pad)), int(min(h, uv[:, 1].max() + pad))
+            self._outline = links.outline_map(self.image, (x0, y0, x1, y1))
+        return self._outline
+
+    def _predicted_joint(self, finger: str, k: int, axis: np.ndarray,
+                         through: np.ndarray) -> np.ndarray:  # fmt: skip
+        """Joint ``k`` of the finger's chain as prompted, moved with the markers' shift, on
+        the flexion plane (right frame)."""
+        point = self.layout.geometry.points[hand_model.CHAIN_POINTS[finger][k]]
+        uv, _ = self.cam.project(point[None, :])
+        return self._on_plane(uv + self._marker_shift(), axis, through)[0]
+
+    def _outline_chain(self, finger: str, joints: tuple[str, ...], m: list[np.ndarray | None],
+                       pts: list[np.ndarray | None], axis: np.ndarray, through: np.ndarray,
+                       view_factor: float) -> None:  # fmt: skip
+        """Joints the markers left unmeasured, from the links' parallel outline edges.
+
+        Each link's direction comes from its two markers when both are seen, otherwise from
+        its outline (:func:`handeyed.vision.links.follow_link`), following the chain from the
+        MCP joint; a joint angle needs both its links. Once the outlines have given the
+        missing links, the markers' joint centres are placed again with those directions (a
+        knuckle marker sits on the bisector of *both* its links: with only one known, a curled
+        MCP's centre was 5 mm off and the metacarpal's direction 4° off).
+        """
+        names = FINGER_MARKERS[finger]
+        lengths = [x * self.length for x in hand_model.LINK_LENGTHS[finger]]
+        r_f = hand_model.LINK_RADIUS[finger] * self.length
+        visible = links.outline_visibility(self.layout.geometry, self.cam)
+        n_links = len(lengths)
+        dirs: list[np.ndarray | None] = [None] * n_links
+        conf: list[float] = [0.0] * n_links
+        why: list[str] = [""] * n_links
+        if pts[0] is not None and pts[1] is not None:
+            dirs[0], conf[0] = _unit(pts[1] - pts[0]), self._quality(names[:2])
+        else:
+            # The prompted metacarpal, as the hand is held: the hold's turn is not taken out.
+            p0 = self._predicted_joint(finger, 0, axis, through)
+            p1 = self._predicted_joint(finger, 1, axis, through)
+            dirs[0], conf[0] = _unit(p1 - p0), 0.5
+        start: np.ndarray | None = (
+            pts[1] if pts[1] is not None else self._predicted_joint(finger, 1, axis, through)
+        )
+        from_outline: set[int] = set()
+        for k in range(1, n_links):
+            begin, end = pts[k], pts[k + 1]
+            if begin is not None and end is not None:
+                dirs[k], conf[k] = _unit(end - begin), self._quality(names[k : k + 2])
+                start = end if k + 1 < n_links else None
+                continue
+            prev = dirs[k - 1]
+            if begin is not None:
+                start = begin
+            if prev is None or start is None:
+                why[k] = "the link before it was not measured"
+                continue
+            if visible.get(f"{finger}_{k}", 0.0) < links.MIN_VISIBLE:
+                why[k] = f"{finger} link {k} outline hidden in this view"
+                start = None
+                continue
+            flex = float(self.layout.prompt[hand_model.JOINT_INDEX[joints[k - 1]]])
+            found = links.follow_link(
+                self._outline_map(), start, prev, flex, lengths[k], r_f, axis,
+                lambda p: self.cam.project(self._from_right(np.atleast_2d(p))),
+                lambda uv: self._on_plane(uv, axis, through), self.cam.fx,
+            )  # fmt: skip
+            if found is None:
+                why[k] = f"no parallel outline edges for {finger} link {k}"
+                start = None
+                continue
+            dirs[k], conf[k], start = found.direction, found.confidence, found.end
+            from_outline.add(k)
+        if from_outline:
+            pts = self._joints_from_markers(finger, m, axis, known=dirs)
+            for k in range(n_links):
+                if k not in from_outline and pts[k] is not None and pts[k + 1] is not None:
+                    dirs[k] = _unit(pts[k + 1] - pts[k])  # type: ignore[operator]
+        for k, joint in enumerate(joints, start=1):
+            if joint not in self.out.unmeasured:
+                continue
+            u_prev, u_next = dirs[k - 1], dirs[k]
+            if u_prev is None or u_next is None or not from_outline & {k - 1, k}:
+                reason = why[k] or why[k - 1] or "its links' markers are missing"
+                self.out.unmeasured[joint] += f"; outline: {reason}"
+                continue
+            c = conf[k - 1] * conf[k] * view_factor
+            if c <= 0:
+                continue
+            del self.out.unmeasured[joint]
+            self._set(joint, flex_angle(u_prev, u_next, axis), c)
 
     def _link_lengths(self, finger: str, pts: list[np.ndarray | None],
                       tip: np.ndarray | None) -> None:  # fmt: skip
@@ -451,9 +574,11 @@ def _thumb_abd_table(tm_flex: float) -> tuple[np.ndarray, np.ndarray]:
     return grid, pred
 
 
-def extract(image: np.ndarray, layout: ExpectedLayout, ident: Identification) -> _Measured:
-    """Measure every joint ``layout.view`` can measure (see the module docstring)."""
-    fx = FeatureExtractor(image, layout, ident)
+def extract(image: np.ndarray, layout: ExpectedLayout, ident: Identification, *,
+            outlines: bool = True) -> _Measured:  # fmt: skip
+    """Measure every joint ``layout.view`` can measure (see the module docstring);
+    ``outlines`` False leaves joints without markers unmeasured (no outline search)."""
+    fx = FeatureExtractor(image, layout, ident, outlines=outlines)
     if layout.view in ("side_radial", "side_ulnar"):
         fx.side()
     elif layout.view in ("thumb", "thumb_bent"):

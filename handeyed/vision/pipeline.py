@@ -1,7 +1,8 @@
 """The vision pipeline: one frame in, a :class:`~handeyed.vision.result.VisionResult` out.
 
 ``measure(image, view)`` runs colour filtering (§6.2), marker identification by layout, and
-feature extraction (§6.4, with LoG edges §6.3 around the fingertips). Bad input (not an image,
+feature extraction (§6.4, with LoG edges §6.3 around the fingertips and, where markers face
+away, along the phalanges' outlines). Bad input (not an image,
 empty, wrong shape, unknown view) and frames with no usable marker (no hand, wrong colours) raise
 :class:`~handeyed.errors.VisionError` with the reason; a frame with some markers missing or
 ambiguous yields the angles it can and says, per joint, why it cannot measure the rest.
@@ -26,6 +27,7 @@ def measure(
     hand_length_mm: float = 185.0,
     thresholds: ColourThresholds = DEFAULT_THRESHOLDS,
     setup: CameraSetup = NOMINAL,
+    outlines: bool = True,
 ) -> VisionResult:
     """Measure the joint angles (radians) that ``view`` shows in ``image`` (BGR uint8).
 
@@ -33,7 +35,9 @@ def measure(
     None): it predicts where each marker should be, which is how the four colours are told apart
     by finger. ``hand_length_mm`` is the user's hand length if known. ``setup`` is the camera
     (its lens intrinsics and distance; default the nominal webcam): a distorted lens's image is
-    undistorted first.
+    undistorted first. ``outlines`` measures the links whose markers are hidden (curled
+    fingers) from their parallel outline edges (:mod:`~handeyed.vision.links`); False gives the
+    marker labels alone.
     """
     from handeyed.vision.features import extract
     from handeyed.vision.identify import expected_layout, identify
@@ -61,7 +65,7 @@ def measure(
             f"{len(blobs)} coloured blob(s) found but none matches the marker layout of view "
             f"{view!r} (wrong colours, wrong view, or the hand far from the prompted pose)"
         )
-    m = extract(image, layout, ident)
+    m = extract(image, layout, ident, outlines=outlines)
     markers = list(ident.points.values())
     notes = [*ident.notes, *rejected]
     return VisionResult(view=view, markers=markers, angles=m.angles, confidence=m.confidence,
