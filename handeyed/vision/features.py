@@ -20,7 +20,7 @@ IP flexion and TM flexion.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,6 +29,7 @@ from handeyed.vision import links
 from handeyed.vision.edges import edge_map
 from handeyed.vision.identify import ExpectedLayout, Identification
 from handeyed.vision.layout import FINGER_MARKERS, MARKER_NAMES, metacarpal_radius
+from handeyed.vision.views import VIEWS
 
 _MIRROR = np.array([-1.0, 1.0, 1.0])
 #: Fingertip search: fan half-width (rad) and number of rays.
@@ -38,6 +39,13 @@ TIP_FAN_NAIL = float(np.radians(25.0))
 TIP_RAYS = 33
 #: Fixed-point passes moving marker positions onto joint centres.
 OFFSET_PASSES = 3
+#: The CMC joints (palm arch) each side view measures, against the middle metacarpal.
+SIDE_CMC = {v: tuple(j for j in VIEWS[v].measures if j.endswith("_cmc"))
+            for v in ("side_radial", "side_ulnar")}  # fmt: skip
+#: CMC labels rest on two short marker lines (≈ 20 mm): their confidence is scaled by this.
+ARCH_CONFIDENCE = 0.8
+#: A CMC angle farther than this (rad) outside the joint's range of motion is not a label.
+ARCH_MARGIN = float(np.radians(8.0))
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -69,6 +77,7 @@ class _Measured:
     unmeasured: dict[str, str]
     link_lengths: dict[str, float]
     fingertip: dict[str, tuple[float, float]]
+    observations: dict[str, list[float]] = field(default_factory=dict)
 
 
 class FeatureExtractor:
@@ -85,6 +94,8 @@ class FeatureExtractor:
         self.axes = layout.axes  # right-hand frame
         self.out = _Measured({}, {}, {}, {}, {})
         self.outlines = outlines
+        #: finger → (metacarpal point, MCP joint centre), right frame, from its chain's markers.
+        self._metacarpals: dict[str, tuple[np.ndarray | None, np.ndarray | None]] = {}
         self._outline: links.OutlineMap | None = None
 
     # --- geometry helpers ------------------------------------------------------------------
@@ -310,8 +321,16 @@ class FeatureExtractor:
             conf = self._quality(tuple(n for n in needed if n in self.ident.points)) * view_factor
             self._set(joint, theta, conf)
         self._link_lengths(finger, pts, tip)
+        measured: list[np.ndarray | None] = [None] * (len(names) - 1)
         if self.outlines and any(j in self.out.unmeasured for j in joints):
-            self._outline_chain(finger, joints, m, pts, axis, through, view_factor)
+            measured = self._outline_chain(finger, joints, pts, axis, through, view_factor)
+        # The metacarpal line (palm arch): knuckle centres with every link's direction known,
+        # measured or else prompted (a curled MCP's marker sits on the bisector: taking it
+        # straight above the joint put the centre 5 mm off).
+        prompted = self._prompted_dirs(finger)
+        known = [d if d is not None else p for d, p in zip(measured, prompted, strict=True)]
+        arch = self._joints_from_markers(finger, m, axis, known=known)
+        self._metacarpals[finger] = (arch[0], arch[1])
 
     # --- curled fingers from the phalanges' outlines (links.py) --------------------------------
 
@@ -342,10 +361,17 @@ class FeatureExtractor:
         uv, _ = self.cam.project(point[None, :])
         return self._on_plane(uv + self._marker_shift(), axis, through)[0]
 
-    def _outline_chain(self, finger: str, joints: tuple[str, ...], m: list[np.ndarray | None],
-                       pts: list[np.ndarray | None], axis: np.ndarray, through: np.ndarray,
-                       view_factor: float) -> None:  # fmt: skip
-        """Joints the markers left unmeasured, from the links' parallel outline edges.
+    def _prompted_dirs(self, finger: str) -> list[np.ndarray | None]:
+        """The unit directions (right frame) of the finger's links as prompted."""
+        pts = self.layout.geometry.points
+        chain = [self._to_right(pts[n]) for n in hand_model.CHAIN_POINTS[finger]]
+        return [_unit(chain[k + 1] - chain[k]) for k in range(len(chain) - 1)]
+
+    def _outline_chain(self, finger: str, joints: tuple[str, ...], pts: list[np.ndarray | None],
+                       axis: np.ndarray, through: np.ndarray,
+                       view_factor: float) -> list[np.ndarray | None]:  # fmt: skip
+        """Joints the markers left unmeasured, from the links' parallel outline edges; returns
+        the link directions the outlines measured (None for the others).
 
         Each link's direction comes from its two markers when both are seen, otherwise from
         its outline (:func:`handeyed.vision.links.follow_link`), following the chain from the
@@ -354,6 +380,7 @@ class FeatureExtractor:
         knuckle marker sits on the bisector of *both* its links: with only one known, a curled
         MCP's centre was 5 mm off and the metacarpal's direction 4° off).
         """
+        m = self._markers_on_plane(finger, axis, through)
         names = FINGER_MARKERS[finger]
         lengths = [x * self.length for x in hand_model.LINK_LENGTHS[finger]]
         r_f = hand_model.LINK_RADIUS[finger] * self.length
@@ -419,6 +446,7 @@ class FeatureExtractor:
                 continue
             del self.out.unmeasured[joint]
             self._set(joint, flex_angle(u_prev, u_next, axis), c)
+        return [d if k in from_outline else None for k, d in enumerate(dirs)]
 
     def _link_lengths(self, finger: str, pts: list[np.ndarray | None],
                       tip: np.ndarray | None) -> None:  # fmt: skip
@@ -438,6 +466,37 @@ class FeatureExtractor:
     def side(self) -> None:
         for finger in hand_model.LONG_FINGERS:
             self.chain(finger)
+        for joint in SIDE_CMC[self.layout.view]:
+            self._palm_arch(joint)
+
+    def _palm_arch(self, joint: str) -> None:
+        """A CMC joint (palm arch): the finger's metacarpal turned toward the palm against the
+        middle metacarpal (which has no CMC joint), about the finger's CMC flexion axis.
+
+        Both metacarpals come from their ``meta`` marker and MCP knuckle (the chain's joint
+        centres); the angle between them at rest (the metacarpals fan out) is taken off.
+        """
+        finger = joint.split("_")[0]
+        names = (f"{finger}_meta", f"{finger}_mcp", "middle_meta", "middle_mcp")
+        reason = self._missing_reason(names)
+        own = self._metacarpals.get(finger, (None, None))
+        ref = self._metacarpals.get("middle", (None, None))
+        if reason:
+            self._skip(joint, reason)
+            return
+        if own[0] is None or own[1] is None or ref[0] is None or ref[1] is None:
+            self._skip(joint, "metacarpal markers not on their planes")
+            return
+        axis = self._metacarpal_axis(finger)
+        d_own, d_ref = _unit(own[1] - own[0]), _unit(ref[1] - ref[0])
+        value = flex_angle(d_ref, d_own, axis) - _rest_arch(finger, self.layout.prompt)
+        j = hand_model.JOINT_BY_NAME[joint]
+        if not j.lower - ARCH_MARGIN <= value <= j.upper + ARCH_MARGIN:
+            self._skip(joint, f"metacarpal lines give {np.degrees(value):.0f}°, outside the "
+                              "joint's range (a marker taken for another?)")  # fmt: skip
+            return
+        view_factor = abs(float(self._from_right(axis) @ self.cam.axis))
+        self._set(joint, value, self._quality(names) * view_factor * ARCH_CONFIDENCE)
 
     def thumb(self) -> None:
         self.chain("thumb")
@@ -451,28 +510,23 @@ class FeatureExtractor:
         p = self._on_plane(self._uv(names), axis, self._marker_expected(names[1]))
         u = _unit(p[1] - p[0])
         tm_abd = float(self.layout.prompt[hand_model.JOINT_INDEX["thumb_tm_abd"]])
-        pre, post = _thumb_tm_frames(tm_abd)
-
-        def turn(d: np.ndarray) -> float:  # direction about the TM flexion axis (pre's x)
-            v = pre.T @ d
-            return float(np.arctan2(v[2], v[1]))
-
-        w = post @ np.array([0.0, 1.0, 0.0])
-        raw = turn(u) - float(np.arctan2(w[2], w[1]))
+        pre, _ = _thumb_tm_frames(tm_abd)
         # The whole hand turned in the user's grip turns the thumb with it: the index
         # metacarpal, seen in the same view, measures that turn so it can be taken out.
         ref = ("index_meta", "index_mcp")
         conf = self._quality(names)
+        obs = [*u]
         if self._missing_reason(ref) is None:
             normal = pre[:, 0]
             q = self._on_plane(self._uv(ref), normal, self._marker_expected(ref[1]))
             k = [MARKER_NAMES.index(n) for n in ref]
             q0 = self._on_plane(self.layout.uv[k], normal, self._marker_expected(ref[1]))
-            raw -= turn(_unit(q[1] - q[0])) - turn(_unit(q0[1] - q0[0]))
+            obs += [*_unit(q[1] - q[0]), *_unit(q0[1] - q0[0])]
             conf *= self._quality(ref)
         else:
             conf *= 0.5
-        self._set("thumb_tm_flex", -raw, conf * 0.9)
+        self.out.observations["thumb_tm_flex"] = [float(x) for x in obs]
+        self._set("thumb_tm_flex", tm_flex_from_observation(obs, tm_abd), conf * 0.9)
 
     def back(self) -> None:
         normal = self.cam.axis  # planes facing the camera, one per marker at its predicted depth
@@ -531,13 +585,55 @@ class FeatureExtractor:
             return
         thumb = (pts["thumb_mcp"] - pts["thumb_meta"])[:2]
         index = (pts["index_mcp"] - pts["index_meta"])[:2]
-        measured = np.arctan2(thumb[1], thumb[0]) - np.arctan2(index[1], index[0])
+        measured = float(np.arctan2(thumb[1], thumb[0]) - np.arctan2(index[1], index[0]))
         flex = float(self.layout.prompt[hand_model.JOINT_INDEX["thumb_tm_flex"]])
-        grid, predicted = _thumb_abd_table(round(flex, 4))
-        order = np.argsort(predicted)
-        value = float(np.interp(measured, predicted[order], grid[order]))
-        inside = predicted.min() - 0.05 <= measured <= predicted.max() + 0.05
+        value, inside = tm_abd_from_observation(measured, flex)
+        self.out.observations["thumb_tm_abd"] = [measured]
         self._set("thumb_tm_abd", value, self._quality(names) * (0.9 if inside else 0.2))
+
+
+def _rest_arch(finger: str, prompt: np.ndarray) -> float:
+    """The flexion angle (rad) from the middle metacarpal to ``finger``'s about its CMC axis
+    with the palm flat (the finger's CMC at 0), for the prompt's other joints."""
+    flat = np.asarray(prompt, float).copy()
+    flat[hand_model.JOINT_INDEX[f"{finger}_cmc"]] = 0.0
+    links_rot = hand_model.skeleton_pose(flat).links
+    i, m = hand_model.FINGERS.index(finger), hand_model.FINGERS.index("middle")
+    own, ref = links_rot[i, 0][:, 1], links_rot[m, 0][:, 1]
+    axis = _unit(_cross(own, links_rot[i, 0][:, 2]))
+    return flex_angle(ref, own, axis)
+
+
+def tm_flex_from_observation(obs: list[float] | np.ndarray, tm_abd: float) -> float:
+    """Thumb TM flexion (rad) from the thumb view's observation at TM abduction ``tm_abd``.
+
+    ``obs``: the thumb metacarpal's measured unit direction (right frame), then optionally the
+    index metacarpal's measured and predicted directions (the hand's turn in the grip, taken
+    out): 3 or 9 numbers, :attr:`VisionResult.observations` ``["thumb_tm_flex"]``.
+    """
+    o = np.asarray(obs, float)
+    pre, post = _thumb_tm_frames(tm_abd)
+
+    def turn(d: np.ndarray) -> float:  # direction about the TM flexion axis (pre's x)
+        v = pre.T @ d
+        return float(np.arctan2(v[2], v[1]))
+
+    w = post @ np.array([0.0, 1.0, 0.0])
+    raw = turn(o[:3]) - float(np.arctan2(w[2], w[1]))
+    if len(o) >= 9:
+        raw -= turn(o[3:6]) - turn(o[6:9])
+    return -raw
+
+
+def tm_abd_from_observation(measured: float, tm_flex: float) -> tuple[float, bool]:
+    """Thumb TM abduction (rad) from the back view's angle between the thumb and index
+    metacarpals (``measured``, rad) at TM flexion ``tm_flex``; and whether ``measured`` lies
+    inside what the hand model can show (else the value is clamped to the table's end)."""
+    grid, predicted = _thumb_abd_table(round(float(tm_flex), 4))
+    order = np.argsort(predicted)
+    value = float(np.interp(measured, predicted[order], grid[order]))
+    inside = bool(predicted.min() - 0.05 <= measured <= predicted.max() + 0.05)
+    return value, inside
 
 
 def _thumb_tm_frames(tm_abd: float) -> tuple[np.ndarray, np.ndarray]:

@@ -55,6 +55,9 @@ PARALLEL_DEG = 5.0
 WIDTH_TOL = 0.2
 #: Edge pixels within this distance (pixels) of a candidate outline line are fitted to it.
 LINE_PX = 2.5
+#: The refit keeps the edge pixels within this distance (pixels) of the first fitted line: a
+#: neighbouring finger's edge inside the band does not drag the line off.
+REFIT_PX = 1.2
 #: A sample of a candidate line counts as on an edge within this distance (pixels).
 ON_EDGE_PX = 1.5
 #: Samples along each candidate line.
@@ -68,6 +71,9 @@ FULL_SUPPORT = 0.5
 MIN_SUPPORT = 0.2
 #: A link is searched only when both outline sides are at least this visible (prompt).
 MIN_VISIBLE = 0.4
+#: Coverage a candidate gives up per degree away from the predicted direction (ties go to the
+#: prediction; a clearly better-covered pair still wins).
+PRIOR_PER_DEG = 0.006
 #: Edge thresholds for the outline edge map: lower than the fingertip search's, because one
 #: glove part in front of another (same fabric) gives only a shading step.
 OUTLINE_LOW = 1.2
@@ -155,9 +161,15 @@ def _fit_side(outline: OutlineMap, a: np.ndarray, u: np.ndarray, n: np.ndarray, 
     if near.sum() < max(4, 0.25 * span):
         return None
     p = outline.points[near]
-    c = p.mean(axis=0)
-    _, _, vt = np.linalg.svd(p - c, full_matrices=False)
-    d = vt[0] * np.sign(vt[0] @ u)
+    for _ in range(2):  # fit, then refit to the pixels within REFIT_PX of the first line
+        c = p.mean(axis=0)
+        _, _, vt = np.linalg.svd(p - c, full_matrices=False)
+        d = vt[0] * np.sign(vt[0] @ u)
+        normal = np.array([-d[1], d[0]])
+        tight = np.abs((p - c) @ normal) <= REFIT_PX
+        if tight.sum() < 4 or tight.all():
+            break
+        p = p[tight]
     off = float((c - a) @ n + ((0.5 * span - (c - a) @ u) * (d @ n)) / max(d @ u, 1e-6))
     return d, off, int(near.sum())
 
@@ -190,15 +202,19 @@ def find_link(
     u_cs = np.broadcast_to(u[:, None, :], (*off_l.shape, 2))
     left = _coverage(outline, a[:, None, :] + off_l[..., None] * n[:, None, :], u_cs, span_cs)
     right = _coverage(outline, a[:, None, :] + off_r[..., None] * n[:, None, :], u_cs, span_cs)
+    # Candidates are ordered about the predicted direction (the middle one): far from it a
+    # candidate must cover more edge to win (PRIOR_PER_DEG of coverage per degree).
+    ang = np.arctan2(u[:, 1], u[:, 0])
+    mid = ang[len(ang) // 2]
+    off_deg = np.degrees(np.abs(np.angle(np.exp(1j * (ang - mid)))))
     score = np.where((span_cs > 4.0) & (left >= MIN_SUPPORT) & (right >= MIN_SUPPORT),
-                     np.minimum(left, right), 0.0)  # fmt: skip
+                     np.minimum(left, right) - PRIOR_PER_DEG * off_deg[:, None], 0.0)  # fmt: skip
     k, sh = np.unravel_index(int(np.argmax(score)), score.shape)
     best = float(score[k, sh])
     if best <= 0:
         return None
     # Uniqueness: a clearly different direction scoring nearly as well.
     dir_score = score.max(axis=1)
-    ang = np.arctan2(u[:, 1], u[:, 0])
     diff = np.degrees(np.abs(np.angle(np.exp(1j * (ang - ang[k])))))
     rival = dir_score[diff >= 8.0]
     unique = 0.5 if len(rival) and rival.max() >= 0.85 * dir_score[k] else 1.0
@@ -319,7 +335,7 @@ def follow_link(
     """
     flex = flex_prompt + np.radians(np.arange(-SEARCH_DEG, SEARCH_DEG + 1e-9, STEP_DEG))
     dirs = in_plane(u_prev, axis, flex)
-    lo = SPAN[0] * length_mm + radius_mm
+    lo = SPAN[0] * length_mm + 0.5 * radius_mm
     hi = SPAN[1] * length_mm
     if hi - lo < 2.0:
         return None

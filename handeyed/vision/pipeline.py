@@ -70,4 +70,5 @@ def measure(
     notes = [*ident.notes, *rejected]
     return VisionResult(view=view, markers=markers, angles=m.angles, confidence=m.confidence,
                         unmeasured=m.unmeasured, link_lengths=m.link_lengths,
-                        fingertip=m.fingertip, notes=notes)  # fmt: skip
+                        fingertip=m.fingertip, notes=notes,
+                        observations=m.observations)  # fmt: skip

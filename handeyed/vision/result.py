@@ -40,6 +40,18 @@ class VisionResult:
     ``"F_middle"``, ``"F_distal"`` (thumb: ``"thumb_proximal"``, ``"thumb_distal"``) as
     fractions of the finger's phalanges' total length. ``fingertip``: finger → (x, y) pixels,
     from the edge map. ``notes``: frame-level warnings (ambiguous markers, unknown blobs).
+    ``observations``: joint → the raw view measurement its angle was inverted from, for
+    combining two views of one pose (:func:`handeyed.vision.thumb_tm.combine_thumb_tm`):
+    ``"thumb_tm_abd"`` the back view's thumb–index metacarpal angle (rad), ``"thumb_tm_flex"``
+    the thumb view's metacarpal directions (unit vectors, hand frame).
+
+    Confidence (0..1) is how far a label can be trusted, the weight a fit gives it:
+    marker labels multiply the identification quality of each marker used (1 near its
+    predicted place, less with distance, halved when ambiguous, ×0.6 when partly hidden) by
+    the view factor (how squarely the joint's plane faces the camera); outline labels
+    (curled links, :mod:`handeyed.vision.links`) multiply each link's outline quality
+    (coverage × parallelism × width fit × uniqueness) instead. docs/vision.md gives the
+    measured error per confidence band.
     """
 
     view: str
@@ -50,6 +62,7 @@ class VisionResult:
     link_lengths: dict[str, float] = field(default_factory=dict)
     fingertip: dict[str, tuple[float, float]] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    observations: dict[str, list[float]] = field(default_factory=dict)
 
     def to_json(self) -> str:
         """The result as a JSON document (angles in radians, positions in pixels)."""
@@ -62,6 +75,7 @@ class VisionResult:
             "link_lengths": self.link_lengths,
             "fingertip": {k: [float(v[0]), float(v[1])] for k, v in self.fingertip.items()},
             "notes": self.notes,
+            "observations": self.observations,
         }
         return json.dumps(data, sort_keys=True)
 
@@ -78,4 +92,5 @@ class VisionResult:
             link_lengths=d.get("link_lengths", {}),
             fingertip={k: (v[0], v[1]) for k, v in d.get("fingertip", {}).items()},
             notes=d.get("notes", []),
+            observations={k: list(v) for k, v in d.get("observations", {}).items()},
         )

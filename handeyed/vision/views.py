@@ -20,6 +20,9 @@ from handeyed.vision.camera import PinholeCamera
 from handeyed.vision.intrinsics import NOMINAL, CameraSetup
 
 _LONG_FLEX = tuple(f"{f}_{j}" for f in hand.LONG_FINGERS for j in ("mcp", "pip", "dip"))
+#: The palm arch (CMC joints) each side view measures, against the middle metacarpal.
+_RADIAL_CMC = ("index_cmc",)
+_ULNAR_CMC = ("ring_cmc", "pinky_cmc")
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,12 +88,12 @@ VIEWS: Mapping[str, View] = MappingProxyType(
         ),
         "side_radial": View(
             "side_radial", _RADIAL,
-            (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX,
+            (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX + _RADIAL_CMC,
             "from the thumb side, 40° toward the back and tips: flexion of the long fingers",
         ),
         "side_ulnar": View(
             "side_ulnar", _ULNAR,
-            (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX,
+            (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX + _ULNAR_CMC,
             "from the little-finger side, 40° toward back and tips: flexion of the long fingers",
         ),
         "thumb": View(
