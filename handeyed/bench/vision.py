@@ -2,20 +2,28 @@
 
 Speed: marker detection + features (the whole ``measure`` call, fingertip edges included) and
 the full-frame LoG edge map, each beside OpenCV's own ``GaussianBlur`` + ``Laplacian`` on the
-same frame. Label error: per joint, RMS (degrees) of the measured angle against the truth the
-synthetic camera rendered, over a few hundred synthetic captures of well-presented poses; the
-baseline is the error of taking the prompt itself as the label (what the user was asked to do,
-not what the hand did).
+same frame; on curled side views also the outline stage (:mod:`handeyed.vision.links`).
+Label error: per joint, RMS (degrees) of the measured angle against the truth the synthetic
+camera rendered, over a few hundred synthetic captures of well-presented poses; the baseline
+is the error of taking the prompt itself as the label (what the user was asked to do, not what
+the hand did). Curled postures (MCP ≥ 45°, fists) are scored apart, markers alone (before the
+outline stage) against markers with outlines, and the two-view thumb TM angles against each
+view alone.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from handeyed.bench import Figure, Report, median
+
+if TYPE_CHECKING:
+    from handeyed.records import Frame
+    from handeyed.vision.synthetic import SyntheticCamera
 
 CAPTURES_PER_VIEW = 75
 #: Labels at or above this confidence are the ones a fit should use (and are scored per joint).
@@ -38,7 +46,6 @@ def run(report: Report) -> dict[str, Figure]:
 
     from handeyed import hand
     from handeyed.poses import well_presented
-    from handeyed.records import Frame
     from handeyed.vision.edges import edge_map, log_kernel, log_response
     from handeyed.vision.pipeline import measure
     from handeyed.vision.synthetic import SyntheticCamera
@@ -69,6 +76,7 @@ def run(report: Report) -> dict[str, Figure]:
             f"{v} {t:.2f}" for v, t in zip(VIEWS, per_view, strict=True)
         ) + "; baseline: cv2 GaussianBlur+Laplacian",
     )  # fmt: skip
+    figures.update(_curled_speed(camera, baseline))
     figures["log_edges_ms"] = Figure(
         _time_ms(lambda: edge_map(frames[0].image), TIMING_REPEATS), "ms", baseline, "<= 15 ms",
         "LoG 9×9 + zero crossings + hysteresis, full frame; baseline: cv2 GaussianBlur+Laplacian",
@@ -133,4 +141,154 @@ def run(report: Report) -> dict[str, Figure]:
                 rms(errors[joint]), "deg", rms(prompt_errors[joint]), None,
                 f"n={len(errors[joint])}, p90 {np.percentile(np.abs(errors[joint]), 90):.2f}°",
             )  # fmt: skip
+    figures.update(_curled_labels(report))
+    figures.update(_two_view_tm(report))
     return figures
+
+
+#: Curled postures (MCP°, PIP°) for the outline stage; with the fist and the power grasp.
+CURLED = ((45, 55), (60, 70), (75, 85), (90, 100), (60, 0), (90, 0), (0, 60), (0, 90), (45, 100))
+CURLED_REPEATS = 3
+
+
+def _curled_frames(camera: SyntheticCamera, repeats: int) -> list[Frame]:
+    from handeyed.poses import _flexion, named_pose
+
+    poses = [_flexion(m, p) for m, p in CURLED] + [named_pose("fist"), named_pose("power_grasp")]
+    return [camera.capture(pose, view) for _ in range(repeats) for pose in poses
+            for view in ("side_radial", "side_ulnar")]  # fmt: skip
+
+
+def _curled_speed(camera: SyntheticCamera, baseline: float) -> dict[str, Figure]:
+    """The outline stage's cost on curled side views (where it runs)."""
+    from handeyed.vision.links import outline_map
+    from handeyed.vision.pipeline import measure
+
+    frames = _curled_frames(camera, 1)[:8]
+    with_outlines, without, edges = [], [], []
+    for f in frames:
+
+        def full(f: Frame = f) -> object:
+            return measure(f.image, f.view, prompt=f.prompt)
+
+        def markers(f: Frame = f) -> object:
+            return measure(f.image, f.view, prompt=f.prompt, outlines=False)
+
+        def outline(f: Frame = f) -> object:
+            return outline_map(f.image, (0, 0, f.image.shape[1], f.image.shape[0]))
+
+        with_outlines.append(_time_ms(full, 10))
+        without.append(_time_ms(markers, 10))
+        edges.append(_time_ms(outline, 10))
+    return {
+        "curled_markers_features_ms": Figure(
+            median(without), "ms", baseline, "<= 5 ms",
+            "curled side views, markers only (outlines=False), median of 8 frames",
+        ),
+        "curled_with_outlines_ms": Figure(
+            median(with_outlines), "ms", median(without), None,
+            f"the same frames with the outline stage; slowest {max(with_outlines):.2f} ms; "
+            "baseline: markers only",
+        ),
+        "outline_edges_ms": Figure(
+            median(edges), "ms", baseline, "<= 15 ms",
+            "outline edge map (LoG at the outline thresholds + distance transform), full frame; "
+            "the pipeline computes it on the hand's box only",
+        ),
+    }  # fmt: skip
+
+
+def _curled_labels(report: Report) -> dict[str, Figure]:
+    """Label error and count on curled postures, markers alone (before) and with outlines."""
+    from handeyed import hand
+    from handeyed.vision.pipeline import measure
+    from handeyed.vision.synthetic import SyntheticCamera
+
+    camera = SyntheticCamera(2027)
+    groups = {"mcp": "_mcp", "pip": "_pip", "dip": "_dip", "cmc": "_cmc"}
+    err: dict[tuple[bool, str], list[float]] = {}
+    prompt_err: dict[str, list[float]] = {}
+    frames = _curled_frames(camera, CURLED_REPEATS)
+    for f in frames:
+        truth, prompt = f.truth, f.prompt
+        assert truth is not None and prompt is not None
+        for outlines in (False, True):
+            result = measure(f.image, f.view, prompt=prompt, outlines=outlines)
+            for joint, value in result.angles.items():
+                if result.confidence[joint] < CONFIDENT or joint.startswith("thumb"):
+                    continue
+                group = next((g for g, end in groups.items() if joint.endswith(end)), None)
+                if group is None:
+                    continue
+                i = hand.JOINT_INDEX[joint]
+                err.setdefault((outlines, group), []).append(float(np.degrees(value - truth[i])))
+                if outlines:
+                    prompt_err.setdefault(group, []).append(
+                        float(np.degrees(prompt[i] - truth[i]))
+                    )
+    report(f"  curled: {len(frames)} side-view captures done")
+    out: dict[str, Figure] = {}
+    n_frames = len(frames)
+    for group in groups:
+        before, after = err.get((False, group), []), err.get((True, group), [])
+        if not after:
+            continue
+        rms_before = float(np.sqrt(np.mean(np.square(before)))) if before else None
+        out[f"curled_label_rms_deg.{group}"] = Figure(
+            float(np.sqrt(np.mean(np.square(after)))), "deg", rms_before, None,
+            f"{len(after)} labels with outlines vs {len(before)} from markers alone "
+            f"(baseline) on {n_frames} curled captures; prompt as label "
+            f"{np.sqrt(np.mean(np.square(prompt_err[group]))):.2f}°",
+        )  # fmt: skip
+        out[f"curled_labels.{group}"] = Figure(
+            float(len(after)), "labels", float(len(before)), None,
+            "confidence >= 0.3, with outlines; baseline: markers alone",
+        )
+    return out
+
+
+def _two_view_tm(report: Report) -> dict[str, Figure]:
+    """Thumb TM angles from the back and thumb views of one pose, against each view alone."""
+    from handeyed import hand
+    from handeyed.errors import VisionError
+    from handeyed.vision.pipeline import measure
+    from handeyed.vision.synthetic import SyntheticCamera
+    from handeyed.vision.thumb_tm import combine_thumb_tm
+
+    j = hand.JOINT_INDEX
+    camera = SyntheticCamera(2028)
+    rng = np.random.default_rng(2028)
+    single: dict[str, list[float]] = {"flex": [], "abd": []}
+    both: dict[str, list[float]] = {"flex": [], "abd": []}
+    for _ in range(40):
+        prompt = np.zeros(len(hand.JOINT_NAMES))
+        for name, lo, hi in (("thumb_tm_flex", 0, 40), ("thumb_tm_abd", 10, 50),
+                             ("thumb_mcp", 0, 30), ("thumb_ip", 0, 30)):  # fmt: skip
+            prompt[j[name]] = np.radians(rng.uniform(lo, hi))
+        truth = prompt.copy()
+        for name in ("thumb_tm_flex", "thumb_tm_abd"):
+            truth[j[name]] += np.radians(rng.normal(0.0, 6.0))
+        truth = hand.clip_to_range(truth)
+        try:
+            back = measure(camera.capture(truth, "back").image, "back", prompt=prompt)
+            thumb = measure(camera.capture(truth, "thumb").image, "thumb", prompt=prompt)
+            tm = combine_thumb_tm(back, thumb)
+        except VisionError:
+            continue
+        for key, joint, value, result in (("flex", "thumb_tm_flex", tm.flex, thumb),
+                                          ("abd", "thumb_tm_abd", tm.abd, back)):  # fmt: skip
+            single[key].append(float(np.degrees(result.angles[joint] - truth[j[joint]])))
+            both[key].append(float(np.degrees(value - truth[j[joint]])))
+    report(f"  two-view TM: {len(both['abd'])} poses")
+
+    def rms(v: list[float]) -> float:
+        return float(np.sqrt(np.mean(np.square(v))))
+
+    return {
+        f"two_view_tm_rms_deg.{key}": Figure(
+            rms(both[key]), "deg", rms(single[key]), None,
+            f"{len(both[key])} poses, thumb 6° (σ) off the prompt, held by the synthetic user; "
+            "baseline: the one view alone",
+        )
+        for key in ("flex", "abd") if both[key]
+    }  # fmt: skip
