@@ -5,16 +5,14 @@ Stated, on frames of the synthetic renderer:
 
 * outline link directions (two parallel outline edges, paper §6.3) on curled fingers (MCP 90°,
   PIP 100°, both, a fist; side views, rendered exactly, links whose outline the prompt shows
-  ≥ 60%): at least 75% of the links found, median 2-D direction error <= 1.5° and >= 80%
-  of them within 3° (measured: 26 of 29 found, median 1.0°, 85% within 3°; the rest are
-  parallel pairs of a neighbouring link, 5–20° off, mostly at confidence < 0.4);
+  ≥ 60%): at least 75% of the links found, median 2-D direction error <= 1.5° and >= 85%
+  of them within 3° (measured: 28 of 29 found, median 0.9°, 89% within 3°, the worst 5.9°);
 * outline MCP labels of curled fingers (MCP >= 60°) where the markers give none: RMS <= 3.5°
-  rendered exactly (measured 2.4°), <= 6.5° held by the synthetic user (2.5° hand turn per
-  axis, 3° per joint; measured 5.0°: the turned hand tilts the flexion plane the outline is
+  rendered exactly (measured 2.5°), <= 5.5° held by the synthetic user (2.5° hand turn per
+  axis, 3° per joint; measured 4.5°: the turned hand tilts the flexion plane the outline is
   back-projected onto);
 * palm arch (ring and pinky CMC against the middle metacarpal, side_ulnar): RMS <= 1° rendered
-  exactly (measured 0.4°), <= 5.5° held (measured 4.5°: no better than the prompt, see
-  docs/vision.md);
+  exactly (measured 0.4°), <= 3° held (measured 2.0°);
 * thumb TM abduction from the back and thumb views together: RMS at least 25% lower than the
   back view alone when the thumb is 6° (σ) off the prompt (measured 8.2° → 5.5°); TM flexion
   within 0.5° of the thumb view alone (measured 3.9° → 4.1°: the gain is the abduction's);
@@ -111,7 +109,7 @@ def test_parallel_outlines_give_the_link_direction_on_curled_fingers():
     assert tried >= 20
     assert len(errors) >= 0.75 * tried, f"{len(errors)} of {tried} links found"
     assert np.median(errors) <= 1.5, np.round(errors, 2)
-    assert np.mean(errors <= 3.0) >= 0.8, np.round(errors, 2)
+    assert np.mean(errors <= 3.0) >= 0.85, np.round(errors, 2)
 
 
 def test_outline_visibility_follows_occlusion():
@@ -144,7 +142,7 @@ def test_outlines_label_curled_mcp_joints_the_markers_cannot():
     held = _curled_mcp_errors(SyntheticCamera(seed=41), exact=False)
     assert len(exact) >= 6 and len(held) >= 6
     assert _rms(exact) <= 3.5, np.round(exact, 1)
-    assert _rms(held) <= 6.5, np.round(held, 1)
+    assert _rms(held) <= 5.5, np.round(held, 1)
 
 
 def test_outline_labels_say_why_when_they_cannot():
@@ -169,7 +167,7 @@ def _arched(mcp: float, pip: float, pinky_cmc: float) -> np.ndarray:
     return a
 
 
-@pytest.mark.parametrize(("exact", "bound"), [(True, 1.0), (False, 5.5)])
+@pytest.mark.parametrize(("exact", "bound"), [(True, 1.0), (False, 3.0)])
 def test_palm_arch_from_the_metacarpal_markers(exact, bound):
     camera = SyntheticCamera(seed=5)
     rng = np.random.default_rng(3)

@@ -33,6 +33,7 @@ flexion plane faces the camera).
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -43,11 +44,12 @@ from handeyed.vision.layout import HandGeometry
 
 #: Half-width of the direction search about the predicted link direction, degrees.
 SEARCH_DEG = 30.0
-#: Direction search step, degrees.
-STEP_DEG = 1.5
+#: Direction search step, degrees (coarse: the candidate only picks the edge pixels, the
+#: fitted outline segments give the direction).
+STEP_DEG = 2.5
 #: Lateral shift search, pixels (either way) and its step: the joint centre's uncertainty.
 SHIFT_PX = 6.0
-SHIFT_STEP_PX = 1.5
+SHIFT_STEP_PX = 2.0
 #: The two fitted outlines may differ by up to twice this angle (degrees; confidence falls
 #: linearly to 0 there).
 PARALLEL_DEG = 5.0
@@ -61,7 +63,7 @@ REFIT_PX = 1.2
 #: A sample of a candidate line counts as on an edge within this distance (pixels).
 ON_EDGE_PX = 1.5
 #: Samples along each candidate line.
-LINE_SAMPLES = 16
+LINE_SAMPLES = 12
 #: The middle part of a link whose outline is searched (fractions of its length from each end,
 #: plus one radius: near a joint, neighbouring capsules merge).
 SPAN = (0.1, 0.9)
@@ -154,17 +156,27 @@ def _fit_side(outline: OutlineMap, a: np.ndarray, u: np.ndarray, n: np.ndarray, 
     """The line segment fitted (total least squares) to the edge pixels along one outline:
     (unit direction along ``u``, offset across ``n`` from ``a`` at the span's middle, pixels
     used), or None with too few."""
-    rel = outline.points - a
+    # Only the edge pixels in the segment's box (plus the band) are looked at.
+    b = a + span * u + offset * n
+    lo = np.minimum(a + offset * n, b) - LINE_PX - 1.0
+    hi = np.maximum(a + offset * n, b) + LINE_PX + 1.0
+    pts = outline.points
+    box = (pts[:, 0] >= lo[0]) & (pts[:, 0] <= hi[0]) & (pts[:, 1] >= lo[1]) & (pts[:, 1] <= hi[1])
+    pts = pts[box]
+    rel = pts - a
     across = rel @ n - offset
     along = rel @ u
     near = (np.abs(across) <= LINE_PX) & (along >= 0.0) & (along <= span)
     if near.sum() < max(4, 0.25 * span):
         return None
-    p = outline.points[near]
+    p = pts[near]
     for _ in range(2):  # fit, then refit to the pixels within REFIT_PX of the first line
         c = p.mean(axis=0)
-        _, _, vt = np.linalg.svd(p - c, full_matrices=False)
-        d = vt[0] * np.sign(vt[0] @ u)
+        q = p - c
+        sxx, syy, sxy = float(q[:, 0] @ q[:, 0]), float(q[:, 1] @ q[:, 1]), float(q[:, 0] @ q[:, 1])
+        theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)  # the scatter's major axis
+        d = np.array([math.cos(theta), math.sin(theta)])
+        d = d * (1.0 if d @ u >= 0 else -1.0)
         normal = np.array([-d[1], d[0]])
         tight = np.abs((p - c) @ normal) <= REFIT_PX
         if tight.sum() < 4 or tight.all():
