@@ -6,10 +6,10 @@ Stated, on frames of the synthetic renderer:
 * outline link directions (two parallel outline edges, paper §6.3) on curled fingers (MCP 90°,
   PIP 100°, both, a fist; side views, rendered exactly, links whose outline the prompt shows
   ≥ 60%): at least 75% of the links found, median 2-D direction error <= 1.5° and >= 85%
-  of them within 3° (measured: 28 of 29 found, median 0.9°, 89% within 3°, the worst 5.9°);
+  of them within 3° (measured: 27 of 28 found, median 0.9°, 85% within 3°, the worst 7.1°);
 * outline MCP labels of curled fingers (MCP >= 60°) where the markers give none: RMS <= 3.5°
-  rendered exactly (measured 2.5°), <= 5.5° held by the synthetic user (2.5° hand turn per
-  axis, 3° per joint; measured 4.5°: the turned hand tilts the flexion plane the outline is
+  rendered exactly (measured 2.8°), <= 5.5° held by the synthetic user (2.5° hand turn per
+  axis, 3° per joint; measured 4.0°: the turned hand tilts the flexion plane the outline is
   back-projected onto);
 * palm arch (ring and pinky CMC against the middle metacarpal, side_ulnar): RMS <= 1° rendered
   exactly (measured 0.4°), <= 3° held (measured 2.0°);

@@ -66,7 +66,7 @@ ON_EDGE_PX = 1.5
 LINE_SAMPLES = 12
 #: The middle part of a link whose outline is searched (fractions of its length from each end,
 #: plus one radius: near a joint, neighbouring capsules merge).
-SPAN = (0.1, 0.9)
+SPAN = (0.1, 0.8)
 #: Supported fraction of the visible span that counts as full coverage.
 FULL_SUPPORT = 0.5
 #: A side counts only when this fraction of its span is supported.
