@@ -6,7 +6,9 @@ capsules of the posed hand), :mod:`~handeyed.vision.render` (the one renderer: p
 synthetic camera, live view), :mod:`~handeyed.vision.synthetic` (the synthetic camera),
 :mod:`~handeyed.vision.sources` (OpenCV capture, image folder, synthetic), and the pipeline:
 :mod:`~handeyed.vision.markers` (colour filtering, §6.2), :mod:`~handeyed.vision.edges` (LoG,
-§6.3), :mod:`~handeyed.vision.features` (angles and lengths, §6.4) and
+§6.3), :mod:`~handeyed.vision.links` (curled links from their parallel outline edges, §6.3),
+:mod:`~handeyed.vision.features` (angles, palm arch and lengths, §6.4),
+:mod:`~handeyed.vision.thumb_tm` (thumb TM angles from two views) and
 :mod:`~handeyed.vision.pipeline` (``measure(image, view) -> VisionResult``).
 
 OpenCV is imported lazily inside functions, so importing this package does not load it.

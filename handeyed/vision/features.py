@@ -12,9 +12,11 @@ the LoG edge map: the longest ray to an edge ends at the tip's edge (paper §6.4
 distally until the end edge of the finger is intersected").
 
 What each view measures: ``side_radial``/``side_ulnar`` the MCP, PIP and DIP flexion of every
-long finger whose markers show; ``back`` the abduction of each long finger (phalanx line
-against its own metacarpal line) and the thumb's TM abduction; ``thumb`` the thumb's MCP and
-IP flexion and TM flexion.
+long finger whose markers show, the links whose markers are hidden from their outlines
+(:mod:`~handeyed.vision.links`), and the palm arch (index CMC from the radial side, ring and
+pinky CMC from the ulnar side, against the middle metacarpal); ``back`` the abduction of each
+long finger (phalanx line against its own metacarpal line) and the thumb's TM abduction;
+``thumb`` the thumb's MCP and IP flexion (outlines too) and TM flexion.
 """
 
 from __future__ import annotations
