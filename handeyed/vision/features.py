@@ -444,7 +444,11 @@ class FeatureExtractor:
                 self.out.unmeasured[joint] += f"; outline: {reason}"
                 continue
             c = conf[k - 1] * conf[k] * view_factor
-            if c <= 0:
+            if c < links.MIN_CONFIDENCE:
+                self.out.unmeasured[joint] += (
+                    f"; outline: too weak to be a label (confidence {c:.2f} < "
+                    f"{links.MIN_CONFIDENCE})"
+                )
                 continue
             del self.out.unmeasured[joint]
             self._set(joint, flex_angle(u_prev, u_next, axis), c)

@@ -71,6 +71,9 @@ SPAN = (0.1, 0.8)
 FULL_SUPPORT = 0.5
 #: A side counts only when this fraction of its span is supported.
 MIN_SUPPORT = 0.2
+#: A joint angle from outlines below this confidence is not a label (measured on curled side
+#: views: PIP outline labels under 0.15 were 11° RMS, against 2–3° for the prompt).
+MIN_CONFIDENCE = 0.15
 #: A link is searched only when both outline sides are at least this visible (prompt).
 MIN_VISIBLE = 0.4
 #: Coverage a candidate gives up per degree away from the predicted direction (ties go to the
