@@ -12,22 +12,26 @@ the LoG edge map: the longest ray to an edge ends at the tip's edge (paper §6.4
 distally until the end edge of the finger is intersected").
 
 What each view measures: ``side_radial``/``side_ulnar`` the MCP, PIP and DIP flexion of every
-long finger whose markers show; ``back`` the abduction of each long finger (phalanx line
-against its own metacarpal line) and the thumb's TM abduction; ``thumb`` the thumb's MCP and
-IP flexion and TM flexion.
+long finger whose markers show, the links whose markers are hidden from their outlines
+(:mod:`~handeyed.vision.links`), and the palm arch (index CMC from the radial side, ring and
+pinky CMC from the ulnar side, against the middle metacarpal); ``back`` the abduction of each
+long finger (phalanx line against its own metacarpal line) and the thumb's TM abduction;
+``thumb`` the thumb's MCP and IP flexion (outlines too) and TM flexion.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from handeyed import hand as hand_model
+from handeyed.vision import links
 from handeyed.vision.edges import edge_map
 from handeyed.vision.identify import ExpectedLayout, Identification
 from handeyed.vision.layout import FINGER_MARKERS, MARKER_NAMES, metacarpal_radius
+from handeyed.vision.views import VIEWS
 
 _MIRROR = np.array([-1.0, 1.0, 1.0])
 #: Fingertip search: fan half-width (rad) and number of rays.
@@ -37,6 +41,13 @@ TIP_FAN_NAIL = float(np.radians(25.0))
 TIP_RAYS = 33
 #: Fixed-point passes moving marker positions onto joint centres.
 OFFSET_PASSES = 3
+#: The CMC joints (palm arch) each side view measures, against the middle metacarpal.
+SIDE_CMC = {v: tuple(j for j in VIEWS[v].measures if j.endswith("_cmc"))
+            for v in ("side_radial", "side_ulnar")}  # fmt: skip
+#: CMC labels rest on two short marker lines (≈ 20 mm): their confidence is scaled by this.
+ARCH_CONFIDENCE = 0.8
+#: A CMC angle farther than this (rad) outside the joint's range of motion is not a label.
+ARCH_MARGIN = float(np.radians(8.0))
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -68,12 +79,14 @@ class _Measured:
     unmeasured: dict[str, str]
     link_lengths: dict[str, float]
     fingertip: dict[str, tuple[float, float]]
+    observations: dict[str, list[float]] = field(default_factory=dict)
 
 
 class FeatureExtractor:
     """Measures the joints of one view from identified markers (and the image, for tips)."""
 
-    def __init__(self, image: np.ndarray, layout: ExpectedLayout, ident: Identification) -> None:
+    def __init__(self, image: np.ndarray, layout: ExpectedLayout, ident: Identification, *,
+                 outlines: bool = True) -> None:  # fmt: skip
         self.image = image
         self.layout = layout
         self.ident = ident
@@ -82,6 +95,10 @@ class FeatureExtractor:
         self.length = layout.hand_length
         self.axes = layout.axes  # right-hand frame
         self.out = _Measured({}, {}, {}, {}, {})
+        self.outlines = outlines
+        #: finger → (metacarpal point, MCP joint centre), right frame, from its chain's markers.
+        self._metacarpals: dict[str, tuple[np.ndarray | None, np.ndarray | None]] = {}
+        self._outline: links.OutlineMap | None = None
 
     # --- geometry helpers ------------------------------------------------------------------
 
@@ -136,13 +153,15 @@ class FeatureExtractor:
     # --- joint centres from dorsal markers --------------------------------------------------
 
     def _joints_from_markers(
-        self, finger: str, m: list[np.ndarray | None], axis: np.ndarray
-    ) -> list[np.ndarray | None]:
+        self, finger: str, m: list[np.ndarray | None], axis: np.ndarray,
+        known: list[np.ndarray | None] | None = None,
+    ) -> list[np.ndarray | None]:  # fmt: skip
         """Points on the bones (right frame) under markers ``m`` (meta, knuckles…, nail).
 
         Returns [metacarpal point, MCP, (PIP, DIP | IP), distal-phalanx point]: the meta and
         nail markers sit straight above their bone, knuckle markers along the bisector of the
-        two links; the links' directions come from the previous pass.
+        two links; the links' directions come from the previous pass, or from ``known`` (link
+        directions measured otherwise, e.g. from outlines) where a link's markers are missing.
         """
         r_m = metacarpal_radius(finger) * self.length
         r_f = hand_model.LINK_RADIUS[finger] * self.length
@@ -153,7 +172,8 @@ class FeatureExtractor:
             dirs: list[np.ndarray | None] = []
             for k in range(last):
                 a, b = joints[k], joints[k + 1]
-                dirs.append(None if a is None or b is None else _unit(b - a))
+                hint = known[k] if known is not None else None
+                dirs.append(hint if a is None or b is None else _unit(b - a))
             normals = [None if d is None else _unit(_cross(axis, d)) for d in dirs]
             new: list[np.ndarray | None] = []
             for k, mk in enumerate(m):
@@ -252,16 +272,10 @@ class FeatureExtractor:
 
     # --- views ------------------------------------------------------------------------------
 
-    def chain(self, finger: str) -> None:
-        """Flexion of one finger's chain from its markers on its flexion plane."""
+    def _markers_on_plane(self, finger: str, axis: np.ndarray,
+                          through: np.ndarray) -> list[np.ndarray | None]:  # fmt: skip
+        """The finger's identified markers (None where missing) on its flexion plane."""
         names = FINGER_MARKERS[finger]
-        axis = self.axes[finger][0]
-        joints: tuple[str, ...]
-        if finger == "thumb":
-            joints = ("thumb_mcp", "thumb_ip")
-        else:
-            joints = (f"{finger}_mcp", f"{finger}_pip", f"{finger}_dip")
-        through = self._marker_expected(names[1])
         seen = tuple(n for n in names if n in self.ident.points)
         on_plane = (dict(zip(seen, self._on_plane(self._uv(seen), axis, through), strict=True))
                     if seen else {})  # fmt: skip
@@ -272,6 +286,19 @@ class FeatureExtractor:
             # both planes scale together when the hand is nearer or farther than predicted).
             knuckle = m[1] if m[1] is not None else through
             m[0] = self._on_plane(self._uv((names[0],)), self._metacarpal_axis(finger), knuckle)[0]
+        return m
+
+    def chain(self, finger: str) -> None:
+        """Flexion of one finger's chain from its markers on its flexion plane."""
+        names = FINGER_MARKERS[finger]
+        axis = self.axes[finger][0]
+        joints: tuple[str, ...]
+        if finger == "thumb":
+            joints = ("thumb_mcp", "thumb_ip")
+        else:
+            joints = (f"{finger}_mcp", f"{finger}_pip", f"{finger}_dip")
+        through = self._marker_expected(names[1])
+        m = self._markers_on_plane(finger, axis, through)
         pts = self._joints_from_markers(finger, m, axis)
         # The fingertip (edge map), from the last joint along the distal phalanx.
         last_joint, nail = pts[-2], pts[-1]
@@ -296,6 +323,136 @@ class FeatureExtractor:
             conf = self._quality(tuple(n for n in needed if n in self.ident.points)) * view_factor
             self._set(joint, theta, conf)
         self._link_lengths(finger, pts, tip)
+        measured: list[np.ndarray | None] = [None] * (len(names) - 1)
+        if self.outlines and any(j in self.out.unmeasured for j in joints):
+            measured = self._outline_chain(finger, joints, pts, axis, through, view_factor)
+        # The metacarpal line (palm arch): knuckle centres with every link's direction known,
+        # measured or else prompted (a curled MCP's marker sits on the bisector: taking it
+        # straight above the joint put the centre 5 mm off).
+        prompted = self._prompted_dirs(finger)
+        known = [d if d is not None else p for d, p in zip(measured, prompted, strict=True)]
+        arch = self._joints_from_markers(finger, m, axis, known=known)
+        self._metacarpals[finger] = (arch[0], arch[1])
+
+    # --- curled fingers from the phalanges' outlines (links.py) --------------------------------
+
+    def _marker_shift(self) -> np.ndarray:
+        """Median displacement (pixels) of the identified markers from their prediction."""
+        names = list(self.ident.points)
+        k = [MARKER_NAMES.index(n) for n in names]
+        return np.median(self._uv(tuple(names)) - self.layout.uv[k], axis=0)
+
+    def _outline_map(self) -> links.OutlineMap:
+        """The outline edge map around the hand (computed once a frame, when needed)."""
+        if self._outline is None:
+            h, w = self.image.shape[:2]
+            pts = np.array(list(self.layout.geometry.points.values()))
+            uv, _ = self.cam.project(pts)
+            uv = uv + self._marker_shift()
+            pad = 40.0 * w / 640.0
+            x0, y0 = (max(0, int(v)) for v in uv.min(axis=0) - pad)
+            x1, y1 = int(min(w, uv[:, 0].max() + pad)), int(min(h, uv[:, 1].max() + pad))
+            self._outline = links.outline_map(self.image, (x0, y0, x1, y1))
+        return self._outline
+
+    def _predicted_joint(self, finger: str, k: int, axis: np.ndarray,
+                         through: np.ndarray) -> np.ndarray:  # fmt: skip
+        """Joint ``k`` of the finger's chain as prompted, moved with the markers' shift, on
+        the flexion plane (right frame)."""
+        point = self.layout.geometry.points[hand_model.CHAIN_POINTS[finger][k]]
+        uv, _ = self.cam.project(point[None, :])
+        return self._on_plane(uv + self._marker_shift(), axis, through)[0]
+
+    def _prompted_dirs(self, finger: str) -> list[np.ndarray | None]:
+        """The unit directions (right frame) of the finger's links as prompted."""
+        pts = self.layout.geometry.points
+        chain = [self._to_right(pts[n]) for n in hand_model.CHAIN_POINTS[finger]]
+        return [_unit(chain[k + 1] - chain[k]) for k in range(len(chain) - 1)]
+
+    def _outline_chain(self, finger: str, joints: tuple[str, ...], pts: list[np.ndarray | None],
+                       axis: np.ndarray, through: np.ndarray,
+                       view_factor: float) -> list[np.ndarray | None]:  # fmt: skip
+        """Joints the markers left unmeasured, from the links' parallel outline edges; returns
+        the link directions the outlines measured (None for the others).
+
+        Each link's direction comes from its two markers when both are seen, otherwise from
+        its outline (:func:`handeyed.vision.links.follow_link`), following the chain from the
+        MCP joint; a joint angle needs both its links. Once the outlines have given the
+        missing links, the markers' joint centres are placed again with those directions (a
+        knuckle marker sits on the bisector of *both* its links: with only one known, a curled
+        MCP's centre was 5 mm off and the metacarpal's direction 4° off).
+        """
+        m = self._markers_on_plane(finger, axis, through)
+        names = FINGER_MARKERS[finger]
+        lengths = [x * self.length for x in hand_model.LINK_LENGTHS[finger]]
+        r_f = hand_model.LINK_RADIUS[finger] * self.length
+        visible = links.outline_visibility(self.layout.geometry, self.cam)
+        n_links = len(lengths)
+        dirs: list[np.ndarray | None] = [None] * n_links
+        conf: list[float] = [0.0] * n_links
+        why: list[str] = [""] * n_links
+        if pts[0] is not None and pts[1] is not None:
+            dirs[0], conf[0] = _unit(pts[1] - pts[0]), self._quality(names[:2])
+        else:
+            # The prompted metacarpal, as the hand is held: the hold's turn is not taken out.
+            p0 = self._predicted_joint(finger, 0, axis, through)
+            p1 = self._predicted_joint(finger, 1, axis, through)
+            dirs[0], conf[0] = _unit(p1 - p0), 0.5
+        start: np.ndarray | None = (
+            pts[1] if pts[1] is not None else self._predicted_joint(finger, 1, axis, through)
+        )
+        from_outline: set[int] = set()
+        for k in range(1, n_links):
+            begin, end = pts[k], pts[k + 1]
+            if begin is not None and end is not None:
+                dirs[k], conf[k] = _unit(end - begin), self._quality(names[k : k + 2])
+                start = end if k + 1 < n_links else None
+                continue
+            prev = dirs[k - 1]
+            if begin is not None:
+                start = begin
+            if prev is None or start is None:
+                why[k] = "the link before it was not measured"
+                continue
+            if visible.get(f"{finger}_{k}", 0.0) < links.MIN_VISIBLE:
+                why[k] = f"{finger} link {k} outline hidden in this view"
+                start = None
+                continue
+            flex = float(self.layout.prompt[hand_model.JOINT_INDEX[joints[k - 1]]])
+            found = links.follow_link(
+                self._outline_map(), start, prev, flex, lengths[k], r_f, axis,
+                lambda p: self.cam.project(self._from_right(np.atleast_2d(p))),
+                lambda uv: self._on_plane(uv, axis, through), self.cam.fx,
+            )  # fmt: skip
+            if found is None:
+                why[k] = f"no parallel outline edges for {finger} link {k}"
+                start = None
+                continue
+            dirs[k], conf[k], start = found.direction, found.confidence, found.end
+            from_outline.add(k)
+        if from_outline:
+            pts = self._joints_from_markers(finger, m, axis, known=dirs)
+            for k in range(n_links):
+                if k not in from_outline and pts[k] is not None and pts[k + 1] is not None:
+                    dirs[k] = _unit(pts[k + 1] - pts[k])  # type: ignore[operator]
+        for k, joint in enumerate(joints, start=1):
+            if joint not in self.out.unmeasured:
+                continue
+            u_prev, u_next = dirs[k - 1], dirs[k]
+            if u_prev is None or u_next is None or not from_outline & {k - 1, k}:
+                reason = why[k] or why[k - 1] or "its links' markers are missing"
+                self.out.unmeasured[joint] += f"; outline: {reason}"
+                continue
+            c = conf[k - 1] * conf[k] * view_factor
+            if c < links.MIN_CONFIDENCE:
+                self.out.unmeasured[joint] += (
+                    f"; outline: too weak to be a label (confidence {c:.2f} < "
+                    f"{links.MIN_CONFIDENCE})"
+                )
+                continue
+            del self.out.unmeasured[joint]
+            self._set(joint, flex_angle(u_prev, u_next, axis), c)
+        return [d if k in from_outline else None for k, d in enumerate(dirs)]
 
     def _link_lengths(self, finger: str, pts: list[np.ndarray | None],
                       tip: np.ndarray | None) -> None:  # fmt: skip
@@ -315,6 +472,37 @@ class FeatureExtractor:
     def side(self) -> None:
         for finger in hand_model.LONG_FINGERS:
             self.chain(finger)
+        for joint in SIDE_CMC[self.layout.view]:
+            self._palm_arch(joint)
+
+    def _palm_arch(self, joint: str) -> None:
+        """A CMC joint (palm arch): the finger's metacarpal turned toward the palm against the
+        middle metacarpal (which has no CMC joint), about the finger's CMC flexion axis.
+
+        Both metacarpals come from their ``meta`` marker and MCP knuckle (the chain's joint
+        centres); the angle between them at rest (the metacarpals fan out) is taken off.
+        """
+        finger = joint.split("_")[0]
+        names = (f"{finger}_meta", f"{finger}_mcp", "middle_meta", "middle_mcp")
+        reason = self._missing_reason(names)
+        own = self._metacarpals.get(finger, (None, None))
+        ref = self._metacarpals.get("middle", (None, None))
+        if reason:
+            self._skip(joint, reason)
+            return
+        if own[0] is None or own[1] is None or ref[0] is None or ref[1] is None:
+            self._skip(joint, "metacarpal markers not on their planes")
+            return
+        axis = self._metacarpal_axis(finger)
+        d_own, d_ref = _unit(own[1] - own[0]), _unit(ref[1] - ref[0])
+        value = flex_angle(d_ref, d_own, axis) - _rest_arch(finger, self.layout.prompt)
+        j = hand_model.JOINT_BY_NAME[joint]
+        if not j.lower - ARCH_MARGIN <= value <= j.upper + ARCH_MARGIN:
+            self._skip(joint, f"metacarpal lines give {np.degrees(value):.0f}°, outside the "
+                              "joint's range (a marker taken for another?)")  # fmt: skip
+            return
+        view_factor = abs(float(self._from_right(axis) @ self.cam.axis))
+        self._set(joint, value, self._quality(names) * view_factor * ARCH_CONFIDENCE)
 
     def thumb(self) -> None:
         self.chain("thumb")
@@ -328,28 +516,23 @@ class FeatureExtractor:
         p = self._on_plane(self._uv(names), axis, self._marker_expected(names[1]))
         u = _unit(p[1] - p[0])
         tm_abd = float(self.layout.prompt[hand_model.JOINT_INDEX["thumb_tm_abd"]])
-        pre, post = _thumb_tm_frames(tm_abd)
-
-        def turn(d: np.ndarray) -> float:  # direction about the TM flexion axis (pre's x)
-            v = pre.T @ d
-            return float(np.arctan2(v[2], v[1]))
-
-        w = post @ np.array([0.0, 1.0, 0.0])
-        raw = turn(u) - float(np.arctan2(w[2], w[1]))
+        pre, _ = _thumb_tm_frames(tm_abd)
         # The whole hand turned in the user's grip turns the thumb with it: the index
         # metacarpal, seen in the same view, measures that turn so it can be taken out.
         ref = ("index_meta", "index_mcp")
         conf = self._quality(names)
+        obs = [*u]
         if self._missing_reason(ref) is None:
             normal = pre[:, 0]
             q = self._on_plane(self._uv(ref), normal, self._marker_expected(ref[1]))
             k = [MARKER_NAMES.index(n) for n in ref]
             q0 = self._on_plane(self.layout.uv[k], normal, self._marker_expected(ref[1]))
-            raw -= turn(_unit(q[1] - q[0])) - turn(_unit(q0[1] - q0[0]))
+            obs += [*_unit(q[1] - q[0]), *_unit(q0[1] - q0[0])]
             conf *= self._quality(ref)
         else:
             conf *= 0.5
-        self._set("thumb_tm_flex", -raw, conf * 0.9)
+        self.out.observations["thumb_tm_flex"] = [float(x) for x in obs]
+        self._set("thumb_tm_flex", tm_flex_from_observation(obs, tm_abd), conf * 0.9)
 
     def back(self) -> None:
         normal = self.cam.axis  # planes facing the camera, one per marker at its predicted depth
@@ -408,13 +591,55 @@ class FeatureExtractor:
             return
         thumb = (pts["thumb_mcp"] - pts["thumb_meta"])[:2]
         index = (pts["index_mcp"] - pts["index_meta"])[:2]
-        measured = np.arctan2(thumb[1], thumb[0]) - np.arctan2(index[1], index[0])
+        measured = float(np.arctan2(thumb[1], thumb[0]) - np.arctan2(index[1], index[0]))
         flex = float(self.layout.prompt[hand_model.JOINT_INDEX["thumb_tm_flex"]])
-        grid, predicted = _thumb_abd_table(round(flex, 4))
-        order = np.argsort(predicted)
-        value = float(np.interp(measured, predicted[order], grid[order]))
-        inside = predicted.min() - 0.05 <= measured <= predicted.max() + 0.05
+        value, inside = tm_abd_from_observation(measured, flex)
+        self.out.observations["thumb_tm_abd"] = [measured]
         self._set("thumb_tm_abd", value, self._quality(names) * (0.9 if inside else 0.2))
+
+
+def _rest_arch(finger: str, prompt: np.ndarray) -> float:
+    """The flexion angle (rad) from the middle metacarpal to ``finger``'s about its CMC axis
+    with the palm flat (the finger's CMC at 0), for the prompt's other joints."""
+    flat = np.asarray(prompt, float).copy()
+    flat[hand_model.JOINT_INDEX[f"{finger}_cmc"]] = 0.0
+    links_rot = hand_model.skeleton_pose(flat).links
+    i, m = hand_model.FINGERS.index(finger), hand_model.FINGERS.index("middle")
+    own, ref = links_rot[i, 0][:, 1], links_rot[m, 0][:, 1]
+    axis = _unit(_cross(own, links_rot[i, 0][:, 2]))
+    return flex_angle(ref, own, axis)
+
+
+def tm_flex_from_observation(obs: list[float] | np.ndarray, tm_abd: float) -> float:
+    """Thumb TM flexion (rad) from the thumb view's observation at TM abduction ``tm_abd``.
+
+    ``obs``: the thumb metacarpal's measured unit direction (right frame), then optionally the
+    index metacarpal's measured and predicted directions (the hand's turn in the grip, taken
+    out): 3 or 9 numbers, :attr:`VisionResult.observations` ``["thumb_tm_flex"]``.
+    """
+    o = np.asarray(obs, float)
+    pre, post = _thumb_tm_frames(tm_abd)
+
+    def turn(d: np.ndarray) -> float:  # direction about the TM flexion axis (pre's x)
+        v = pre.T @ d
+        return float(np.arctan2(v[2], v[1]))
+
+    w = post @ np.array([0.0, 1.0, 0.0])
+    raw = turn(o[:3]) - float(np.arctan2(w[2], w[1]))
+    if len(o) >= 9:
+        raw -= turn(o[3:6]) - turn(o[6:9])
+    return -raw
+
+
+def tm_abd_from_observation(measured: float, tm_flex: float) -> tuple[float, bool]:
+    """Thumb TM abduction (rad) from the back view's angle between the thumb and index
+    metacarpals (``measured``, rad) at TM flexion ``tm_flex``; and whether ``measured`` lies
+    inside what the hand model can show (else the value is clamped to the table's end)."""
+    grid, predicted = _thumb_abd_table(round(float(tm_flex), 4))
+    order = np.argsort(predicted)
+    value = float(np.interp(measured, predicted[order], grid[order]))
+    inside = bool(predicted.min() - 0.05 <= measured <= predicted.max() + 0.05)
+    return value, inside
 
 
 def _thumb_tm_frames(tm_abd: float) -> tuple[np.ndarray, np.ndarray]:
@@ -451,9 +676,11 @@ def _thumb_abd_table(tm_flex: float) -> tuple[np.ndarray, np.ndarray]:
     return grid, pred
 
 
-def extract(image: np.ndarray, layout: ExpectedLayout, ident: Identification) -> _Measured:
-    """Measure every joint ``layout.view`` can measure (see the module docstring)."""
-    fx = FeatureExtractor(image, layout, ident)
+def extract(image: np.ndarray, layout: ExpectedLayout, ident: Identification, *,
+            outlines: bool = True) -> _Measured:  # fmt: skip
+    """Measure every joint ``layout.view`` can measure (see the module docstring);
+    ``outlines`` False leaves joints without markers unmeasured (no outline search)."""
+    fx = FeatureExtractor(image, layout, ident, outlines=outlines)
     if layout.view in ("side_radial", "side_ulnar"):
         fx.side()
     elif layout.view in ("thumb", "thumb_bent"):
