@@ -125,6 +125,7 @@ def calibration_factory(
         return CalibrationController(
             profile_dir=profile_dir, sessions_dir=sessions, glove=glove, bits=bits,
             camera=camera, camera_name="synthetic" if world is not None else spec,
+            video_camera=world.video_camera if world is not None else None,
             activate=activate, prompter=prompter, keep_truth=world is not None,
             current_map=current_map, camera_setup=setup,
             hand_length_mm=world.subject.hand_length_mm if world is not None else 185.0,

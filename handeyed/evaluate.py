@@ -24,7 +24,7 @@ import contextlib
 import json
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -65,9 +65,13 @@ class Evaluation:
     vision: dict[str, Any]
     chosen: dict[str, str]
     session_dir: str
+    #: The video session's extras (``mode``, ``user_time_s``, ``labels``, ``latency_ms``,
+    #: ``segments``, ``redo``); empty for a still-prompt session.
+    video: dict[str, Any] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
         return {
+            "mode": "video" if self.video else "stills",
             "subject": self.subject,
             "glove": self.glove_model,
             "poses": self.poses,
@@ -77,6 +81,7 @@ class Evaluation:
             "vision": self.vision,
             "chosen": self.chosen,
             "session": self.session_dir,
+            **self.video,
         }
 
 
@@ -116,6 +121,15 @@ def vision_label_error(session: Session) -> dict[str, Any]:
         for joint, value in cap.angles.items():
             if joint in cap.truth:
                 errs.setdefault(joint, []).append(np.degrees(value - cap.truth[joint]))
+    if session.is_video:
+        from handeyed.calibration.video import session_track
+
+        labels, _ = session_track(session)
+        err = np.degrees(labels.angles - labels.truth)
+        for j, joint in enumerate(JOINT_NAMES):
+            e = err[:, j][np.isfinite(err[:, j])]
+            if e.size:
+                errs.setdefault(joint, []).extend(e.tolist())
     per_joint = {j: _rmse(np.asarray(v)) for j, v in sorted(errs.items())}
     groups = {}
     for g in (*GROUPS, "all"):
@@ -181,29 +195,37 @@ def evaluate(
     seed: int = 0,
     session_dir: str | None = None,
     progress: Progress = lambda _: None,
+    stills: bool = False,
+    redo: bool = True,
 ) -> Evaluation:
-    """Run the whole loop and score it. See the module docstring."""
+    """Run the whole loop and score it. See the module docstring.
+
+    By default the calibration is the video session (:mod:`handeyed.synthetic.video_session`,
+    on virtual time: the same seed gives the same JSON) followed by a re-don (``redo``);
+    ``stills`` runs the still-prompt session instead (``poses`` prompts, on a pty glove in real
+    time).
+    """
     from handeyed.emulator.subject import Subject
-    from handeyed.poses import random_poses
 
     subject = Subject.load(subject_path) if subject_path else Subject.default()
     glove = GLOVE_MODELS[model]
-    prompts = select_poses(poses)
+    prompts = select_poses(poses) if stills else []
     with contextlib.ExitStack() as stack:
         directory = session_dir or stack.enter_context(
             tempfile.TemporaryDirectory(prefix="handeyed-eval-")
         )
-        session = Session.create(
-            Path(directory) / "session" if not session_dir else directory,
-            subject=subject.name,
-            glove={"model": model, "sensors": list(glove.sensors), "hand": subject.hand,
-                   "bits": 8},
-            camera={"source": "synthetic", "seed": seed},
-            poses=prompts, hand_length_mm=subject.hand_length_mm,
-        )  # fmt: skip
-        progress(f"calibrating {subject.name} on an emulated {model}: {len(prompts)} prompts")
-        world = stack.enter_context(SyntheticWorld(subject, model=model, seed=seed))
-        n_caps = asyncio.run(run_captures(world, prompts, session, seed=seed, progress=progress))
+        root = Path(directory) / "session" if not session_dir else Path(directory)
+        session = _new_session(root, subject, model, seed, prompts, video=not stills)
+        extras: dict[str, Any] = {}
+        if stills:
+            progress(f"calibrating {subject.name} on an emulated {model}: {len(prompts)} prompts")
+            world = stack.enter_context(SyntheticWorld(subject, model=model, seed=seed))
+            n_caps = asyncio.run(run_captures(world, prompts, session, seed=seed,
+                                              progress=progress))  # fmt: skip
+        else:
+            run = _video_calibration(subject, model, seed, session, progress)
+            n_caps = sum(t["labelled"] for t in run.takes)
+            extras = _video_extras(run, session)
         progress("fitting (vision labels, and the true angles for the oracle) …")
         fit = fit_session(session)
         oracle = fit_session(session, use_truth=True)
@@ -221,31 +243,124 @@ def evaluate(
             "oracle": oracle.profile,
         }
         progress(f"scoring {held_out} held-out poses …")
-        rng = np.random.default_rng(seed + 1_000_003)
-        truth = random_poses(rng, held_out, subject=subject)
-        counts = subject.sensor_counts(truth, glove, rng).astype(float)
-        models = {
-            name: score(Mapper.from_profile(p, glove.sensors).map_batch(counts), truth)
-            for name, p in profiles.items()
-        }
+        models = {name: held_out_score(p, subject, glove, held_out, seed)
+                  for name, p in profiles.items()}  # fmt: skip
+        if not stills and redo:
+            extras["redo"] = _redo_block(subject, model, seed, fit.profile, session, held_out,
+                                         Path(directory), progress)  # fmt: skip
         vision = vision_label_error(session)
         return Evaluation(
             subject=subject.name,
             glove_model=model,
-            poses=len(prompts),
+            poses=len(prompts) if stills else len(extras.get("segments", [])),
             captures=n_caps,
             held_out=held_out,
             models=models,
             vision=vision,
             chosen=dict(fit.result.chosen),
             session_dir=str(session.directory) if session_dir else "",
+            video=extras,
         )
+
+
+def held_out_score(profile: Profile, subject: Any, glove: Any, n: int, seed: int) -> dict[str, Any]:
+    """:func:`score` of ``profile`` on ``n`` held-out random poses of ``subject`` (the same
+    poses and sensor noise for every profile of one seed), seen through its full response."""
+    from handeyed.poses import random_poses
+
+    rng = np.random.default_rng(seed + 1_000_003)
+    truth = random_poses(rng, n, subject=subject)
+    counts = subject.sensor_counts(truth, glove, rng).astype(float)
+    return score(Mapper.from_profile(profile, glove.sensors).map_batch(counts), truth)
+
+
+def _new_session(directory: Path, subject: Any, model: str, seed: int,
+                 prompts: list[CapturePose], *, video: bool) -> Session:  # fmt: skip
+    glove = GLOVE_MODELS[model]
+    return Session.create(
+        directory,
+        subject=subject.name,
+        glove={"model": model, "sensors": list(glove.sensors), "hand": subject.hand, "bits": 8},
+        camera={"source": "synthetic", "seed": seed},
+        poses=prompts, hand_length_mm=subject.hand_length_mm,
+        video={"script": "default"} if video else None,
+    )  # fmt: skip
+
+
+def _video_calibration(subject: Any, model: str, seed: int, session: Session,
+                       progress: Progress, script: Any = None, budget_s: float | None = None,
+                       ) -> Any:  # fmt: skip
+    """The video session of ``subject`` on a virtual glove, into ``session``."""
+    from handeyed.calibration.guidance import Plan
+    from handeyed.calibration.motion import BUDGET_S, default_script, script_duration_s
+    from handeyed.synthetic.video_session import run_video_session
+
+    script = default_script() if script is None else script
+    plan = Plan(script, budget_s=BUDGET_S if budget_s is None else budget_s)
+    progress(f"calibrating {subject.name} on an emulated {model} from video: {len(script)} "
+             f"segments, {script_duration_s(script):.0f} s of guided motion")  # fmt: skip
+    with SyntheticWorld(subject, model=model, seed=seed, link="virtual") as world:
+        return run_video_session(world, session, plan, seed=seed, progress=progress)
+
+
+def _video_extras(run: Any, session: Session) -> dict[str, Any]:
+    """The JSON a video evaluation adds: user time, labels per joint, latency, segments."""
+    from handeyed.calibration.video import session_latency
+
+    estimate = session_latency(session)
+    # The glove stamps its records a few ms after sampling them; what pairing needs is the
+    # camera's delay relative to that, so the truth is the difference.
+    true_s = run.timing.latency_s - run.glove_delay_s
+    return {
+        "user_time_s": round(run.user_time_s, 3),
+        "labels": run.plan.labels_json(),
+        "latency_ms": {
+            "true": round(true_s * 1e3, 2),
+            "estimated": round(estimate.latency_s * 1e3, 2) if estimate else None,
+            "camera": round(run.timing.latency_s * 1e3, 2),
+            "glove_stamp": round(run.glove_delay_s * 1e3, 2),
+        },
+        "segments": run.takes,
+    }
+
+
+def _redo_block(subject: Any, model: str, seed: int, profile: Profile, calibration: Session,
+                held_out: int, directory: Path, progress: Progress) -> dict[str, Any]:  # fmt: skip
+    """The subject re-dons the glove (offsets redrawn within the real spread), the video
+    re-don runs, and its offsets-only refit is scored against the truth (with the stale
+    profile, not refitted, for comparison)."""
+    from handeyed.calibration.motion import REDO_BUDGET_S, redo_script
+    from handeyed.calibration.redo import refit_offsets_rows
+    from handeyed.calibration.video import session_latency, video_rows
+    from handeyed.synthetic.redon import redonned
+
+    again = redonned(subject, np.random.default_rng([seed, 0x4ED0]))
+    session = _new_session(directory / "redo", again, model, seed + 1, [], video=True)
+    progress("re-don: the subject takes the glove off and on; the quick re-don runs")
+    run = _video_calibration(again, model, seed + 1, session, progress, script=redo_script(),
+                             budget_s=REDO_BUDGET_S)  # fmt: skip
+    estimate = session_latency(calibration)
+    rows, _ = video_rows(session, latency_s=estimate.latency_s if estimate else None)
+    new, shifts = refit_offsets_rows(profile, rows.counts, rows.angles,
+                                     GLOVE_MODELS[model].sensors, new_id=f"{profile.id}-redo")
+    glove = GLOVE_MODELS[model]
+    scored = held_out_score(new, again, glove, held_out, seed)
+    stale = held_out_score(profile, again, glove, held_out, seed)
+    return {
+        "user_time_s": round(run.user_time_s, 3),
+        "rmse_deg": scored["rmse_deg"],
+        "per_joint_deg": scored["per_joint_deg"],
+        "stale_rmse_deg": stale["rmse_deg"],
+        "shifts_deg": {j: round(v, 3) for j, v in sorted(shifts.items())},
+    }
 
 
 def format_table(ev: Evaluation) -> str:
     """A readable summary: RMSE by group for each model, and the vision label error."""
     lines = [
-        f"subject {ev.subject}, {ev.glove_model}: {ev.poses} prompts, {ev.captures} captures, "
+        f"subject {ev.subject}, {ev.glove_model}: {ev.poses} "
+        f"{'segments' if ev.video else 'prompts'}, {ev.captures} "
+        f"{'labelled frames' if ev.video else 'captures'}, "
         f"{ev.held_out} held-out poses (RMSE, degrees)",
         "",
         f"{'model':8} " + " ".join(f"{g:>10}" for g in (*GROUPS, "all")),
@@ -258,6 +373,18 @@ def format_table(ev: Evaluation) -> str:
         f"{g} {v[g]:.2f}" for g in (*GROUPS, "all") if np.isfinite(v[g]))]  # fmt: skip
     worst = sorted(ev.models["best"]["per_joint_deg"].items(), key=lambda kv: -kv[1])[:5]
     lines.append("worst joints (best model): " + ", ".join(f"{j} {e:.1f}" for j, e in worst))
+    if ev.video:
+        lat = ev.video["latency_ms"]
+        est = "not estimated" if lat["estimated"] is None else f"{lat['estimated']:.1f} ms"
+        lines.append(f"video: user time {ev.video['user_time_s']:.1f} s, latency {est} "
+                     f"(true {lat['true']:.1f} ms)")  # fmt: skip
+        labels = ev.video["labels"]
+        lines.append("labels per joint (count, range °): " + ", ".join(
+            f"{j} {v['count']}/{v['range_deg']:.0f}" for j, v in labels.items()))  # fmt: skip
+        if "redo" in ev.video:
+            r = ev.video["redo"]
+            lines.append(f"re-don ({r['user_time_s']:.1f} s): all {r['rmse_deg']['all']:.2f}° "
+                         f"(not refitted: {r['stale_rmse_deg']['all']:.2f}°)")  # fmt: skip
     return "\n".join(lines)
 
 

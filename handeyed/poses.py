@@ -234,6 +234,24 @@ def _thumb(tm_flex: float, tm_abd: float, mcp: float, ip: float) -> np.ndarray:
     return _pose(thumb_tm_flex=tm_flex, thumb_tm_abd=tm_abd, thumb_mcp=mcp, thumb_ip=ip)
 
 
+def flexion_pose(mcp_deg: float, pip_deg: float) -> np.ndarray:
+    """The four long fingers curled together (MCP, PIP in degrees; DIP 2/3 of PIP, the palm
+    arch closing with the hand), (25,) radians: the flexion series' posture."""
+    return clip_to_range(_flexion(mcp_deg, pip_deg))
+
+
+def spread_pose(level: float, mcp_deg: float) -> np.ndarray:
+    """The fingers spread (``level`` 1: fully, negative: pressed together) at an MCP flexion
+    (degrees), (25,) radians: the spread series' posture."""
+    return clip_to_range(_spread(level, mcp_deg))
+
+
+def thumb_pose(tm_flex_deg: float, tm_abd_deg: float, mcp_deg: float, ip_deg: float) -> np.ndarray:
+    """The thumb alone (TM flexion and abduction, MCP, IP in degrees; the fingers straight),
+    (25,) radians: the thumb series' posture."""
+    return clip_to_range(_thumb(tm_flex_deg, tm_abd_deg, mcp_deg, ip_deg))
+
+
 def _latin_hypercube(n: int, lows: tuple[float, ...], highs: tuple[float, ...],
                      seed: int) -> np.ndarray:  # fmt: skip
     """``n`` points spread over the box: each dimension's range cut in ``n`` strata, one point

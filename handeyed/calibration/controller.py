@@ -25,7 +25,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from handeyed.calibration.capture import HoldCheck, Prompter, RecordTap, prompt_and_capture
+from handeyed.calibration.guidance import Plan
+from handeyed.calibration.motion import default_script
 from handeyed.calibration.session import Session
+from handeyed.calibration.video import LiveRecorder, SegmentTake, store_take
 from handeyed.config import valid_profile_name
 from handeyed.errors import CalibrationError, ConfigError, ControlRefused, SessionError, VisionError
 from handeyed.hand import angles_vector
@@ -49,6 +52,9 @@ RETAKES = 3
 #: A prompt of the same hand pose in another view gives this long to turn the hand (seconds):
 #: turning the forearm moves no glove sensor, so nothing else says the person is ready.
 TURN_S = 3.0
+#: A video segment keeps the glove records this far before and after it (ns): frames are
+#: paired at their exposure, up to a camera latency before their stamp.
+MARGIN_NS = 300_000_000
 #: The console's camera preview closes the camera after this long without a request (s).
 PREVIEW_IDLE_S = 10.0
 
@@ -65,6 +71,9 @@ class CalibrationController:
     with the daemon's active profile (radians), to refuse holds far from the prompt.
     ``camera_setup`` is the camera's lens and distance as the vision assumes them;
     ``hand_length_mm`` the hand length a session assumes when its start does not give one.
+    ``video_camera()`` opens the camera for a video session (``{"video": true}`` at start; then
+    each ``capture`` plays and records the next guided segment, see
+    :mod:`handeyed.calibration.video`).
     :attr:`sink` is the controller's tap on the stream (a sink the daemon adds to its outputs).
     """
 
@@ -83,12 +92,18 @@ class CalibrationController:
         current_map: Callable[[np.ndarray], np.ndarray] | None = None,
         camera_setup: CameraSetup = NOMINAL,
         hand_length_mm: float = 185.0,
+        video_camera: Callable[[], CameraSource] | None = None,
     ) -> None:
         self.profile_dir = profile_dir
         self.sessions_dir = sessions_dir
         self.glove = glove
         self.bits = bits
         self.open_camera = camera
+        #: Opens the camera as a video camera for a video session (default: ``camera``; a
+        #: device is read as fast as it delivers frames either way).
+        self.open_video_camera = video_camera or camera
+        self.plan: Plan | None = None  # a video session's guidance
+        self._recorder: LiveRecorder | None = None  # the segment being recorded
         self.camera_name = camera_name
         self.activate_profile = activate
         self.prompter = prompter
@@ -138,10 +153,31 @@ class CalibrationController:
             "next": upcoming.name if upcoming else None,
             "remaining": [p.name for p in self.poses if p.name not in done],
             "last_fit": self.last_fit,
+            **self._video_status(),
+        }
+
+    def _video_status(self) -> dict[str, Any]:
+        if self.plan is None:
+            return {"mode": "stills" if self.session else None}
+        upcoming = self.plan.next()
+        return {
+            "mode": "video",
+            "next": upcoming.name if upcoming else None,
+            "next_segment": upcoming.to_json() if upcoming else None,
+            "played": [s.name for s in self.plan.played],
+            "remaining": [s.name for s in self.plan.queue],
+            "used_s": round(self.plan.used_s, 3),
+            "budget_s": self.plan.budget_s,
+            "labels": self.plan.labels_json(),
         }
 
     async def start(self, body: dict[str, Any]) -> dict[str, Any]:
-        subject, hand_length = self._opening(body, {"quick", "resume"})
+        subject, hand_length = self._opening(body, {"quick", "resume", "video"})
+        video = body.get("video", False)
+        if not isinstance(video, bool):
+            raise ControlRefused("'video' must be true or false")
+        if video and (body.get("resume") or body.get("quick")):
+            raise ControlRefused("a video session is one minute: it has no 'quick' or 'resume'")
         if not _writable(self.profile_dir):
             raise ControlRefused(
                 f"calibration needs a writable calibration.profile_dir (now {self.profile_dir})"
@@ -154,11 +190,17 @@ class CalibrationController:
                 usable = [c for c in resumed.captures() if c.usable]
                 self._last_counts = usable[-1].counts if usable else None
                 return resumed, float(resumed.meta.get("hand_length_mm", hand_length))
-            poses = pose_set(quick=bool(body.get("quick", False)))
             directory = self._fresh_directory(subject)
+            if video:
+                script = default_script()
+                made = self._new_session(directory, subject, [], hand_length,
+                                         video={"script": [s.to_json() for s in script]})
+                self.plan = Plan(script)
+                return made, hand_length
+            poses = pose_set(quick=bool(body.get("quick", False)))
             return self._new_session(directory, subject, poses, hand_length), hand_length
 
-        opened = await self._open(subject, session)
+        opened = await self._open(subject, session, video=video)
         return {**self.status(), "poses": [p.to_json() for p in opened.poses]}
 
     def _opening(self, body: dict[str, Any], fields: set[str]) -> tuple[str, float]:
@@ -199,7 +241,8 @@ class CalibrationController:
         return self.sessions_dir / f"{subject}-{stamp}"
 
     def _new_session(self, directory: Path, subject: str, poses: list[CapturePose],
-                     hand_length_mm: float) -> Session:  # fmt: skip
+                     hand_length_mm: float, video: dict[str, Any] | None = None,
+                     ) -> Session:  # fmt: skip
         directory.parent.mkdir(parents=True, exist_ok=True)
         return Session.create(
             directory,
@@ -209,18 +252,20 @@ class CalibrationController:
             camera={"source": self.camera_name, "distance_mm": self.camera_setup.distance_mm,
                     "intrinsics": (self.camera_setup.intrinsics.to_json()
                                    if self.camera_setup.intrinsics else None)},
-            poses=poses, hand_length_mm=hand_length_mm,
+            poses=poses, hand_length_mm=hand_length_mm, video=video,
         )  # fmt: skip
 
-    async def _open(self, subject: str, make: Callable[[], tuple[Session, float]]) -> Session:
+    async def _open(self, subject: str, make: Callable[[], tuple[Session, float]], *,
+                    video: bool = False) -> Session:  # fmt: skip
         """Open the camera, then the session ``make`` returns with its hand length (mm), and
         make it the open one with a record tap. The camera comes first, so a camera that
         will not open leaves no session behind; one that did is closed if ``make`` fails."""
-        camera = await self._open_camera()
+        camera = await self._open_camera(video=video)
         self._forget_last()
         try:
             session, hand_length_mm = make()
         except BaseException:
+            self.plan = None
             await asyncio.to_thread(camera.close)
             raise
         self._camera, self.hand_length_mm = camera, hand_length_mm
@@ -231,17 +276,18 @@ class CalibrationController:
                  len(session.poses))  # fmt: skip
         return session
 
-    async def _open_camera(self) -> CameraSource:
+    async def _open_camera(self, *, video: bool = False) -> CameraSource:
         """The session's camera, opened off the loop (a device takes seconds to open and set
-        its mode; the stream must not wait for it); the console's preview camera, if open."""
+        its mode; the stream must not wait for it); the console's preview camera, if open
+        (a still session's: a video session opens its video camera)."""
         from handeyed.vision import require_vision
 
-        if self._preview is not None:
+        if self._preview is not None and (not video or self.open_video_camera is self.open_camera):
             camera, self._preview = self._preview, None
             return camera
         try:
             require_vision()
-            return await asyncio.to_thread(self.open_camera)
+            return await asyncio.to_thread(self.open_video_camera if video else self.open_camera)
         except (VisionError, ConfigError) as err:
             raise ControlRefused(str(err)) from None
 
@@ -280,6 +326,8 @@ class CalibrationController:
     async def capture(self, body: dict[str, Any]) -> dict[str, Any]:
         if self.state != "capturing" or self.session is None or self.tap is None:
             raise ControlRefused("no calibration session: start one first")
+        if self.plan is not None:
+            return await self._record_segment(body)
         unknown = set(body) - {"pose", "timeout_s", "manual"}
         if unknown:
             raise ControlRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
@@ -341,6 +389,55 @@ class CalibrationController:
             log.info("capture of %s kept but to be retaken: %s", pose.name, outcome.retake)
         return {**outcome.as_json(), "progress": self.status()}
 
+    async def _record_segment(self, body: dict[str, Any]) -> dict[str, Any]:
+        """A video session's capture: play the next guided segment (the prompter mirrors it, or
+        the client shows its animation from the reply's ``next_segment``), record every frame
+        and the glove over it, store it, and let the guidance say what comes next."""
+        assert self.plan is not None and self.session is not None and self.tap is not None
+        unknown = set(body) - {"timeout_s", "manual"}
+        if unknown:
+            raise ControlRefused(f"unknown field(s): {', '.join(sorted(unknown))}")
+        segment = self.plan.next()
+        if segment is None:
+            raise ControlRefused("every segment is recorded: fit now")
+        if self._busy.locked():
+            raise ControlRefused("a capture or fit is already running")
+        camera, session, tap = self._camera, self.session, self.tap
+        assert camera is not None
+        async with self._busy:
+            recorder = LiveRecorder(camera, hand=self.glove.hand,
+                                    hand_length_mm=self.hand_length_mm, setup=self.camera_setup,
+                                    keep_truth=self.keep_truth)  # fmt: skip
+            self._recorder = recorder
+            perform = getattr(self.prompter, "perform", None)
+            if perform is not None:
+                await perform(segment)
+            start_ns = time.time_ns()
+            end_ns = start_ns + round(segment.duration_s * 1e9)
+            work = asyncio.ensure_future(asyncio.to_thread(
+                recorder.run, segment, start_ns, end_ns, time.time_ns))  # fmt: skip
+            self._work = work
+            try:
+                labels, counters, keys = await work
+            except asyncio.CancelledError:
+                recorder.stop()
+                if self._stopped is work:
+                    raise ControlRefused("the session was cancelled during this segment") from None
+                raise
+            finally:
+                self._work = None
+                self._recorder = None
+            # the records around the segment: a frame's exposure is up to a latency earlier
+            records = [r for r in tap.since(start_ns - MARGIN_NS) if r.t_ns <= end_ns + MARGIN_NS]
+            take = SegmentTake(segment, start_ns, labels, records, counters, keys)
+            await asyncio.to_thread(store_take, session, take)
+            again = self.plan.after(segment, labels)
+        summary = take.summary()
+        log.info("recorded %s (%s): %d of %d frames labelled", segment.name, segment.view,
+                 summary["labelled"], summary["frames"])  # fmt: skip
+        return {**summary, "again": again.to_json() if again else None,
+                "why": again.why if again else None, "progress": self.status()}  # fmt: skip
+
     async def fit(self, body: dict[str, Any]) -> dict[str, Any]:
         from handeyed.calibration.refit import fit_session, write_profile
         from handeyed.calibration.report import format_report, plot_report
@@ -376,7 +473,14 @@ class CalibrationController:
                          "plot": str(plot) if plot else None}  # fmt: skip
         joints = {j: {"model": m, "cv_rmse_deg": fit.result.fit_of(j).cv_rmse_deg}
                   for j, m in fit.result.chosen.items()}  # fmt: skip
-        return {**self.last_fit, "report": report, "joints": joints}
+        video: dict[str, Any] = {}
+        if session.is_video:
+            from handeyed.calibration.video import session_latency
+
+            estimate = await asyncio.to_thread(session_latency, session)
+            video = {"latency": estimate.to_json() if estimate else None,
+                     "labels": self.plan.labels_json() if self.plan else {}}  # fmt: skip
+        return {**self.last_fit, "report": report, "joints": joints, **video}
 
     async def activate(self, body: dict[str, Any]) -> dict[str, Any]:
         if not self.last_fit:
@@ -501,6 +605,8 @@ class CalibrationController:
         session can start at once."""
         was = self.status()
         work = self._work
+        if self._recorder is not None:
+            self._recorder.stop()
         if work is not None and not work.done():
             self._stopped = work
             work.cancel()
@@ -515,6 +621,7 @@ class CalibrationController:
             # Off the loop: closing waits for a read still under way on its worker thread.
             await asyncio.to_thread(camera.close)
         self.poses, self.subject, self.state = [], "", "idle"
+        self.plan = None
         return {"ok": True, "ended": was}
 
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from handeyed.errors import CalibrationError
+from handeyed.hand import JOINT_INDEX, JOINT_NAMES
 from handeyed.profile.format import Profile
 from handeyed.records import Capture
 
@@ -30,21 +31,39 @@ def refit_offsets(
     """
     if not captures:
         raise CalibrationError("re-don needs at least one capture")
+    counts = np.asarray([cap.counts for cap in captures], dtype=float)
+    angles = np.full((len(captures), len(JOINT_NAMES)), np.nan)
+    for i, cap in enumerate(captures):
+        for joint, value in cap.angles.items():
+            if joint in JOINT_INDEX:
+                angles[i, JOINT_INDEX[joint]] = value
+    return refit_offsets_rows(profile, counts, angles, sensors, new_id=new_id)
+
+
+def refit_offsets_rows(
+    profile: Profile, counts: np.ndarray, angles: np.ndarray, sensors: Sequence[str], *,
+    new_id: str,
+) -> tuple[Profile, dict[str, float]]:  # fmt: skip
+    """:func:`refit_offsets` on rows: ``counts`` (n, S) in ``sensors`` order, measured
+    ``angles`` (n, 25) radians, NaN where not measured (a video re-don's frames). The shift is
+    the median residual, so a mislabelled frame does not move it."""
+    if len(counts) == 0:
+        raise CalibrationError("re-don needs at least one capture")
     col = {s: i for i, s in enumerate(sensors)}
     data: dict[str, Any] = profile.to_dict()
     shifts: dict[str, float] = {}
     for joint, jm in profile.joints.items():
         if jm.model == "ratio" or not jm.sensors or jm.gain == 0:
             continue
+        j = JOINT_INDEX[joint]
         residuals = []
-        for cap in captures:
-            if joint not in cap.angles:
+        for row, angle in zip(counts, angles[:, j], strict=True):
+            if not np.isfinite(angle):
                 continue
-            x = cap.counts[[col[s] for s in jm.sensors]]
-            predicted = float(jm.angle(x))
-            residuals.append(cap.angles[joint] / jm.gain - predicted)
+            predicted = float(jm.angle(row[[col[s] for s in jm.sensors]]))
+            residuals.append(angle / jm.gain - predicted)
         if residuals:
-            delta = float(np.mean(residuals))
+            delta = float(np.median(residuals) if len(residuals) > 4 else np.mean(residuals))
             data["joints"][joint]["intercept"] = jm.intercept + delta
             shifts[joint] = float(np.degrees(delta * jm.gain))
     if not shifts:

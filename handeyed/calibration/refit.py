@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from handeyed.calibration.fit import FitData, FitResult, fit_profile
 from handeyed.calibration.session import Session
 from handeyed.errors import CalibrationError
@@ -30,11 +32,25 @@ class SessionFit:
 
 
 def session_fit_data(session: Session, *, use_truth: bool = False) -> FitData:
-    """The fitter's input from a session: mean counts of each hold and the vision labels.
+    """The fitter's input from a session: mean counts of each hold and the vision labels; of a
+    video session, each usable frame's labels with the counts at its exposure.
 
     ``use_truth`` takes the synthetic truth instead of the vision labels (the ``oracle``).
     """
     counts, angles, conf = session.label_arrays(use_truth=use_truth)
+    if session.is_video:  # every usable frame of the video, paired at its exposure time
+        from handeyed.calibration.video import video_rows
+
+        rows, _ = video_rows(session)
+        if use_truth:
+            ok = np.isfinite(rows.truth).all(axis=1)
+            v_angles, v_conf = rows.truth[ok], np.ones_like(rows.truth[ok])
+            v_counts = rows.counts[ok]
+        else:
+            v_counts, v_angles, v_conf = rows.counts, rows.angles, rows.confidence
+        counts = np.concatenate([counts, v_counts])
+        angles = np.concatenate([angles, v_angles])
+        conf = np.concatenate([conf, v_conf])
     if len(counts) == 0:
         raise CalibrationError(f"{session.directory}: the session has no captures to fit")
     glove = session.meta["glove"]

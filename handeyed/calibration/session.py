@@ -8,9 +8,14 @@ Layout (DESIGN §4.5)::
         0001-flat-side_radial/
           capture.json                   glove samples of the hold, time stamps, vision result
           image.png                      the camera frame (when one was taken)
+      segments/                          a video session (handeyed.calibration.video)
+        0001-curl-radial/
+          segment.json                   the guided motion, the glove records over it, every
+                                         frame's time stamp, labels (or why it was skipped)
+          key-0.png …                    a few keyframe images (not all 30 a second)
 
-A capture is written into a hidden ``captures/.partial-*`` directory, every file fsynced, then
-the directory is renamed to its final name and the parent fsynced. Only then is it
+A capture (or a segment) is written into a hidden ``.partial-*`` directory, every file
+fsynced, then the directory is renamed to its final name and the parent fsynced. Only then is it
 acknowledged, so a crash (even ``kill -9``) loses nothing already acknowledged; a partial
 directory left by a crash is ignored (and removed when the session is reopened for writing).
 :func:`handeyed fit <handeyed.commands.fit>` reads only this directory.
@@ -26,6 +31,7 @@ import shutil
 import tempfile
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +45,23 @@ from handeyed.records import Capture, CapturePose
 FORMAT = "handeyed.session"
 VERSION = 1
 _CAPTURE_DIR = re.compile(r"^(\d{4,})-[A-Za-z0-9_.-]+$")
+
+
+@dataclass(frozen=True)
+class StoredSegment:
+    """One recorded segment of a video session, as read back: the ``segment`` it played (its
+    JSON), the glove records (``t_ns``, ``seq``, ``sensors`` (n, S) counts), the ``frames``
+    (each ``{"t_ns", "view", "angles", "confidence", "skipped", "truth"}``), the ``camera``'s
+    counters and the keyframe ``images``."""
+
+    index: int
+    segment: dict[str, Any]
+    t_ns: np.ndarray
+    seq: np.ndarray
+    sensors: np.ndarray
+    frames: list[dict[str, Any]]
+    camera: dict[str, Any]
+    images: tuple[Path, ...]
 
 
 def _safe(text: str) -> str:
@@ -107,6 +130,7 @@ class Session:
         camera: Mapping[str, Any],
         poses: Sequence[CapturePose],
         hand_length_mm: float = 185.0,
+        video: Mapping[str, Any] | None = None,
     ) -> Session:
         path = Path(directory)
         if (path / "session.json").exists():
@@ -123,6 +147,9 @@ class Session:
             "hand_length_mm": float(hand_length_mm),
             "poses": [p.to_json() for p in poses],
         }
+        if video is not None:  # a video session: its script and budget
+            meta["mode"] = "video"
+            meta["video"] = dict(video)
         _write_json_atomic(path / "session.json", meta)
         return cls(path, meta)
 
@@ -148,6 +175,10 @@ class Session:
         session = cls(path, meta)
         if for_writing:
             session.remove_partials()
+            if session.segments_dir.is_dir():
+                for p in session.segments_dir.iterdir():
+                    if p.name.startswith(".partial-"):
+                        shutil.rmtree(p, ignore_errors=True)
         return session
 
     # --- properties --------------------------------------------------------------------------
@@ -249,6 +280,106 @@ class Session:
             raise
         fsync_dir(self.captures_dir)
         return final
+
+    # --- video segments ----------------------------------------------------------------------
+
+    @property
+    def segments_dir(self) -> Path:
+        return self.directory / "segments"
+
+    @property
+    def is_video(self) -> bool:
+        """True for a video session (``session.json`` ``mode``)."""
+        return self.meta.get("mode") == "video"
+
+    def segment_dirs(self) -> list[Path]:
+        if not self.segments_dir.is_dir():
+            return []
+        found = [p for p in self.segments_dir.iterdir()
+                 if p.is_dir() and _CAPTURE_DIR.match(p.name)]  # fmt: skip
+        return sorted(found, key=lambda p: int(_CAPTURE_DIR.match(p.name).group(1)))  # type: ignore[union-attr]
+
+    def add_segment(
+        self,
+        *,
+        segment: Mapping[str, Any],
+        t_ns: Sequence[int],
+        seq: Sequence[int],
+        sensors: np.ndarray,
+        frames: Sequence[Mapping[str, Any]],
+        camera: Mapping[str, Any],
+        keyframes: Sequence[bytes] = (),
+    ) -> Path:
+        """Store one recorded segment durably (as :meth:`add_capture`: a partial directory,
+        fsynced, renamed) and return its directory."""
+        sensors = np.asarray(sensors)
+        if sensors.ndim != 2 or sensors.shape[1] != len(self.sensors):
+            raise SessionError(
+                f"segment sensors must be (n, {len(self.sensors)}), got shape {sensors.shape}"
+            )
+        if not (len(t_ns) == len(seq) == len(sensors)):
+            raise SessionError("segment t_ns, seq and sensors must have the same length")
+        self.segments_dir.mkdir(exist_ok=True)
+        dirs = self.segment_dirs()
+        index = 1 + max((int(_CAPTURE_DIR.match(p.name).group(1)) for p in dirs), default=0)  # type: ignore[union-attr]
+        name = f"{index:04d}-{_safe(str(segment.get('name', 'segment')))}"
+        partial = Path(tempfile.mkdtemp(dir=self.segments_dir, prefix=".partial-"))
+        try:
+            images = [f"key-{i}.png" for i in range(len(keyframes))]
+            record = {
+                "index": index,
+                "segment": dict(segment),
+                "samples": {"t_ns": [int(t) for t in t_ns], "seq": [int(q) for q in seq],
+                            "sensors": sensors.astype(int).tolist()},
+                "frames": [dict(f) for f in frames],
+                "camera": dict(camera),
+                "images": images,
+            }  # fmt: skip
+            for image, png in zip(images, keyframes, strict=True):
+                _write_durable(partial / image, png)
+            _write_durable(partial / "segment.json", (json.dumps(record) + "\n").encode())
+            fsync_dir(partial)
+            os.rename(partial, self.segments_dir / name)
+        except BaseException:
+            shutil.rmtree(partial, ignore_errors=True)
+            raise
+        fsync_dir(self.segments_dir)
+        return self.segments_dir / name
+
+    def segments(self) -> list[StoredSegment]:
+        """The recorded segments, in order; SessionError naming the file for a damaged one."""
+        return [self._read_segment(d) for d in self.segment_dirs()]
+
+    def _read_segment(self, d: Path) -> StoredSegment:
+        path = d / "segment.json"
+        try:
+            rec = json.loads(path.read_text())
+            samples = rec["samples"]
+            sensors = np.asarray(samples["sensors"], dtype=float).reshape(-1, len(self.sensors))
+            t_ns = np.asarray(samples["t_ns"], dtype=np.int64)
+            seq = np.asarray(samples["seq"], dtype=np.int64)
+            if not (len(t_ns) == len(seq) == len(sensors)):
+                raise SessionError(f"{path}: samples: t_ns, seq and sensors differ in length")
+            frames = rec["frames"]
+            if not isinstance(frames, list) or not all(isinstance(f, dict) for f in frames):
+                raise SessionError(f"{path}: frames: expected a list of objects")
+            for i, f in enumerate(frames):
+                if not isinstance(f.get("t_ns"), int):
+                    raise SessionError(f"{path}: frames[{i}].t_ns: expected an integer (ns)")
+            segment = rec["segment"]
+            if not isinstance(segment, dict):
+                raise SessionError(f"{path}: segment: expected an object")
+            return StoredSegment(
+                index=int(rec["index"]), segment=segment, t_ns=t_ns, seq=seq, sensors=sensors,
+                frames=frames, camera=dict(rec.get("camera") or {}),
+                images=tuple(d / str(name) for name in rec.get("images") or ()),
+            )  # fmt: skip
+        except SessionError:
+            raise
+        except (OSError, ValueError, KeyError, TypeError, AttributeError, OverflowError) as err:
+            raise SessionError(f"{path}: unreadable segment: {err}") from err
+        except RecursionError:
+            raise SessionError(f"{path}: unreadable segment: nested too deeply") from None
 
     # --- reading -----------------------------------------------------------------------------
 

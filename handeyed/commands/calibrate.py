@@ -15,7 +15,15 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "calibrate",
         help="calibrate a user on a running daemon (prompts, captures, fit, activate)",
         description=(
-            "Drive a calibration session on a running daemon over Zenoh: for each prompted pose "
+            "Drive a calibration session on a running daemon over Zenoh. By default it is a video "
+            "session of about a minute: for each guided segment (curls from flat to a fist, "
+            "spreads at several knuckle bends, thumb circles and opposition, palm cupping, wrist "
+            "bends) follow the animated hand slowly in front of the camera, in the view it "
+            "names; the daemon films it continuously, measures every frame, pairs it with the "
+            "glove at the frame's exposure (the camera's latency is estimated from the data), "
+            "and after each segment repeats what is still uncertain, saying why, within 60 s. "
+            "With --stills (or --quick, --resume, --manual) it is the still-prompt session: for "
+            "each prompted pose "
             "(flat, fist, finger bends, spreads, thumb positions, grasps) move into the pose in "
             "front of the camera and hold still; once the hand has left the previous pose and "
             "held still near the prompt, the daemon captures a camera frame from inside the hold "
@@ -32,14 +40,26 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         action="store_true",
         help="end the daemon's open session (its captures stay on disk; --resume goes on)",
     )
-    p.add_argument("--quick", action="store_true", help="a short pose set (12 poses)")
-    p.add_argument("--resume", action="store_true", help="go on with the subject's last session")
+    p.add_argument(
+        "--stills",
+        action="store_true",
+        help="the still-prompt session (55 poses, each formed and held) instead of the video one",
+    )
+    p.add_argument("--quick", action="store_true",
+                   help="a short still-prompt pose set (12 poses)")  # fmt: skip
+    p.add_argument("--resume", action="store_true",
+                   help="go on with the subject's last still-prompt session")  # fmt: skip
     p.add_argument(
         "--redo",
         action="store_true",
         help="quick re-don: two poses, refit only the offsets of SUBJECT's profile",
     )
-    p.add_argument("--prompts", metavar="DIR", help="also draw each prompt as a PNG into DIR")
+    p.add_argument(
+        "--prompts",
+        metavar="DIR",
+        help="also draw each prompt as a PNG into DIR (a video segment: its animation, 10 frames "
+        "a second)",
+    )
     p.add_argument("--no-activate", action="store_true", help="fit but do not switch to it")
     p.add_argument(
         "--timeout",
@@ -95,11 +115,15 @@ def main(args: argparse.Namespace) -> int:
                 daemon.request("calibrate/cancel", {})
                 print("re-don cancelled; the profile is unchanged", file=sys.stderr)
                 return 130
+        video = not (args.stills or args.quick or args.resume or args.manual)
         # A refused start (another session open, no camera) ends here: that session is not ours.
-        started = daemon.request("calibrate/start", {
+        opening = {"subject": args.subject, "video": True, **_hand(args)} if video else {
             "subject": args.subject, "quick": args.quick, "resume": args.resume, **_hand(args),
-        })  # fmt: skip
+        }  # fmt: skip
+        started = daemon.request("calibrate/start", opening)
         try:
+            if video:
+                return _video_session(daemon, args, started, prompts_dir)
             return _session(daemon, args, started, prompts_dir)
         except KeyboardInterrupt:
             daemon.request("calibrate/cancel", {})
@@ -173,6 +197,60 @@ def _session(daemon: Daemon, args: argparse.Namespace, started: dict[str, Any],
         print(f"active calibration: {active['active']['id']}")
     daemon.request("calibrate/cancel", {})
     return 0
+
+
+def _video_session(daemon: Daemon, args: argparse.Namespace, started: dict[str, Any],
+                   prompts_dir: Path | None) -> int:  # fmt: skip
+    """Play the guided segments the daemon hands out, one by one, then fit and activate."""
+    import time
+
+    print(f"session {started['session']}: video calibration, {len(started['remaining'])} "
+          f"segments, at most {started['budget_s']:.0f} s of guided motion",
+          flush=True)  # fmt: skip
+    first = time.monotonic()
+    segment, i = started["next_segment"], 0
+    while segment is not None:
+        i += 1
+        if prompts_dir:
+            _draw_animation(segment, prompts_dir / f"{i:02d}-{segment['name'].replace('#', '-')}")
+        why = f" — again: {segment['why']}" if segment["why"] else ""
+        print(f"[{i}] {segment['name']} ({segment['view']} view, {segment['duration_s']:.1f} s): "
+              f"{segment['prompt']}{why}", flush=True)  # fmt: skip
+        out = daemon.request("calibrate/capture", {}, timeout=segment["duration_s"] + 30.0)
+        line = f"    {out['labelled']} of {out['frames']} frames labelled"
+        if out["skipped"]:
+            line += "; skipped " + ", ".join(f"{n} {r}" for r, n in out["skipped"].items())
+        if out["camera"].get("behind"):
+            line += f"; {out['camera']['behind']} dropped (the vision was behind)"
+        print(line, flush=True)
+        segment = out["progress"]["next_segment"]
+    print(f"recorded in {time.monotonic() - first:.0f} s; fitting …", flush=True)
+    fit = daemon.request("calibrate/fit", {}, timeout=120.0)
+    print(fit["report"])
+    latency = fit.get("latency")
+    if latency:
+        print(f"camera latency: {latency['latency_ms']:.1f} ms (estimated from "
+              f"{len(latency['joints'])} joints)")  # fmt: skip
+    else:
+        print("camera latency: not estimated (too few labels); frames paired at their stamps")
+    print(f"profile {fit['id']} written to {fit['path']}"
+          + (f"; plot {fit['plot']}" if fit.get("plot") else ""))  # fmt: skip
+    if not args.no_activate:
+        active = daemon.request("calibrate/activate", {})
+        print(f"active calibration: {active['active']['id']}")
+    print(f"done in {time.monotonic() - first:.0f} s")
+    daemon.request("calibrate/cancel", {})
+    return 0
+
+
+def _draw_animation(segment: dict[str, Any], directory: Path) -> None:
+    from handeyed.calibration.motion import Segment
+    from handeyed.vision.render import render_animation, save_png
+
+    seg = Segment.from_json(segment)
+    directory.mkdir(parents=True, exist_ok=True)
+    for k, image in enumerate(render_animation(seg.target_at, seg.duration_s, seg.view)):
+        save_png(directory / f"{k:03d}.png", image)
 
 
 def _draw_prompt(pose: dict[str, Any], path: Path) -> None:

@@ -13,12 +13,19 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         "evaluate",
         help="run the closed calibration loop on a synthetic subject and score it",
         description=(
-            "Calibrate a synthetic subject end to end (emulated glove on a pty read by the real "
-            "driver, the subject following the prompts imperfectly, the synthetic camera, the "
-            "vision pipeline, a session on disk, the fit), then map held-out random poses with "
-            "each model (generic, paper, ridge, poly, best, oracle) and print the RMSE against "
-            "the true angles, by group (flexion, abduction, thumb, dip) in degrees. The JSON "
-            "written by --json is described in docs/evaluation.md."
+            "Calibrate a synthetic subject end to end, then map held-out random poses with each "
+            "model (generic, paper, ridge, poly, best, oracle) and print the RMSE against the "
+            "true angles, by group (flexion, abduction, thumb, dip) in degrees. By default the "
+            "calibration is the video session: the subject mirrors the guided motion (curls, "
+            "spreads, thumb circles, cupping, wrist) with a reaction lag, on an emulated glove "
+            "read by the real driver through the virtual port on virtual time, while a 30 fps "
+            "synthetic camera (exposure, motion blur, a latency it does not tell, dropped "
+            "frames) films it; every frame goes through the vision pipeline, the latency is "
+            "estimated from the data, the guidance repeats what is still uncertain within 60 s, "
+            "and the same seed gives the same result. Then the subject re-dons the glove and the "
+            "quick re-don is scored too. --stills runs the still-prompt session instead (a pty "
+            "glove in real time). The JSON written by --json is described in "
+            "docs/evaluation.md."
         ),
     )
     p.add_argument(
@@ -37,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="N",
-        help="number of calibration prompts (default: the full pose set)",
+        help="number of still prompts with --stills (default: the full pose set)",
     )
     p.add_argument(
         "--held-out",
@@ -52,6 +59,16 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         default=0,
         help="seed of the user's imperfection, camera, held-out poses (default 0)",
     )
+    p.add_argument(
+        "--stills",
+        action="store_true",
+        help="the still-prompt session (55 poses formed and held) instead of the video one",
+    )
+    p.add_argument(
+        "--no-redo",
+        action="store_true",
+        help="skip the re-don after the video calibration",
+    )
     p.add_argument("--session", metavar="DIR", help="keep the calibration session in DIR")
     p.add_argument("--json", metavar="OUT", help="write the scores as JSON")
     return p
@@ -64,6 +81,9 @@ def main(args: argparse.Namespace) -> int:
     require_vision()
     from handeyed.evaluate import evaluate, format_table, write_json
 
+    if args.poses is not None and not args.stills:
+        raise ConfigError("only with --stills (the video session has no prompts to count)",
+                          key="--poses")  # fmt: skip
     if args.poses is not None and args.poses < 4:
         raise ConfigError(f"must be at least 4, got {args.poses}", key="--poses")
     if args.held_out < 10:
@@ -75,6 +95,8 @@ def main(args: argparse.Namespace) -> int:
         held_out=args.held_out,
         seed=args.seed,
         session_dir=args.session,
+        stills=args.stills,
+        redo=not args.no_redo,
         progress=lambda text: print(text, file=sys.stderr, flush=True),
     )
     print(format_table(ev))

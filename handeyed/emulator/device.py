@@ -29,6 +29,7 @@ import logging
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -212,6 +213,13 @@ class GloveDevice:
         with self._lock:
             self.motion.hold(pose, t_s=self.now_s() if transition_s > 0 else None,
                              transition_s=transition_s)  # fmt: skip
+
+    def follow(self, trajectory: Callable[[float], np.ndarray], *,
+               transition_s: float = 0.3) -> None:  # fmt: skip
+        """Move the subject's hand along ``trajectory(seconds from now)`` (25 radians) until
+        :meth:`hold` (see :meth:`MotionGenerator.follow`)."""
+        with self._lock:
+            self.motion.follow(trajectory, t_s=self.now_s(), transition_s=transition_s)
 
     # -- test hooks ------------------------------------------------------------------------------
 

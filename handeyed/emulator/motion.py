@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -72,6 +73,7 @@ class MotionGenerator:
         self._tremor_f = rng.uniform(bands[0], bands[1], (2, _N)) * 2 * math.pi
         self._tremor_p = rng.uniform(0.0, 2 * math.pi, (2, _N))
         self._held: np.ndarray | None = None
+        self._follow: tuple[float, Callable[[float], np.ndarray]] | None = None
         self._blend: tuple[float, float, np.ndarray] | None = None  # (t0, duration, from pose)
 
     # --- the free motion ---------------------------------------------------------------------
@@ -127,6 +129,7 @@ class MotionGenerator:
         there, or back into the free motion, with a minimum-jerk transition of ``transition_s``.
         """
         start = self.pose_at(t_s) if t_s is not None else None
+        self._follow = None
         if pose is None:
             self._held = None
         else:
@@ -139,6 +142,20 @@ class MotionGenerator:
         else:
             self._blend = None
 
+    def follow(
+        self, trajectory: Callable[[float], np.ndarray], *, t_s: float, transition_s: float = 0.3
+    ) -> None:
+        """Move along ``trajectory(seconds since t_s)`` ((25,) radians, plus tremor) from
+        ``t_s`` on, blending in from the current pose over ``transition_s``; :meth:`hold` ends it.
+
+        A video calibration's simulated user mirrors an animation this way: the hand's motion
+        stays a pure function of time.
+        """
+        start = self.pose_at(t_s)
+        self._held = None
+        self._follow = (float(t_s), trajectory)
+        self._blend = (float(t_s), float(transition_s), start) if transition_s > 0 else None
+
     @property
     def held(self) -> np.ndarray | None:
         """The pose being held (radians), or None during free motion."""
@@ -146,7 +163,11 @@ class MotionGenerator:
 
     def pose_at(self, t_s: float) -> np.ndarray:
         """The true joint angles at ``t_s`` seconds, (25,) radians in JOINT_NAMES order."""
-        if self._held is None:
+        if self._follow is not None:
+            t0, trajectory = self._follow
+            pose = np.asarray(trajectory(t_s - t0), dtype=float) + self.tremor(t_s)
+            target = np.clip(pose, JOINT_LOWER, JOINT_UPPER)
+        elif self._held is None:
             target = self.free_pose_at(t_s)
         else:
             target = np.clip(self._held + self.tremor(t_s), JOINT_LOWER, JOINT_UPPER)

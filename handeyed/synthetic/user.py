@@ -1,8 +1,11 @@
 """The simulated user: a synthetic subject who follows the calibration prompts, imperfectly.
 
 With an emulated glove it stands in for the person in front of the camera: shown a prompt, the
-subject's hand moves to its own rendition of the target and holds it. It is a *prompter* for the
-calibration controller: ``show(pose)`` presents a prompt, ``release()`` ends the session.
+subject's hand moves to its own rendition of the target and holds it; shown an animated segment
+of a video session (:mod:`handeyed.calibration.motion`), it mirrors the animation with a reaction
+lag and a slowly wandering error. It is a *prompter* for the calibration controller:
+``show(pose)`` presents a still prompt, ``perform(segment)`` plays an animation,
+``release()`` ends the session.
 """
 
 from __future__ import annotations
@@ -12,8 +15,13 @@ from typing import Any
 
 import numpy as np
 
-from handeyed.hand import angles_vector, clip_to_range
+from handeyed.hand import JOINT_NAMES, angles_vector, clip_to_range
 from handeyed.records import CapturePose
+
+#: How late a person's hand follows an animation, seconds (uniform per user).
+REACTION_S = (0.15, 0.35)
+#: Frequencies of the wandering error while mirroring an animation (Hz, uniform per joint).
+WANDER_HZ = (0.1, 0.6)
 
 
 def user_rendition(
@@ -47,6 +55,8 @@ class SimulatedUser:
                  drift_deg_s: float = 0.0) -> None:  # fmt: skip
         self.emulator = emulator
         self.rng = rng
+        #: This user's reaction lag behind an animation, seconds.
+        self.reaction_s = float(rng.uniform(*REACTION_S))
         self.finger_deg = finger_deg
         self.transition_s = transition_s
         self.linger_s = linger_s
@@ -96,6 +106,33 @@ class SimulatedUser:
         for timer in self._timers:
             timer.cancel()
         self._timers.clear()
+
+    def mirroring(self, segment: Any) -> Any:
+        """What this user's hand does while mirroring ``segment`` (a
+        :class:`~handeyed.calibration.motion.Segment`): a function of seconds since the
+        animation started, (25,) radians. The hand is :attr:`reaction_s` late, and each joint
+        wanders off the animation by up to about ``finger_deg`` (two slow sinusoids); the DIPs
+        follow this subject's ratio, everything within the range of motion."""
+        n = len(JOINT_NAMES)
+        freq = 2 * np.pi * self.rng.uniform(*WANDER_HZ, (2, n))
+        phase = self.rng.uniform(0.0, 2 * np.pi, (2, n))
+        amp = np.radians(self.finger_deg) * self.rng.uniform(0.3, 0.8, (2, n))
+        lag = self.reaction_s
+        true_dip = self.emulator.subject.true_dip
+
+        def hand_at(t_s: float) -> np.ndarray:
+            wander = (amp * np.sin(freq * t_s + phase)).sum(axis=0)
+            return np.asarray(true_dip(clip_to_range(segment.target_at(t_s - lag) + wander)))
+
+        return hand_at
+
+    async def perform(self, segment: Any) -> None:
+        """The animation of ``segment`` starts now: the hand mirrors it (see :meth:`mirroring`)
+        until the next prompt; returns at once."""
+        self._cancel()
+        self._pose_id += 1
+        self.emulator.follow(self.mirroring(segment), transition_s=self.transition_s)
+        self.held = None
 
     def release(self) -> None:
         self._cancel()

@@ -8,6 +8,7 @@ camera and played by a simulated user, all sharing one truth.
   ``virtual`` port: no pty, and exact on a virtual-time loop);
 * :meth:`SyntheticWorld.port`: the glove source's :class:`~handeyed.glove.ports.Port` to it;
 * :meth:`SyntheticWorld.camera`: the synthetic camera filming that hand (needs the vision extra);
+  :meth:`SyntheticWorld.video_camera` the same as a 30 fps video camera;
 * :meth:`SyntheticWorld.user`: the simulated user who forms the prompted poses on that hand.
 """
 
@@ -114,6 +115,17 @@ class SyntheticWorld:
         return SyntheticSource(
             self.glove.pose_at, seed=self.seed, hand=self.subject.hand,
             hand_length_mm=self.subject.hand_length_mm, finger_deg=finger_deg, **kwargs,
+        )  # fmt: skip
+
+    def video_camera(self, **kwargs: Any) -> CameraSource:
+        """The synthetic camera filming the subject's true hand as a 30 fps video camera
+        (exposure, motion blur, a latency drawn from the seed, dropped frames; see
+        :class:`~handeyed.vision.sources.SyntheticVideoSource`)."""
+        from handeyed.vision.sources import SyntheticVideoSource
+
+        return SyntheticVideoSource(
+            self.glove.pose_at, seed=self.seed, hand=self.subject.hand,
+            hand_length_mm=self.subject.hand_length_mm, **kwargs,
         )  # fmt: skip
 
     def user(self, rng: np.random.Generator | None = None, **kwargs: Any) -> SimulatedUser:

@@ -11,7 +11,7 @@ Images are ``H×W×3`` uint8 BGR arrays.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -229,6 +229,17 @@ def render_prompt(
     out = render_geometry(geom, cam, albedo=PROMPT_BONE, background=PROMPT_BACKGROUND,
                           ambient=0.45, markers=markers, marker_radius=0.013)  # fmt: skip
     return np.clip(out.image, 0, 255).astype(np.uint8)
+
+
+def render_animation(
+    target_at: Callable[[float], np.ndarray], duration_s: float, view: str, *,
+    fps: float = 10.0, hand: str = "right", width: int = 640, height: int = 480,
+) -> list[np.ndarray]:  # fmt: skip
+    """The animated prompt of a guided motion: :func:`render_prompt` of ``target_at(t)``
+    (radians, ``t`` seconds into the motion) at ``fps`` frames a second over ``duration_s``."""
+    times = np.arange(0.0, duration_s + 1e-9, 1.0 / fps)
+    return [render_prompt(target_at(float(t)), view, hand=hand, width=width, height=height)
+            for t in times]  # fmt: skip
 
 
 def render_live(

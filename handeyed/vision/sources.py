@@ -21,9 +21,10 @@ from typing import Any
 
 import numpy as np
 
+from handeyed.clock import SYSTEM_CLOCK, Clock
 from handeyed.errors import VisionError
 from handeyed.records import Frame
-from handeyed.vision.synthetic import SyntheticCamera
+from handeyed.vision.synthetic import CameraTiming, SyntheticCamera
 
 log = logging.getLogger(__name__)
 
@@ -227,6 +228,122 @@ class SyntheticSource(CameraSource):
         t_ns = time.time_ns()
         return self.camera.capture(self.angles(t_ns), self.view, hand=self.hand,
                                    hand_length_mm=self.hand_length_mm, t_ns=t_ns)  # fmt: skip
+
+
+#: Frame faults a synthetic video camera can be told to make (per-frame probability each):
+#: the hand out of the picture, a frame smeared by a jolt, the white balance gone (no marker
+#: colour left).
+FRAME_FAULTS = ("no_hand", "blur", "colours")
+
+
+@dataclass(frozen=True, slots=True)
+class VideoSlot:
+    """One frame a video camera exposes: its index ``k``, the true exposure mid-point and the
+    stamp the host gets (``exposure_ns`` + latency, ns on the glove records' clock), and for
+    the synthetic camera the hand then (``truth``, (25,) radians; ``speed_rad_s`` of its
+    fastest joint) and the ``view``."""
+
+    k: int
+    exposure_ns: int
+    stamp_ns: int
+    view: str
+    truth: np.ndarray | None = None
+    speed_rad_s: float = 0.0
+
+
+class SyntheticVideoSource(CameraSource):
+    """The synthetic camera as a video camera: frames at ``timing.fps`` from ``t0_ns``, each
+    rendered at its exposure mid-point with motion blur proportional to the hand's speed,
+    stamped ``timing.latency_s`` late, a few dropped (see
+    :class:`~handeyed.vision.synthetic.CameraTiming`).
+
+    ``angles(t_ns)`` is the hand's true pose at a wall time (the emulated glove's); ``faults``
+    maps :data:`FRAME_FAULTS` names to per-frame probabilities. Rendering is a pure function of
+    ``(seed, k)`` and the slot, so frames may be rendered on any thread in any order
+    (:meth:`slot` then :meth:`render`); :meth:`read` is the live camera (waits on ``clock``
+    for the next frame; frames whose time passed while it rendered are lost, counted in
+    :attr:`missed`).
+    """
+
+    def __init__(self, angles: Callable[[int], np.ndarray], *, view: str = "back",
+                 seed: int = 0, width: int = 640, height: int = 480, hand: str = "right",
+                 hand_length_mm: float = 185.0, timing: CameraTiming | None = None,
+                 clock: Clock = SYSTEM_CLOCK, t0_ns: int | None = None,
+                 faults: dict[str, float] | None = None) -> None:  # fmt: skip
+        unknown = set(faults or {}) - set(FRAME_FAULTS)
+        if unknown:
+            raise VisionError(f"unknown frame fault(s) {sorted(unknown)} (known: "
+                              f"{', '.join(FRAME_FAULTS)})")  # fmt: skip
+        self.angles = angles
+        self.view = view
+        self.seed = int(seed)
+        self.size = (width, height)
+        self.hand = hand
+        self.hand_length_mm = hand_length_mm
+        self.timing = timing if timing is not None else CameraTiming.drawn(self.seed)
+        self.clock = clock
+        self.t0_ns = clock.time_ns() if t0_ns is None else int(t0_ns)
+        self.faults = dict(faults or {})
+        self.missed = 0
+        self._next_k = 0
+
+    def _rng(self, k: int, purpose: int) -> np.random.Generator:
+        return np.random.default_rng([self.seed, purpose, k])
+
+    def dropped(self, k: int) -> bool:
+        """Whether frame ``k`` never arrives (drawn by the seed)."""
+        return bool(self._rng(k, 0xD0).random() < self.timing.drop_rate)
+
+    def slot(self, k: int, view: str | None = None) -> VideoSlot:
+        """Frame ``k``'s times and the hand at its exposure (call it at that time, or later
+        while the hand's motion is unchanged)."""
+        period = self.timing.period_ns
+        exposure = self.t0_ns + k * period
+        half = round(self.timing.exposure_s * 5e8)
+        truth = np.asarray(self.angles(exposure), float)
+        a, b = np.asarray(self.angles(exposure - half)), np.asarray(self.angles(exposure + half))
+        speed = float(np.abs(b - a).max() / (2 * half * 1e-9))
+        return VideoSlot(k, exposure, exposure + round(self.timing.latency_s * 1e9),
+                         view or self.view, truth, speed)  # fmt: skip
+
+    def render(self, slot: VideoSlot) -> Frame:
+        """The frame of ``slot`` (pure: the same slot gives the same image)."""
+        assert slot.truth is not None
+        rng = self._rng(slot.k, 0xF4)
+        camera = SyntheticCamera(None, *self.size, finger_deg=0.0)
+        camera.rng = rng
+        fault = next((f for f in FRAME_FAULTS if rng.random() < self.faults.get(f, 0.0)), None)
+        blur = self.timing.blur_px(slot.speed_rad_s) + (9.0 if fault == "blur" else 0.0)
+        frame = camera.capture(slot.truth, slot.view, hand=self.hand,
+                               hand_length_mm=self.hand_length_mm, t_ns=slot.stamp_ns,
+                               motion_blur_px=blur)  # fmt: skip
+        if fault == "no_hand":
+            image = np.clip(camera._background() + rng.normal(0, 2.5, (*frame.image.shape,)),
+                            0, 255).astype(np.uint8)  # fmt: skip
+            return Frame(image=image, t_ns=slot.stamp_ns, view=slot.view, hand=self.hand)
+        if fault == "colours":
+            grey = frame.image.mean(axis=2, keepdims=True)
+            image = np.repeat(grey, 3, axis=2).astype(np.uint8)
+            return Frame(image=image, t_ns=slot.stamp_ns, view=slot.view, hand=self.hand)
+        return frame
+
+    def read(self) -> Frame:
+        """The next frame, live: waits (on the clock, sleeping) until it has been exposed and
+        stamped; frames whose time already passed are lost (:attr:`missed`)."""
+        period = self.timing.period_ns
+        latency = round(self.timing.latency_s * 1e9)
+        now = self.clock.time_ns()
+        due_k = max(self._next_k, -(-(now - latency - self.t0_ns) // period))
+        self.missed += due_k - self._next_k
+        k = due_k
+        while self.dropped(k):
+            k += 1
+        self._next_k = k + 1
+        stamp = self.t0_ns + k * period + latency
+        wait_s = (stamp - self.clock.time_ns()) / 1e9
+        if wait_s > 0:
+            time.sleep(wait_s)
+        return self.render(self.slot(k))
 
 
 def is_image_path(path: Path) -> bool:

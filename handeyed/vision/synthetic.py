@@ -10,6 +10,7 @@ free of marker colours, lighting gain, Gaussian sensor noise and a slight blur.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,6 +24,53 @@ from handeyed.vision.views import camera_for, get_view
 
 #: CyberGlove fabric (dark grey-blue) and the cuff, BGR.
 GLOVE_ALBEDO = {"*": (92, 84, 78), "cuff": (70, 66, 64)}
+
+
+#: Where a fingertip's image moves per radian of joint rotation, pixels (a finger of about 90 mm
+#: at about 1.6 px/mm in the nominal views): turns joint speed into motion blur.
+BLUR_PX_PER_RAD = 150.0
+#: The synthetic camera's glove-to-frame latency is drawn from this range per session (s).
+LATENCY_S = (0.030, 0.120)
+
+
+@dataclass(frozen=True, slots=True)
+class CameraTiming:
+    """When a video camera exposes its frames and what it says about them.
+
+    Frame ``k`` is exposed for ``exposure_s`` around ``t0 + k / fps``; the host gets it stamped
+    ``latency_s`` later than that mid-point (transfer, driver and USB delays: a stamp the host
+    cannot correct by itself, so the calibration estimates it from the data); a fraction
+    ``drop_rate`` of frames never arrives.
+    """
+
+    fps: float = 30.0
+    exposure_s: float = 0.012
+    latency_s: float = 0.060
+    drop_rate: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not (1.0 <= self.fps <= 240.0):
+            raise ValueError(f"fps must be 1..240, got {self.fps}")
+        if not (0.0 < self.exposure_s < 1.0 / self.fps):
+            raise ValueError(f"exposure_s must be within one frame period, got {self.exposure_s}")
+        if not (0.0 <= self.drop_rate < 0.5):
+            raise ValueError(f"drop_rate must be 0..0.5, got {self.drop_rate}")
+
+    @classmethod
+    def drawn(cls, seed: int, **kwargs: float) -> CameraTiming:
+        """A camera whose latency is drawn from :data:`LATENCY_S` by ``seed`` (the fitter is
+        not told it)."""
+        rng = np.random.default_rng([int(seed), 0x1A7E])
+        return cls(latency_s=float(rng.uniform(*LATENCY_S)), **kwargs)
+
+    @property
+    def period_ns(self) -> int:
+        return round(1e9 / self.fps)
+
+    def blur_px(self, speed_rad_s: float) -> float:
+        """Motion blur (Gaussian σ, pixels) of a hand whose fastest joint turns at
+        ``speed_rad_s`` during one exposure: half the smear length."""
+        return 0.5 * float(speed_rad_s) * self.exposure_s * BLUR_PX_PER_RAD
 
 
 def _rotation(axis_angle: np.ndarray) -> np.ndarray:
@@ -98,12 +146,14 @@ class SyntheticCamera:
         *,
         exact: bool = False,
         setup: CameraSetup = NOMINAL,
+        motion_blur_px: float = 0.0,
     ) -> Frame:
         """A frame of the hand asked to hold ``true_angles`` (25, radians) in ``view``.
 
         The returned :attr:`Frame.truth` is what was rendered (the prompt plus the user's
         deviation); ``exact=True`` renders the prompt exactly, at the nominal hand pose.
-        ``setup`` is the camera's lens and distance (its distortion is not rendered).
+        ``setup`` is the camera's lens and distance (its distortion is not rendered);
+        ``motion_blur_px`` adds the blur of a hand moving during the exposure (σ, pixels).
         """
         import cv2
 
@@ -128,8 +178,9 @@ class SyntheticCamera:
         out = render_geometry(geom, cam, albedo=GLOVE_ALBEDO, background=self._background(),
                               light=light, ambient=rng.uniform(0.35, 0.5))  # fmt: skip
         img: np.ndarray = out.image * rng.uniform(0.85, 1.15)
-        if self.blur > 0:
-            img = cv2.GaussianBlur(img, (0, 0), self.blur)
+        blur = float(np.hypot(self.blur, motion_blur_px))
+        if blur > 0:
+            img = cv2.GaussianBlur(img, (0, 0), blur)
         if self.noise > 0:
             img = img + rng.normal(0.0, self.noise, img.shape).astype(np.float32)
         image = np.clip(img + 0.5, 0, 255).astype(np.uint8)
