@@ -197,13 +197,16 @@ def evaluate(
     progress: Progress = lambda _: None,
     stills: bool = False,
     redo: bool = True,
+    segments: int | None = None,
+    fps: float = 30.0,
 ) -> Evaluation:
     """Run the whole loop and score it. See the module docstring.
 
     By default the calibration is the video session (:mod:`handeyed.synthetic.video_session`,
     on virtual time: the same seed gives the same JSON) followed by a re-don (``redo``);
     ``stills`` runs the still-prompt session instead (``poses`` prompts, on a pty glove in real
-    time).
+    time). ``segments`` plays only the script's first N segments and ``fps`` sets the
+    synthetic camera's frame rate (quick runs).
     """
     from handeyed.emulator.subject import Subject
 
@@ -223,7 +226,11 @@ def evaluate(
             n_caps = asyncio.run(run_captures(world, prompts, session, seed=seed,
                                               progress=progress))  # fmt: skip
         else:
-            run = _video_calibration(subject, model, seed, session, progress)
+            from handeyed.calibration.motion import default_script
+
+            script = default_script()[:segments] if segments else None
+            run = _video_calibration(subject, model, seed, session, progress, script=script,
+                                     fps=fps)  # fmt: skip
             n_caps = sum(t["labelled"] for t in run.takes)
             extras = _video_extras(run, session)
         progress("fitting (vision labels, and the true angles for the oracle) …")
@@ -247,7 +254,7 @@ def evaluate(
                   for name, p in profiles.items()}  # fmt: skip
         if not stills and redo:
             extras["redo"] = _redo_block(subject, model, seed, fit.profile, session, held_out,
-                                         Path(directory), progress)  # fmt: skip
+                                         Path(directory), progress, fps)  # fmt: skip
         vision = vision_label_error(session)
         return Evaluation(
             subject=subject.name,
@@ -289,18 +296,20 @@ def _new_session(directory: Path, subject: Any, model: str, seed: int,
 
 def _video_calibration(subject: Any, model: str, seed: int, session: Session,
                        progress: Progress, script: Any = None, budget_s: float | None = None,
-                       ) -> Any:  # fmt: skip
+                       fps: float = 30.0) -> Any:  # fmt: skip
     """The video session of ``subject`` on a virtual glove, into ``session``."""
     from handeyed.calibration.guidance import Plan
     from handeyed.calibration.motion import BUDGET_S, default_script, script_duration_s
     from handeyed.synthetic.video_session import run_video_session
+    from handeyed.vision.synthetic import CameraTiming
 
     script = default_script() if script is None else script
     plan = Plan(script, budget_s=BUDGET_S if budget_s is None else budget_s)
     progress(f"calibrating {subject.name} on an emulated {model} from video: {len(script)} "
              f"segments, {script_duration_s(script):.0f} s of guided motion")  # fmt: skip
     with SyntheticWorld(subject, model=model, seed=seed, link="virtual") as world:
-        return run_video_session(world, session, plan, seed=seed, progress=progress)
+        return run_video_session(world, session, plan, seed=seed, progress=progress,
+                                 timing=CameraTiming.drawn(seed, fps=fps))  # fmt: skip
 
 
 def _video_extras(run: Any, session: Session) -> dict[str, Any]:
@@ -325,7 +334,8 @@ def _video_extras(run: Any, session: Session) -> dict[str, Any]:
 
 
 def _redo_block(subject: Any, model: str, seed: int, profile: Profile, calibration: Session,
-                held_out: int, directory: Path, progress: Progress) -> dict[str, Any]:  # fmt: skip
+                held_out: int, directory: Path, progress: Progress,
+                fps: float = 30.0) -> dict[str, Any]:  # fmt: skip
     """The subject re-dons the glove (offsets redrawn within the real spread), the video
     re-don runs, and its offsets-only refit is scored against the truth (with the stale
     profile, not refitted, for comparison)."""
@@ -338,7 +348,7 @@ def _redo_block(subject: Any, model: str, seed: int, profile: Profile, calibrati
     session = _new_session(directory / "redo", again, model, seed + 1, [], video=True)
     progress("re-don: the subject takes the glove off and on; the quick re-don runs")
     run = _video_calibration(again, model, seed + 1, session, progress, script=redo_script(),
-                             budget_s=REDO_BUDGET_S)  # fmt: skip
+                             budget_s=REDO_BUDGET_S, fps=fps)  # fmt: skip
     estimate = session_latency(calibration)
     rows, _ = video_rows(session, latency_s=estimate.latency_s if estimate else None)
     new, shifts = refit_offsets_rows(profile, rows.counts, rows.angles,

@@ -122,7 +122,7 @@ def test_evaluate_small_run_writes_the_contract_json(tmp_path):
     subject.write_text(subprocess.run([sys.executable, "-m", "handeyed", "subject", "new", "--seed", "5"],
                                       capture_output=True, text=True, check=True).stdout)
     run = subprocess.run(
-        [sys.executable, "-m", "handeyed", "evaluate", "--subject", str(subject), "--poses", "16",
+        [sys.executable, "-m", "handeyed", "evaluate", "--subject", str(subject), "--stills", "--poses", "16",
          "--held-out", "60", "--seed", "2", "--json", str(out)],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip

@@ -409,6 +409,7 @@ class CalibrationController:
                                     hand_length_mm=self.hand_length_mm, setup=self.camera_setup,
                                     keep_truth=self.keep_truth)  # fmt: skip
             self._recorder = recorder
+            began = time.monotonic()
             perform = getattr(self.prompter, "perform", None)
             if perform is not None:
                 await perform(segment)
@@ -431,7 +432,7 @@ class CalibrationController:
             records = [r for r in tap.since(start_ns - MARGIN_NS) if r.t_ns <= end_ns + MARGIN_NS]
             take = SegmentTake(segment, start_ns, labels, records, counters, keys)
             await asyncio.to_thread(store_take, session, take)
-            again = self.plan.after(segment, labels)
+            again = self.plan.after(segment, labels, time.monotonic() - began)
         summary = take.summary()
         log.info("recorded %s (%s): %d of %d frames labelled", segment.name, segment.view,
                  summary["labelled"], summary["frames"])  # fmt: skip

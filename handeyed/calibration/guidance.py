@@ -121,6 +121,7 @@ class Plan:
     played: list[Segment] = field(default_factory=list)
     frames: list[Any] = field(default_factory=list)
     repeats: dict[str, int] = field(default_factory=dict)
+    elapsed: list[float] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.queue and not self.played:
@@ -128,7 +129,9 @@ class Plan:
 
     @property
     def used_s(self) -> float:
-        return float(sum(s.duration_s for s in self.played))
+        """The user's time so far: each played segment's elapsed time (its duration, or what
+        :meth:`after` was told it took, with the camera's tail and storing)."""
+        return float(sum(self.elapsed))
 
     def next(self) -> Segment | None:
         """The segment to play next, or None when the session is done."""
@@ -154,12 +157,14 @@ class Plan:
                 out[j] = c
         return out
 
-    def after(self, segment: Segment, frames: Sequence[Any]) -> Segment | None:
-        """``segment`` was played and gave ``frames``; returns the repeat this puts next (its
-        ``why`` says the reason), or None."""
+    def after(self, segment: Segment, frames: Sequence[Any],
+              elapsed_s: float | None = None) -> Segment | None:  # fmt: skip
+        """``segment`` was played and gave ``frames`` (taking ``elapsed_s``, default its
+        duration); returns the repeat this puts next (its ``why`` says the reason), or None."""
         if self.queue and self.queue[0] is segment:
             self.queue.pop(0)
         self.played.append(segment)
+        self.elapsed.append(segment.duration_s if elapsed_s is None else float(elapsed_s))
         self.frames.extend(frames)
         base = segment.name.split("#")[0]
         if self.repeats.get(base, 0) >= MAX_REPEATS:

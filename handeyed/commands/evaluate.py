@@ -69,6 +69,19 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         action="store_true",
         help="skip the re-don after the video calibration",
     )
+    p.add_argument(
+        "--segments",
+        type=int,
+        default=None,
+        metavar="N",
+        help="play only the first N segments of the guided motion (quick runs; default all)",
+    )
+    p.add_argument(
+        "--fps",
+        type=float,
+        default=30.0,
+        help="the synthetic video camera's frame rate (default 30; lower is quicker to render)",
+    )
     p.add_argument("--session", metavar="DIR", help="keep the calibration session in DIR")
     p.add_argument("--json", metavar="OUT", help="write the scores as JSON")
     return p
@@ -86,6 +99,14 @@ def main(args: argparse.Namespace) -> int:
                           key="--poses")  # fmt: skip
     if args.poses is not None and args.poses < 4:
         raise ConfigError(f"must be at least 4, got {args.poses}", key="--poses")
+    from handeyed.calibration.motion import default_script
+
+    n_segments = len(default_script())
+    if args.segments is not None and not 1 <= args.segments <= n_segments:
+        raise ConfigError(f"must be 1..{n_segments} (the script's segments), got "
+                          f"{args.segments}", key="--segments")  # fmt: skip
+    if not 1.0 <= args.fps <= 60.0:
+        raise ConfigError(f"must be 1..60 frames a second, got {args.fps:g}", key="--fps")
     if args.held_out < 10:
         raise ConfigError(f"must be at least 10, got {args.held_out}", key="--held-out")
     ev = evaluate(
@@ -97,6 +118,8 @@ def main(args: argparse.Namespace) -> int:
         session_dir=args.session,
         stills=args.stills,
         redo=not args.no_redo,
+        segments=args.segments,
+        fps=args.fps,
         progress=lambda text: print(text, file=sys.stderr, flush=True),
     )
     print(format_table(ev))

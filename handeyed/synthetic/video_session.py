@@ -60,9 +60,15 @@ class VideoRun:
     glove_delay_s: float
 
 
+#: How a session's frames become labels: ``(camera, slots, prompt, **measure)`` → one
+#: :class:`FrameLabel` per slot, in order. The default renders and measures each frame.
+Labeller = Callable[..., list[FrameLabel]]
+
+
 async def _run(world: SyntheticWorld, session: Session, plan: Plan, *, seed: int,
                timing: CameraTiming, faults: dict[str, float] | None,
-               progress: Callable[[str], None], keep_truth: bool) -> VideoRun:  # fmt: skip
+               progress: Callable[[str], None], keep_truth: bool,
+               labeller: Labeller, keyframes: int) -> VideoRun:  # fmt: skip
     from handeyed.vision.render import encode_png
     from handeyed.vision.sources import SyntheticVideoSource
 
@@ -108,12 +114,12 @@ async def _run(world: SyntheticWorld, session: Session, plan: Plan, *, seed: int
             await asyncio.sleep(timing.latency_s + TAIL_S)
             last_frame = clock.time_ns()
             # Rendering and measuring block the loop: virtual time stands still meanwhile.
-            labels = _measure_slots(camera, slots, prompt_for(segment, start),
+            labels = labeller(camera, slots, prompt_for(segment, start),
                                     hand=world.subject.hand, keep_truth=keep_truth,
                                     hand_length_mm=world.subject.hand_length_mm)  # fmt: skip
             usable = [s for s, lab in zip(slots, labels, strict=True) if lab.skipped is None]
-            picks = sorted({round(i) for i in np.linspace(0, len(usable) - 1, KEYFRAMES)}
-                           ) if usable else []  # fmt: skip
+            picks = sorted({round(i) for i in np.linspace(0, len(usable) - 1, keyframes)}
+                           ) if usable and keyframes else []  # fmt: skip
             keys = [camera.render(usable[i]) for i in picks]
             seg_records = [r for r in records if start - 100_000_000 <= r.t_ns]
             take = SegmentTake(segment, start, labels, seg_records,
@@ -125,7 +131,7 @@ async def _run(world: SyntheticWorld, session: Session, plan: Plan, *, seed: int
             summary = take.summary()
             takes.append(summary)
             progress(describe_take(summary, segment))
-            plan.after(segment, labels)
+            plan.after(segment, labels, (clock.time_ns() - start) / 1e9)
             segment = plan.next()
         user_time = (last_frame - first_prompt) / 1e9
         delays = [e.sent_ns - e.sample_ns for e in glove.emitted() if e.sent_ns]
@@ -147,7 +153,7 @@ def describe_take(summary: dict[str, Any], segment: Segment) -> str:
     return line + (f", skipped {skipped}" if skipped else "")
 
 
-def _measure_slots(camera: Any, slots: list[Any], prompt: Callable[[int], np.ndarray],
+def render_and_measure(camera: Any, slots: list[Any], prompt: Callable[[int], np.ndarray],
                    **measure: Any) -> list[FrameLabel]:  # fmt: skip
     """Render and measure every slot on worker threads, in slot order (pure per slot)."""
 
@@ -163,12 +169,16 @@ def run_video_session(world: SyntheticWorld, session: Session, plan: Plan, *, se
                       timing: CameraTiming | None = None,
                       faults: dict[str, float] | None = None,
                       progress: Callable[[str], None] = lambda _: None,
-                      keep_truth: bool = True) -> VideoRun:  # fmt: skip
+                      keep_truth: bool = True,
+                      labeller: Labeller | None = None,
+                      keyframes: int = KEYFRAMES) -> VideoRun:  # fmt: skip
     """Run ``plan`` on ``world`` (a ``link="virtual"`` world) into ``session``, on a fresh
     virtual-time loop (see the module docstring). ``timing`` defaults to a camera whose
-    latency is drawn from ``seed``."""
+    latency is drawn from ``seed``; ``labeller`` to :func:`render_and_measure`."""
     if world.link != "virtual":
         raise ValueError("a deterministic video session needs the world's virtual glove")
     timing = timing if timing is not None else CameraTiming.drawn(seed)
     return run_virtual(_run(world, session, plan, seed=seed, timing=timing, faults=faults,
-                            progress=progress, keep_truth=keep_truth))  # fmt: skip
+                            progress=progress, keep_truth=keep_truth,
+                            labeller=labeller or render_and_measure,
+                            keyframes=keyframes))  # fmt: skip

@@ -1,0 +1,402 @@
+"""Video calibration: the guided motion, the camera's timing, pairing at the exposure, the
+latency estimated from the data, the guidance, bad frames, storage, and determinism.
+
+The sessions here run the real virtual glove, read by the real driver on virtual time, with the
+simulated user mirroring the animation and the synthetic video camera's timing model. Where a
+test is about timing, not vision, the frames' labels are the hand at the exposure plus 2.5° of
+noise per joint the view measures (a camera whose vision errs like ours), so it runs in seconds
+instead of rendering a thousand frames.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from handeyed.calibration.guidance import MIN_LABELS, MIN_REPEAT_S, Plan, coverage
+from handeyed.calibration.motion import BUDGET_S, Segment, default_script, script_duration_s
+from handeyed.calibration.pairing import FrameLabels, GloveTrack, pair
+from handeyed.calibration.session import Session
+from handeyed.calibration.video import (
+    FrameLabel,
+    LiveRecorder,
+    SegmentTake,
+    measure_frame,
+    session_latency,
+    store_take,
+    video_rows,
+)
+from handeyed.emulator.subject import Subject
+from handeyed.errors import SessionError, VisionError
+from handeyed.gloves import GLOVE_MODELS
+from handeyed.hand import JOINT_INDEX, JOINT_NAMES
+from handeyed.records import Frame
+from handeyed.synthetic.video_session import run_video_session
+from handeyed.synthetic.world import SyntheticWorld
+from handeyed.vision.sources import CameraSource, SyntheticVideoSource
+from handeyed.vision.synthetic import LATENCY_S, CameraTiming
+from handeyed.vision.views import get_view
+
+GLOVE = GLOVE_MODELS["cg2-22"]
+
+
+def _session(tmp_path, name="s", sensors=GLOVE.sensors) -> Session:
+    return Session.create(tmp_path / name, subject="x",
+                          glove={"model": "cg2-22", "sensors": list(sensors), "hand": "right",
+                                 "bits": 8},
+                          camera={"source": "synthetic"}, poses=[], video={"script": "test"})  # fmt: skip
+
+
+def noisy_truth(noise_deg: float = 2.5):
+    """A labeller: each frame's labels are the hand at its exposure plus Gaussian noise, for
+    the joints its view measures (seeded by the frame, so runs repeat)."""
+
+    def label(camera, slots, prompt, **_):
+        out = []
+        for s in slots:
+            rng = np.random.default_rng([camera.seed, s.k])
+            joints = get_view(s.view).measures
+            angles = {j: float(s.truth[JOINT_INDEX[j]] + np.radians(rng.normal(0, noise_deg)))
+                      for j in joints}  # fmt: skip
+            out.append(FrameLabel(s.stamp_ns, s.view, angles, dict.fromkeys(angles, 1.0),
+                                  truth=tuple(float(x) for x in s.truth)))  # fmt: skip
+        return out
+
+    return label
+
+
+def _video_run(tmp_path, seed, script=None, **kwargs):
+    session = _session(tmp_path, f"s{seed}")
+    subject = Subject.random(seed)
+    with SyntheticWorld(subject, seed=seed, link="virtual") as world:
+        run = run_video_session(world, session, Plan(script or default_script()), seed=seed,
+                                labeller=noisy_truth(), keyframes=0, **kwargs)  # fmt: skip
+    return session, run
+
+
+# --- the guided motion -----------------------------------------------------------------------
+
+
+def test_the_script_fits_the_budget_and_sweeps_whole_ranges():
+    script = default_script()
+    assert script_duration_s(script) <= BUDGET_S
+    reach = {}
+    for seg in script:
+        for joint, deg in seg.range_deg().items():
+            reach[joint] = max(reach.get(joint, 0.0), deg)
+    # curls reach MCP 90° and PIP 100° (the still set's power grasp), spreads the abduction range
+    assert reach["index_mcp"] >= 89 and reach["ring_pip"] >= 99
+    assert reach["pinky_abd"] >= 20 and reach["thumb_tm_abd"] >= 45 and reach["pinky_cmc"] >= 15
+    seg = script[0]
+    assert np.allclose(seg.target_at(0.0), seg.keyframes[0])
+    assert np.allclose(seg.target_at(seg.duration_s + 5), seg.keyframes[-1])
+    again = Segment.from_json(json.loads(json.dumps(seg.to_json())))
+    assert again.name == seg.name and np.allclose(again.target_at(3.3), seg.target_at(3.3))
+    short = seg.repeated("because", duration_s=4.0)
+    assert short.duration_s <= 4.0 and short.why == "because" and short.name.endswith("#again")
+
+
+def test_a_malformed_segment_is_refused():
+    flat = np.zeros(len(JOINT_NAMES))
+    with pytest.raises(ValueError, match="two keyframes"):
+        Segment("x", "back", "abduction", (flat,), 3.0, "")
+    with pytest.raises(ValueError, match="lead-in"):
+        Segment("x", "back", "abduction", (flat, flat), 0.5, "")
+    with pytest.raises(KeyError):
+        Segment.from_json({"name": "x", "view": "back", "group": "g", "duration_s": 3,
+                           "keyframes": [{"no_such_joint": 1.0}, {}]})  # fmt: skip
+
+
+def test_the_simulated_user_mirrors_the_animation_late_and_imperfectly():
+    import asyncio
+
+    from handeyed.clock import run_virtual
+
+    segment = default_script()[0]
+
+    async def main(world):
+        glove = world.virtual_glove()
+        user = world.user(np.random.default_rng(4))
+        await user.perform(segment)
+        t0 = glove.clock.time_ns()
+        seen = []
+        for t in np.arange(0.5, segment.duration_s, 0.25):
+            await asyncio.sleep(0.25)
+            seen.append((t, glove.pose_at(t0 + round(t * 1e9))))
+        user.release()
+        glove.close()
+        return user.reaction_s, seen
+
+    with SyntheticWorld(Subject.random(4), seed=4, link="virtual") as world:
+        lag, seen = run_virtual(main(world))
+    assert 0.15 <= lag <= 0.35
+    mcp = JOINT_INDEX["index_mcp"]
+    late = [np.degrees(p[mcp] - segment.target_at(t - lag)[mcp]) for t, p in seen]
+    on_time = [np.degrees(p[mcp] - segment.target_at(t)[mcp]) for t, p in seen]
+    # it follows the lagged animation within its few degrees, not the animation itself
+    assert max(abs(e) for e in late) < 4.0
+    assert np.sqrt(np.mean(np.square(late))) < np.sqrt(np.mean(np.square(on_time)))
+
+
+# --- the camera's timing ---------------------------------------------------------------------
+
+
+def test_the_video_camera_stamps_late_drops_some_and_blurs_with_speed():
+    timing = CameraTiming.drawn(11)
+    assert LATENCY_S[0] <= timing.latency_s <= LATENCY_S[1]
+    assert CameraTiming.drawn(11) == timing and CameraTiming.drawn(12) != timing
+    assert timing.blur_px(0.0) == 0.0 and timing.blur_px(3.0) > timing.blur_px(1.0) > 0
+    speed_of = {0: 0.0}
+    src = SyntheticVideoSource(lambda t: np.full(len(JOINT_NAMES), 1e-10 * t), seed=11,
+                               timing=timing, t0_ns=1_000_000_000)  # fmt: skip
+    slot = src.slot(30)
+    assert slot.exposure_ns == 1_000_000_000 + 30 * timing.period_ns
+    assert slot.stamp_ns - slot.exposure_ns == round(timing.latency_s * 1e9)
+    assert slot.speed_rad_s == pytest.approx(0.1, rel=1e-3)
+    dropped = sum(src.dropped(k) for k in range(3000))
+    assert 0.01 * 3000 < dropped < 0.035 * 3000
+    assert [src.dropped(k) for k in range(100)] == [src.dropped(k) for k in range(100)]
+    del speed_of
+    with pytest.raises(VisionError, match="unknown frame fault"):
+        SyntheticVideoSource(lambda t: np.zeros(25), faults={"smoke": 1.0})
+    with pytest.raises(ValueError, match="exposure_s"):
+        CameraTiming(fps=30.0, exposure_s=0.05)
+
+
+# --- pairing and latency ---------------------------------------------------------------------
+
+
+def test_glove_counts_are_interpolated_to_the_exposure_and_never_across_a_gap():
+    t = np.array([0, 10, 20, 30, 200, 210], dtype=np.int64) * 1_000_000
+    counts = np.array([[0.0], [10.0], [20.0], [30.0], [100.0], [110.0]])
+    track = GloveTrack(t, counts)
+    got = track.at(np.array([5, 25, 100, -1, 205, 211]) * 1_000_000)
+    assert got[0, 0] == 5.0 and got[1, 0] == 25.0 and got[4, 0] == 105.0
+    assert np.isnan(got[2]).all()  # between 30 and 200 ms: a gap, not invented counts
+    assert np.isnan(got[3]).all() and np.isnan(got[5]).all()  # outside the records
+    n = len(JOINT_NAMES)
+    angles = np.full((3, n), np.nan)
+    angles[:2, 0] = 0.1
+    labels = FrameLabels(np.array([15, 25, 35]) * 1_000_000, angles, np.ones((3, n)),
+                         np.full((3, n), np.nan))  # fmt: skip
+    rows = pair(labels, track, latency_ns=10_000_000)  # exposure = stamp - 10 ms
+    assert rows.counts[:, 0].tolist() == [5.0, 15.0]  # the third frame measured nothing
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 5])
+def test_the_latency_is_recovered_within_5_ms(tmp_path, seed):
+    session, run = _video_run(tmp_path, seed)
+    estimate = session_latency(session)
+    assert estimate is not None and len(estimate.joints) >= 10
+    # What pairing needs: the camera's stamp delay relative to the glove's (the emulated glove
+    # stamps its records a few ms after sampling them).
+    true_s = run.timing.latency_s - run.glove_delay_s
+    assert abs(estimate.latency_s - true_s) < 0.005, (estimate.latency_s, true_s)
+    assert run.user_time_s <= BUDGET_S + 1.0
+    rows, used = video_rows(session)
+    assert used == estimate and len(rows.counts) > 500
+
+
+def test_too_few_labels_give_no_estimate_rather_than_a_guess():
+    n = len(JOINT_NAMES)
+    labels = FrameLabels(np.arange(10) * 33_000_000, np.zeros((10, n)), np.ones((10, n)),
+                         np.zeros((10, n)))  # fmt: skip
+    track = GloveTrack(np.arange(40) * 10_000_000, np.zeros((40, len(GLOVE.sensors))))
+    from handeyed.calibration.latency import estimate_latency
+
+    assert estimate_latency(labels, track, GLOVE.sensors) is None
+
+
+def test_the_same_seed_records_the_same_session(tmp_path):
+    script = default_script()[:2]
+    a, _ = _video_run(tmp_path / "a", 9, script)
+    b, _ = _video_run(tmp_path / "b", 9, script)
+    read = [[(s.segment, s.t_ns.tolist(), s.sensors.tolist(), s.frames) for s in x.segments()]
+            for x in (a, b)]  # fmt: skip
+    assert read[0] == read[1] and len(read[0]) >= 2
+
+
+# --- guidance --------------------------------------------------------------------------------
+
+
+def _frames(view: str, n: int, joints: dict[str, tuple[float, float]]) -> list[FrameLabel]:
+    out = []
+    for i in range(n):
+        f = i / max(n - 1, 1)
+        angles = {j: float(np.radians(lo + (hi - lo) * f)) for j, (lo, hi) in joints.items()}
+        out.append(FrameLabel(i, view, angles, dict.fromkeys(angles, 1.0)))
+    return out
+
+
+def test_guidance_repeats_a_segment_whose_finger_was_hidden_and_says_why():
+    script = default_script()
+    spread = next(s for s in script if s.name == "spread")
+    plan = Plan(script, queue=[spread, *[s for s in script if s is not spread]])
+    full = {"index_abd": (-5, 20), "middle_abd": (-5, 5), "pinky_abd": (-22, 5),
+            "thumb_tm_abd": (15, 55)}  # fmt: skip
+    frames = _frames("back", 200, full) + _frames("back", 100, {**full, "ring_abd": (-12, 5)})[:10]
+    again = plan.after(spread, frames)
+    assert again is not None and plan.next() is again
+    assert "ring finger was hidden" in again.why and again.view == "back"
+    assert again.duration_s <= BUDGET_S - plan.used_s - script_duration_s(plan.queue[1:])
+    # the repeat labelled it: nothing more is asked, and a segment is repeated only once
+    assert plan.after(again, _frames("back", 120, {**full, "ring_abd": (-12, 5)})) is None
+    assert coverage(plan.frames)["ring_abd"].count >= MIN_LABELS
+
+
+def test_guidance_asks_for_the_range_and_stays_within_the_budget():
+    script = default_script()
+    curl = script[0]
+    plan = Plan(script, budget_s=script_duration_s(script) + MIN_REPEAT_S - 0.1)
+    narrow = {f"{f}_{j}": (0, 30) for f in ("index", "middle", "ring", "pinky")
+              for j in ("mcp", "pip", "dip")}  # fmt: skip
+    assert plan.after(curl, _frames("side_radial", 200, narrow)) is None  # no time left for it
+    roomy = Plan(script)
+    again = roomy.after(curl, _frames("side_radial", 200, narrow))
+    assert again is not None and "only seen between 1° and 29°" in again.why, again.why
+
+
+# --- bad frames ------------------------------------------------------------------------------
+
+
+class _Frames(CameraSource):
+    """A camera device's stand-in (none exists here): hands out prepared frames, and fails to
+    deliver one now and then as a device does."""
+
+    def __init__(self, frames, fail_every=0):
+        self.frames, self.fail_every, self.reads = list(frames), fail_every, 0
+
+    def read(self):
+        self.reads += 1
+        if self.fail_every and self.reads % self.fail_every == 0:
+            raise VisionError("no frame (device busy)")
+        if not self.frames:
+            return Frame(image=np.zeros((4, 4, 3), np.uint8), t_ns=10**19, view=self.view)
+        return self.frames.pop(0)
+
+
+@pytest.fixture(scope="module")
+def fault_frames():
+    from handeyed.poses import spread_pose
+
+    pose = spread_pose(0.8, 10)
+    made = {}
+    for fault in (None, "no_hand", "blur", "colours"):
+        src = SyntheticVideoSource(lambda t: pose, view="back", seed=3, t0_ns=0,
+                                   faults={fault: 1.0} if fault else None)  # fmt: skip
+        made[fault] = [src.render(src.slot(k)) for k in (1, 2)]
+    return pose, made
+
+
+def test_bad_frames_are_skipped_with_their_reason(fault_frames):
+    pose, made = fault_frames
+    good = measure_frame(made[None][0], pose, keep_truth=True)
+    assert good.skipped is None and set(good.angles) >= {"index_abd", "pinky_abd"}
+    assert good.truth is not None
+    for fault in ("no_hand", "blur", "colours"):
+        label = measure_frame(made[fault][0], pose)
+        assert label.skipped == "no_hand" and not label.angles, (fault, label)
+        assert label.note
+
+
+def test_a_segment_of_bad_frames_and_camera_errors_is_recorded_and_counted(fault_frames):
+    pose, made = fault_frames
+    order = [made[None][0], made["no_hand"][0], made["blur"][0], made[None][1],
+             made["colours"][0], made["colours"][1]]  # fmt: skip
+    frames = [Frame(image=f.image, t_ns=1000 + i, view="back") for i, f in enumerate(order)]
+    segment = next(s for s in default_script() if s.name == "spread")
+    recorder = LiveRecorder(_Frames(frames, fail_every=3), workers=2)
+    labels, counters, keys = recorder.run(segment, 1000, 1000 + len(frames), lambda: 0)
+    assert [lab.t_ns for lab in labels] == [f.t_ns for f in frames]
+    assert [lab.skipped for lab in labels] == [None, "no_hand", "no_hand", None, "no_hand",
+                                               "no_hand"]  # fmt: skip
+    assert counters["frames"] == 6 and counters["camera_errors"] >= 2 and counters["behind"] == 0
+    assert len(keys) == 2 and all(k.startswith(b"\x89PNG") for k in keys)
+
+
+def test_a_slow_vision_drops_the_oldest_frames_and_counts_them(fault_frames):
+    _, made = fault_frames
+    frames = [Frame(image=made[None][0].image, t_ns=1000 + i, view="back") for i in range(12)]
+    segment = next(s for s in default_script() if s.name == "spread")
+    recorder = LiveRecorder(_Frames(frames), workers=1, queue_frames=2)
+    labels, counters, _ = recorder.run(segment, 1000, 1000 + len(frames), lambda: 0)
+    assert counters["frames"] == 12
+    assert counters["behind"] == 12 - len(labels) and counters["behind"] > 0
+    assert labels[-1].t_ns == frames[-1].t_ns  # the newest frames are kept
+
+
+# --- storage ---------------------------------------------------------------------------------
+
+
+def test_a_segment_is_stored_durably_and_a_damaged_one_is_named(tmp_path):
+    session = _session(tmp_path)
+    segment = default_script()[0]
+    from handeyed.records import RawRecord
+
+    records = [RawRecord(seq=i, t_ns=i * 10_000_000, sensors=tuple(range(22)))
+               for i in range(50)]  # fmt: skip
+    labels = [FrameLabel(i * 33_000_000, "side_radial", {"index_mcp": 0.1 * i},
+                         {"index_mcp": 0.9}) for i in range(10)]  # fmt: skip
+    labels.append(FrameLabel(340_000_000, "side_radial", {}, {}, "no_hand", "0 marker(s)"))
+    path = store_take(session, SegmentTake(segment, 0, labels, records, {"frames": 11}, [b"png"]))
+    again = Session.open(session.directory)
+    assert again.is_video
+    [stored] = again.segments()
+    assert stored.segment["name"] == segment.name and len(stored.t_ns) == 50
+    assert len(stored.frames) == 11 and stored.frames[-1]["skipped"] == "no_hand"
+    assert stored.images[0].read_bytes() == b"png"
+    assert not list(session.segments_dir.glob(".partial-*"))
+    (path / "segment.json").write_text('{"index": 1, "samples": {"t_ns": [1], "seq": [1]}}')
+    with pytest.raises(SessionError, match=r"segment\.json: unreadable segment"):
+        again.segments()
+    (path / "segment.json").write_text("{not json")
+    with pytest.raises(SessionError, match=str(path / "segment.json")):
+        again.segments()
+
+
+# --- the command line ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--poses", "10"], "--poses: only with --stills"),
+        (["--segments", "0"], "--segments: must be 1..7"),
+        (["--fps", "0"], "--fps: must be 1..60"),
+    ],
+)
+def test_evaluate_refuses_bad_options_naming_them(args, fragment):
+    run = subprocess.run([sys.executable, "-m", "handeyed", "evaluate", *args],
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert run.returncode == 2 and fragment in run.stderr, run.stderr
+    assert "Traceback" not in run.stderr
+
+
+@pytest.mark.slow
+def test_evaluate_video_is_deterministic_and_writes_the_video_json(tmp_path):
+    subject = tmp_path / "s.toml"
+    subject.write_text(subprocess.run([sys.executable, "-m", "handeyed", "subject", "new",
+                                       "--seed", "5"], capture_output=True, text=True,
+                                      check=True).stdout)  # fmt: skip
+    outs = []
+    for i in range(2):
+        out = tmp_path / f"eval{i}.json"
+        run = subprocess.run(
+            [sys.executable, "-m", "handeyed", "evaluate", "--subject", str(subject), "--seed",
+             "2", "--segments", "1", "--fps", "8", "--held-out", "20", "--json", str(out)],
+            capture_output=True, text=True, timeout=600,
+        )  # fmt: skip
+        assert run.returncode == 0, run.stderr
+        outs.append(out.read_text())
+    assert outs[0] == outs[1]
+    data = json.loads(outs[0])
+    assert data["mode"] == "video" and 0 < data["user_time_s"] <= BUDGET_S
+    assert set(data["latency_ms"]) >= {"true", "estimated"}
+    assert data["labels"]["index_mcp"]["count"] > 0 and data["labels"]["index_mcp"]["range_deg"] > 30
+    assert set(data["redo"]["rmse_deg"]) == {"flexion", "abduction", "thumb", "dip", "all"}
+    assert data["redo"]["user_time_s"] <= 10.0
+    assert "latency" in run.stdout and "re-don" in run.stdout
