@@ -400,3 +400,53 @@ def test_evaluate_video_is_deterministic_and_writes_the_video_json(tmp_path):
     assert set(data["redo"]["rmse_deg"]) == {"flexion", "abduction", "thumb", "dip", "all"}
     assert data["redo"]["user_time_s"] <= 10.0
     assert "latency" in run.stdout and "re-don" in run.stdout
+
+
+@pytest.mark.slow
+def test_a_video_calibration_on_a_running_daemon_keeps_the_stream_gap_free(zenoh_endpoint,
+                                                                          tmp_path):  # fmt: skip
+    from daemon_harness import (
+        Collector,
+        DaemonProcess,
+        client,
+        gap_free,
+        query,
+        subscribe,
+        wait_status,
+    )
+
+    from handeyed.profile.format import Profile
+
+    prefix = "handeyed/right"
+    joints = Collector()
+    with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path)) as daemon:
+        with client(zenoh_endpoint) as session:
+            wait_status(session, f"{prefix}/status", lambda s: s["state"] == "running")
+            subscribe(session, f"{prefix}/joints", joints)
+            run = subprocess.run(
+                [sys.executable, "-m", "handeyed", "calibrate", "--subject", "vera",
+                 "--connect", zenoh_endpoint],
+                capture_output=True, text=True, timeout=300,
+            )  # fmt: skip
+            assert run.returncode == 0, run.stdout + run.stderr
+            samples = joints.wait_for(lambda s: s[-1]["calibration"].startswith("vera-"))
+            status = query(session, f"{prefix}/status")[0][1]
+        code, err = daemon.stop()
+    assert code == 0, err
+    out = run.stdout
+    assert "video calibration" in out and "frames labelled" in out and "camera latency:" in out
+    profile = Profile.load(tmp_path / "vera.json")
+    assert status["calibration"]["id"] == profile.id
+    # The camera, the vision workers, the disk and the fit never held up the stream.
+    assert gap_free(samples)
+    assert [s["calibration"] for s in samples][0] == "generic-cg2-22"
+    stored = Session.open(next((tmp_path / "sessions").iterdir()))
+    segments = stored.segments()
+    assert stored.is_video and len(segments) >= len(default_script())
+    assert sum(len(s.frames) for s in segments) > 50
+    assert all(s.images for s in segments[:3])
+    # every posture joint the glove senses has a map fitted from this session's labels, or
+    # the generic one where no view measures it
+    fitted = {j for j, e in profile.to_dict()["joints"].items()
+              if e.get("fit", {}).get("source") != "generic-cg2-22"}  # fmt: skip
+    assert {"index_mcp", "ring_pip", "pinky_abd", "thumb_ip", "thumb_tm_abd"} <= fitted
