@@ -58,6 +58,8 @@ BAD = [
     ("start", b"{}", "'subject'"),
     ("start", b'{"subject": "../x"}', "'subject'"),
     ("start", b'{"subject": "x", "bogus": 1}', "unknown field"),
+    ("start", b'{"subject": "x", "video": 1}', "'video' must be true or false"),
+    ("start", b'{"subject": "x", "video": true, "quick": true}', "no 'quick' or 'resume'"),
     ("start", b"[1]", "JSON object"),
     ("start", b"\xff", "not JSON"),
 ]
