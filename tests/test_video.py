@@ -150,7 +150,6 @@ def test_the_video_camera_stamps_late_drops_some_and_blurs_with_speed():
     assert LATENCY_S[0] <= timing.latency_s <= LATENCY_S[1]
     assert CameraTiming.drawn(11) == timing and CameraTiming.drawn(12) != timing
     assert timing.blur_px(0.0) == 0.0 and timing.blur_px(3.0) > timing.blur_px(1.0) > 0
-    speed_of = {0: 0.0}
     src = SyntheticVideoSource(lambda t: np.full(len(JOINT_NAMES), 1e-10 * t), seed=11,
                                timing=timing, t0_ns=1_000_000_000)  # fmt: skip
     slot = src.slot(30)
@@ -160,7 +159,6 @@ def test_the_video_camera_stamps_late_drops_some_and_blurs_with_speed():
     dropped = sum(src.dropped(k) for k in range(3000))
     assert 0.01 * 3000 < dropped < 0.035 * 3000
     assert [src.dropped(k) for k in range(100)] == [src.dropped(k) for k in range(100)]
-    del speed_of
     with pytest.raises(VisionError, match="unknown frame fault"):
         SyntheticVideoSource(lambda t: np.zeros(25), faults={"smoke": 1.0})
     with pytest.raises(ValueError, match="exposure_s"):
@@ -387,7 +385,7 @@ def test_evaluate_video_is_deterministic_and_writes_the_video_json(tmp_path):
         out = tmp_path / f"eval{i}.json"
         run = subprocess.run(
             [sys.executable, "-m", "handeyed", "evaluate", "--subject", str(subject), "--seed",
-             "2", "--segments", "1", "--fps", "8", "--held-out", "20", "--json", str(out)],
+             "2", "--segments", "1", "--fps", "2", "--held-out", "20", "--json", str(out)],
             capture_output=True, text=True, timeout=600,
         )  # fmt: skip
         assert run.returncode == 0, run.stderr

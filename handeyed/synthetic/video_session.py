@@ -103,7 +103,7 @@ async def _run(world: SyntheticWorld, session: Session, plan: Plan, *, seed: int
             end = start + round(segment.duration_s * 1e9)
             await user.perform(segment)
             slots = []
-            k = -(-(start - camera.t0_ns) // period)
+            k = first = -(-(start - camera.t0_ns) // period)  # the first frame exposed after it
             while (exposure := camera.t0_ns + k * period) <= end:
                 wait_s = (exposure - clock.time_ns()) / 1e9
                 if wait_s > 0:
@@ -123,8 +123,8 @@ async def _run(world: SyntheticWorld, session: Session, plan: Plan, *, seed: int
             keys = [camera.render(usable[i]) for i in picks]
             seg_records = [r for r in records if start - 100_000_000 <= r.t_ns]
             take = SegmentTake(segment, start, labels, seg_records,
-                               {"frames": len(slots), "dropped": k - len(slots)
-                                - (-(-(start - camera.t0_ns) // period)), "behind": 0},
+                               {"frames": len(slots), "dropped": k - first - len(slots),
+                                "behind": 0},
                                [encode_png(f.image) for f in keys])  # fmt: skip
             records.clear()
             store_take(session, take)
