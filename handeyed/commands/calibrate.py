@@ -127,7 +127,10 @@ def main(args: argparse.Namespace) -> int:
             return _session(daemon, args, started, prompts_dir)
         except KeyboardInterrupt:
             daemon.request("calibrate/cancel", {})
-            print("cancelled; the captures so far are kept (go on with --resume)", file=sys.stderr)
+            print("cancelled; the segments recorded so far are kept in the session (a new video "
+                  "session starts over)" if video else
+                  "cancelled; the captures so far are kept (go on with --resume)",
+                  file=sys.stderr)  # fmt: skip
             return 130
         except ControlRefused:
             # A capture that timed out (nobody held still) or a fit that failed: end the session
