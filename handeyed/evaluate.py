@@ -298,13 +298,14 @@ def _video_calibration(subject: Any, model: str, seed: int, session: Session,
                        progress: Progress, script: Any = None, budget_s: float | None = None,
                        fps: float = 30.0) -> Any:  # fmt: skip
     """The video session of ``subject`` on a virtual glove, into ``session``."""
-    from handeyed.calibration.guidance import Plan
+    from handeyed.calibration.guidance import Plan, sensed_joints
     from handeyed.calibration.motion import BUDGET_S, default_script, script_duration_s
     from handeyed.synthetic.video_session import run_video_session
     from handeyed.vision.synthetic import CameraTiming
 
     script = default_script() if script is None else script
-    plan = Plan(script, budget_s=BUDGET_S if budget_s is None else budget_s)
+    plan = Plan(script, budget_s=BUDGET_S if budget_s is None else budget_s,
+                sensed=sensed_joints(model))
     progress(f"calibrating {subject.name} on an emulated {model} from video: {len(script)} "
              f"segments, {script_duration_s(script):.0f} s of guided motion")  # fmt: skip
     with SyntheticWorld(subject, model=model, seed=seed, link="virtual") as world:

@@ -448,3 +448,18 @@ def test_a_video_calibration_on_a_running_daemon_keeps_the_stream_gap_free(zenoh
     fitted = {j for j, e in profile.to_dict()["joints"].items()
               if e.get("fit", {}).get("source") != "generic-cg2-22"}  # fmt: skip
     assert {"index_mcp", "ring_pip", "pinky_abd", "thumb_ip", "thumb_tm_abd"} <= fitted
+
+
+def test_guidance_does_not_repeat_for_joints_the_glove_cannot_sense():
+    from handeyed.calibration.guidance import sensed_joints
+
+    script = default_script()
+    curl = script[0]
+    labelled = {f"{f}_{j}": (0, hi) for f in ("index", "middle", "ring", "pinky")
+                for j, hi in (("mcp", 90), ("pip", 100))}  # fmt: skip
+    labelled |= {f"{f}_dip": (0, 20) for f in ("index", "middle", "ring", "pinky")}
+    frames = _frames("side_radial", 200, labelled)
+    assert "dip" not in "".join(sensed_joints("cg2-18")) and "index_dip" in sensed_joints("cg2-22")
+    assert Plan(script, sensed=sensed_joints("cg2-18")).after(curl, frames) is None
+    again = Plan(script, sensed=sensed_joints("cg2-22")).after(curl, frames)
+    assert again is not None and "end joint" in again.why

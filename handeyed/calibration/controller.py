@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from handeyed.calibration.capture import HoldCheck, Prompter, RecordTap, prompt_and_capture
-from handeyed.calibration.guidance import Plan
+from handeyed.calibration.guidance import Plan, sensed_joints
 from handeyed.calibration.motion import default_script
 from handeyed.calibration.session import Session
 from handeyed.calibration.video import LiveRecorder, SegmentTake, store_take
@@ -195,7 +195,7 @@ class CalibrationController:
                 script = default_script()
                 made = self._new_session(directory, subject, [], hand_length,
                                          video={"script": [s.to_json() for s in script]})
-                self.plan = Plan(script)
+                self.plan = Plan(script, sensed=sensed_joints(self.glove.model))
                 return made, hand_length
             poses = pose_set(quick=bool(body.get("quick", False)))
             return self._new_session(directory, subject, poses, hand_length), hand_length

@@ -107,12 +107,23 @@ def why_again(segment: Segment, lacking: dict[str, JointCoverage], swept: dict[s
             f"of the {swept.get(joint, 0.0):.0f}° it should sweep")  # fmt: skip
 
 
+def sensed_joints(glove_model: str) -> frozenset[str]:
+    """The joints a glove model has sensors for (the paper's map's sensors)."""
+    from handeyed.gloves import GLOVE_MODELS
+    from handeyed.hand import JOINT_NAMES, paper_sensors
+
+    model = GLOVE_MODELS[glove_model]
+    return frozenset(j for j in JOINT_NAMES if paper_sensors(j, model))
+
+
 @dataclass
 class Plan:
     """The segments still to play, in order, and what was played (see the module docstring).
 
     ``budget_s`` bounds the motion time of the whole session; :meth:`after` is told each
-    segment's frames and may put a repeat at the front.
+    segment's frames and may put a repeat at the front. ``sensed`` names the joints the glove
+    has sensors for (:func:`sensed_joints`; None: all): only they are worth a repeat (an
+    18-sensor glove's DIPs follow their PIPs by a ratio).
     """
 
     script: tuple[Segment, ...]
@@ -122,6 +133,7 @@ class Plan:
     frames: list[Any] = field(default_factory=list)
     repeats: dict[str, int] = field(default_factory=dict)
     elapsed: list[float] = field(default_factory=list)
+    sensed: frozenset[str] | None = None
 
     def __post_init__(self) -> None:
         if not self.queue and not self.played:
@@ -169,7 +181,8 @@ class Plan:
         base = segment.name.split("#")[0]
         if self.repeats.get(base, 0) >= MAX_REPEATS:
             return None
-        lacking = self.lacking(_meant_for(segment))
+        meant = [j for j in _meant_for(segment) if self.sensed is None or j in self.sensed]
+        lacking = self.lacking(meant)
         if not lacking:
             return None
         spare = self.budget_s - self.used_s - sum(s.duration_s for s in self.queue)
