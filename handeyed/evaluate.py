@@ -32,7 +32,7 @@ import numpy as np
 
 from handeyed.calibration.capture import RecordTap, prompt_and_capture
 from handeyed.calibration.fit import profile_for_model
-from handeyed.calibration.refit import fit_session, with_fallback
+from handeyed.calibration.refit import DEFAULT_MODELS, fit_session, with_fallback
 from handeyed.calibration.session import Session
 from handeyed.glove import GloveDriver
 from handeyed.gloves import GLOVE_MODELS
@@ -236,6 +236,8 @@ def evaluate(
         progress("fitting (vision labels, and the true angles for the oracle) …")
         fit = fit_session(session)
         oracle = fit_session(session, use_truth=True)
+        # every model, for their one-model-for-all rows (a video fit's candidates are fewer)
+        every = fit if stills else fit_session(session, models=DEFAULT_MODELS)
         generic, _ = ProfileStore(None, model).load("generic")
 
         def one_model(result_model: str, result: Any) -> Profile:
@@ -244,8 +246,8 @@ def evaluate(
         profiles = {
             "generic": generic,
             "paper": one_model("paper", fit.result),
-            "ridge": one_model("ridge", fit.result),
-            "poly": one_model("poly", fit.result),
+            "ridge": one_model("ridge", every.result),
+            "poly": one_model("poly", every.result),
             "best": fit.profile,
             "oracle": oracle.profile,
         }

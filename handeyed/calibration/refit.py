@@ -20,6 +20,13 @@ from handeyed.profile.format import Profile, save_profile
 from handeyed.profile.store import shipped_generic_path
 
 DEFAULT_MODELS = ("linear", "linear2", "coupled", "ridge", "poly")
+#: The candidates for a video session. Its guided motion moves one joint group at a time, so a
+#: model over every sensor (``ridge``) or with cross terms (``poly``) sees its other inputs
+#: nearly constant in the frames that label a joint, and hundreds of labels make it a
+#: candidate; its cross-validation, on frames of the same motions, cannot see how it swings
+#: once those other joints move (measured: seed 7, ``best`` 17.7° with them, against ``paper``
+#: 3.7°). The joint's own sensors and the known couplings are what the motion does vary.
+VIDEO_MODELS = ("linear", "linear2", "coupled")
 
 
 @dataclass(frozen=True)
@@ -68,7 +75,7 @@ def session_fit_data(session: Session, *, use_truth: bool = False) -> FitData:
 def fit_session(
     session: Session,
     *,
-    models: Sequence[str] = DEFAULT_MODELS,
+    models: Sequence[str] | None = None,
     profile_id: str | None = None,
     use_truth: bool = False,
     progress: Callable[[int, int, str], None] | None = None,
@@ -79,8 +86,11 @@ def fit_session(
     Joints the session could not label (no view measures them, e.g. the CMC joints and the
     wrist) keep the map of ``fallback`` (default: the shipped generic profile of this glove),
     marked ``"fit": {"source": "generic"}``, so the new profile never publishes a constant
-    where the old one moved. ``fallback=None`` leaves them out.
+    where the old one moved. ``fallback=None`` leaves them out. ``models`` defaults to
+    :data:`DEFAULT_MODELS`, for a video session :data:`VIDEO_MODELS`.
     """
+    if models is None:
+        models = VIDEO_MODELS if session.is_video else DEFAULT_MODELS
     data = session_fit_data(session, use_truth=use_truth)
     result = fit_profile(data, models=tuple(models), progress=progress)
     draft: dict[str, Any] = dict(result.profile)

@@ -41,14 +41,16 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def main(args: argparse.Namespace) -> int:
-    from handeyed.calibration.refit import DEFAULT_MODELS, fit_session, write_profile
+    from handeyed.calibration.refit import fit_session, write_profile
     from handeyed.calibration.report import format_report, plot_report
     from handeyed.calibration.session import Session
 
     session = Session.open(args.session)
-    models = tuple(args.model) if args.model else DEFAULT_MODELS
-    if args.model and "linear" not in models:
-        models = ("linear", *models)  # single-sensor joints need it
+    models: tuple[str, ...] | None = None  # the session kind's default
+    if args.model:
+        models = tuple(args.model)
+        if "linear" not in models:
+            models = ("linear", *models)  # single-sensor joints need it
 
     def progress(done: int, total: int, joint: str) -> None:
         print(f"\rfitting {done}/{total} {joint:16}", end="", file=sys.stderr, flush=True)
