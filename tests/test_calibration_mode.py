@@ -58,6 +58,8 @@ BAD = [
     ("start", b"{}", "'subject'"),
     ("start", b'{"subject": "../x"}', "'subject'"),
     ("start", b'{"subject": "x", "bogus": 1}', "unknown field"),
+    ("start", b'{"subject": "x", "video": 1}', "'video' must be true or false"),
+    ("start", b'{"subject": "x", "video": true, "quick": true}', "no 'quick' or 'resume'"),
     ("start", b"[1]", "JSON object"),
     ("start", b"\xff", "not JSON"),
 ]
@@ -122,7 +124,7 @@ def test_evaluate_small_run_writes_the_contract_json(tmp_path):
     subject.write_text(subprocess.run([sys.executable, "-m", "handeyed", "subject", "new", "--seed", "5"],
                                       capture_output=True, text=True, check=True).stdout)
     run = subprocess.run(
-        [sys.executable, "-m", "handeyed", "evaluate", "--subject", str(subject), "--poses", "16",
+        [sys.executable, "-m", "handeyed", "evaluate", "--subject", str(subject), "--stills", "--poses", "16",
          "--held-out", "60", "--seed", "2", "--json", str(out)],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
