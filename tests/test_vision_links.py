@@ -46,9 +46,9 @@ SIDES = ("side_radial", "side_ulnar")
 def _flexion(mcp: float, pip: float) -> np.ndarray:
     """All four fingers curled (degrees), DIP 2/3 PIP, the palm arch and thumb as the
     calibration's flexion prompts have them."""
-    from handeyed.poses import _flexion as flexion
+    from handeyed.poses import flexion_pose
 
-    return flexion(mcp, pip)
+    return flexion_pose(mcp, pip)
 
 
 CURLED = (("mcp90", _flexion(90, 0)), ("pip100", _flexion(0, 100)),

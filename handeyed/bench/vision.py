@@ -152,9 +152,10 @@ CURLED_REPEATS = 3
 
 
 def _curled_frames(camera: SyntheticCamera, repeats: int) -> list[Frame]:
-    from handeyed.poses import _flexion, named_pose
+    from handeyed.poses import flexion_pose, named_pose
 
-    poses = [_flexion(m, p) for m, p in CURLED] + [named_pose("fist"), named_pose("power_grasp")]
+    poses = [flexion_pose(m, p) for m, p in CURLED]
+    poses += [named_pose("fist"), named_pose("power_grasp")]
     return [camera.capture(pose, view) for _ in range(repeats) for pose in poses
             for view in ("side_radial", "side_ulnar")]  # fmt: skip
 
