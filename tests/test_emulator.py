@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import re
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -315,6 +316,33 @@ def test_link_survives_disconnect_and_reconnect(subject: Subject, tmp_path: Path
         assert os.path.realpath(link) == glove.path
         with serial.Serial(str(link), 115200, timeout=1) as ser:
             assert ask(ser, b"?S", 4) == b"?S\x16\x00"
+
+
+def test_a_disconnect_under_the_serving_select_does_not_kill_the_glove(
+    subject: Subject, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # disconnect() may close the pty between the glove thread's choice of fds and its select()
+    # (EBADF): the glove must look again, not die (a soak hit it after 870 s of faults). The
+    # race is made certain: the first select on the pty finds it already closed.
+    import handeyed.emulator.glove as emulated
+
+    link = tmp_path / "glove"
+    real_select = emulated.select.select
+    raced = threading.Event()
+
+    def select_after_a_disconnect(fds, w, x, timeout):  # type: ignore[no-untyped-def]
+        if not raced.is_set() and len(fds) == 2:
+            raced.set()
+            glove.disconnect()  # the port's fd is closed: the select below gets EBADF
+        return real_select(fds, w, x, timeout)
+
+    monkeypatch.setattr(emulated.select, "select", select_after_a_disconnect)
+    with open_glove("cg2-22", subject, link=link, paced=False) as glove:
+        assert raced.wait(5)
+        glove.reconnect()
+        with serial.Serial(str(link), 115200, timeout=1) as ser:
+            assert ask(ser, b"?S", 4) == b"?S\x16\x00"
+        assert glove._thread.is_alive()
 
 
 def test_hooks_inject_drop_and_stall(cg2_22) -> None:

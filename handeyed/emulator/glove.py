@@ -13,6 +13,7 @@ come back (a pulled USB adapter); the other test hooks are the device's.
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import os
 import select
@@ -140,7 +141,12 @@ class EmulatedGlove(GloveDevice):
                     if self._port.is_open:
                         fds.append(self._port.master)
                     timeout = self._timeout(self.clock.monotonic_ns())
-                readable, _, _ = select.select(fds, [], [], timeout)
+                try:
+                    readable, _, _ = select.select(fds, [], [], timeout)
+                except OSError as err:
+                    if err.errno != errno.EBADF:
+                        raise
+                    continue  # the pty was closed under the select (disconnect): look again
                 with self._lock:
                     if self._closing:
                         return
