@@ -34,15 +34,15 @@ from typing import Any
 import numpy as np
 
 from handeyed.calibration.fit_models import (
-    RIDGE_ALPHAS,
     Standardiser,
     feature_map,
     fit_features,
     fit_linear2_paper,
     fit_linear_paper,
-    solve,
 )
-from handeyed.calibration.fit_robust import find_dead_sensors, gross_labels
+from handeyed.calibration.fit_prior import Prior, build_prior, posterior, sensor_scales, to_raw
+from handeyed.calibration.fit_robust import gross_labels
+from handeyed.calibration.sensor_faults import find_sensor_faults
 from handeyed.errors import CalibrationError
 from handeyed.gloves import GLOVE_MODELS
 from handeyed.hand import (
@@ -54,7 +54,8 @@ from handeyed.hand import (
     SENSORS_22,
     JointGroup,
 )
-from handeyed.profile.format import Profile
+from handeyed.profile.format import JointMap, Profile
+from handeyed.profile.store import shipped_generic_path
 
 __all__ = [
     "MODELS",
@@ -76,14 +77,16 @@ __all__ = [
 #: this extrapolates as well as the paper's map while removing the coupling. It is written to
 #: the calibration file as a ``ridge`` model over those sensors.
 MODELS: tuple[str, ...] = ("linear", "linear2", "coupled", "ridge", "poly")
-_SIMPLICITY = {"linear": 0, "linear2": 0, "ratio": 0, "coupled": 1, "ridge": 2, "poly": 3}
+#: ``implied`` is not requested: it is the map of a joint whose own sensors are faulty, linear
+#: over the sensors of the joints it follows (:data:`PROXY_JOINT`) and its neighbourhood.
+_SIMPLICITY = {
+    "linear": 0, "linear2": 0, "ratio": 0, "implied": 0, "coupled": 1, "ridge": 2, "poly": 3,
+}  # fmt: skip
 #: The calibration file's model name for a fitter model (the file knows four).
-FILE_MODEL = {"coupled": "ridge"}
-#: A model richer than the paper's is only a candidate with at least this many labelled
-#: captures per coefficient: cross-validation scores a model inside the calibration's range,
-#: and an over-parameterised map can look good there yet extrapolate wildly outside it.
-ROWS_PER_COEF = 3
-#: The labelled captures a joint needs before it is fitted at all.
+FILE_MODEL = {"coupled": "ridge", "implied": "ridge"}
+#: The labelled captures a joint needs before the models compete by cross-validation; with
+#: fewer, the joint keeps the posterior of the paper's map (the prior carries it; with no
+#: label at all it is the population's map).
 MIN_CAPTURES = 4
 #: Weight of the prior DIP/PIP ratio (2/3) when fitting a finger's ratio, in rad² of PIP: as
 #: much as three captures with the PIP at 30°.
@@ -137,9 +140,14 @@ def _coupled_neighbourhoods() -> dict[str, tuple[str, ...]]:
     MCP flexion, and measures a spread, so a finger's own angle also needs the next spread
     sensor; the palm arch by ring and pinky MCP flexion.
     """
-    # The thumb's TM joints have none: the views that label them barely move thumb and index
-    # MCP, so the extra terms were unidentified and extrapolated badly (handeyed evaluate).
+    # The thumb: the rotation and thumb-index sensors mix the two TM axes and feel thumb MCP
+    # and index MCP flexion (docs/subject.md); the prior keeps the terms the views do not
+    # identify at the population's (zero) instead of letting them extrapolate.
+    thumb = ("thumb_rotation", "thumb_index_abd", "thumb_mcp", "index_mcp")
     table = {
+        "thumb_tm_flex": thumb,
+        "thumb_tm_abd": thumb,
+        "thumb_ip": ("thumb_ip", "thumb_mcp"),
         "index_abd": ("index_middle_abd", "middle_ring_abd", "index_mcp", "middle_mcp"),
         # The middle and ring fingers sit between two spread sensors already: only their
         # own MCP is added (the neighbours' MCPs overfit the few back-view captures).
@@ -154,6 +162,26 @@ def _coupled_neighbourhoods() -> dict[str, tuple[str, ...]]:
 
 #: Joint → sensors of its ``coupled`` model; joints not listed have no ``coupled`` candidate.
 COUPLED_SENSORS: dict[str, tuple[str, ...]] = _coupled_neighbourhoods()
+
+
+def _proxy_joints() -> dict[str, str]:
+    """The joint whose population map stands in for a joint whose own sensors are faulty.
+
+    The long fingers share one closure level (docs/subject.md, synergies), so a finger's MCP or
+    PIP follows its neighbour's; the thumb's MCP and IP flex together. Abduction, the CMC
+    joints and the wrist have no such partner: their implied map has a zero-mean prior and
+    rests on the labels and the neighbourhood's sensors alone.
+    """
+    partner = {"index": "middle", "middle": "ring", "ring": "middle", "pinky": "ring"}
+    table = {"thumb_mcp": "thumb_ip", "thumb_ip": "thumb_mcp"}
+    for f, g in partner.items():
+        table[f"{f}_mcp"] = f"{g}_mcp"
+        table[f"{f}_pip"] = f"{g}_pip"
+    return table
+
+
+#: Joint → the joint whose population map its implied map starts from (see above).
+PROXY_JOINT: dict[str, str] = _proxy_joints()
 
 
 # --- value types ---------------------------------------------------------------------------------
@@ -237,8 +265,12 @@ class JointFit:
     terms) are in the profile's layout over ``features`` of ``sensors``. ``n`` labelled
     captures used; ``rmse_deg`` in-sample and ``cv_rmse_deg`` K-fold cross-validated RMSE in
     degrees; ``r2`` in-sample coefficient of determination; ``lam`` the ridge penalty chosen
-    (on standardised features, 0 for plain least squares); ``note`` why the model differs from
-    what was asked (dead sensor fallbacks), else empty.
+    (on standardised features, 0 for plain least squares; the prior's fits leave it 0);
+    ``note`` why the model differs from what was asked (faulty sensor fallbacks), else empty;
+    ``sd_deg`` the posterior sd of the mapped angle in degrees, RMS over every capture of the
+    session (the map's own uncertainty: the prior's spread where labels are few, shrinking as
+    they add up); ``noise_deg`` the label noise sd the evidence chose; ``downweighted`` the
+    labels the robust loss gave less than half their weight.
     """
 
     model: str
@@ -252,6 +284,9 @@ class JointFit:
     cv_rmse_deg: float
     lam: float = 0.0
     note: str = ""
+    sd_deg: float = 0.0
+    noise_deg: float = 0.0
+    downweighted: int = 0
 
     def entry(self, gain: float = 1.0) -> dict[str, Any]:
         """This fit as a ``joints`` entry of the calibration file."""
@@ -267,6 +302,8 @@ class JointFit:
                 "rmse_deg": _finite(self.rmse_deg),
                 "r2": _finite(self.r2),
                 "cv_rmse_deg": _finite(self.cv_rmse_deg),
+                "sd_deg": _finite(self.sd_deg),
+                "noise_deg": _finite(self.noise_deg),
                 **({"fitter_model": self.model} if self.model in FILE_MODEL else {}),
             },
         }
@@ -283,8 +320,9 @@ class FitResult:
     ``chosen`` ``{joint: model}``; ``paper`` ``{joint: model}`` naming the ``per_model`` entry
     that stands for the paper's map (``linear``/``linear2`` per Table 2, or the fallback when its
     sensors are dead); ``excluded_captures`` ``[(capture index, reason)]``; ``dead_sensors``
-    ``[(sensor, reason)]``; ``dip_ratio`` per long finger; ``unfitted`` ``[(joint, reason)]``
-    for joints left out of the profile; ``notes`` ``{joint: text}`` for fallbacks;
+    ``[(sensor, reason)]`` every faulty sensor (dead, stuck, or not following its joint:
+    :mod:`handeyed.calibration.sensor_faults`); ``dip_ratio`` per long finger;
+    ``unfitted`` ``[(joint, reason)]`` for joints left out of the profile; ``notes`` ``{joint: text}`` for fallbacks;
     ``excluded_labels`` every ``(capture, joint)`` label left out as gross; ``n_captures`` and
     ``folds`` what the fit saw.
     """
@@ -367,6 +405,8 @@ class _Spec:
     features: str
     ridge: bool
     note: str = ""
+    #: the joint whose population map is the prior mean (a faulty-sensor fallback), else ""
+    proxy: str = ""
 
 
 def _fold_ids(n: int, seed: int) -> np.ndarray:
@@ -378,28 +418,23 @@ def _fold_ids(n: int, seed: int) -> np.ndarray:
 
 def _specs(joint: str, data: FitData, live: set[str], models: Sequence[str]) -> list[_Spec]:
     """The candidate models for ``joint`` on this glove with these live sensors."""
-    j = JOINT_BY_NAME[joint]
-    if j.group is JointGroup.DIP:
-        paper: tuple[str, ...] = (joint,) if data.measures_dip else ()
-    else:
-        paper = j.paper_sensors
+    paper = paper_sensors_of(joint, data)
     if not paper:
         return []  # an 18-sensor DIP joint: the ratio model, fitted separately
     all_live = tuple(s for s in data.sensors if s in live)
     specs: list[_Spec] = []
     alive = tuple(s for s in paper if s in live)
+    if not alive:
+        implied = _implied_spec(joint, data, live, paper)
+        return [implied] if implied is not None else []
     paper_name = "linear" if len(paper) == 1 else "linear2"
     if paper_name in models:
         if alive == paper:
             specs.append(_Spec(paper_name, paper, "linear", ridge=False))
-        elif alive:
+        else:
             dead = ", ".join(s for s in paper if s not in live)
-            note = f"paper sensor {dead} dead: linear on {alive[0]}"
+            note = f"paper sensor {dead} faulty: linear on {alive[0]}"
             specs.append(_Spec("linear", alive, "linear", False, note))
-        elif all_live:
-            dead = ", ".join(paper)
-            note = f"paper sensor {dead} dead: ridge over the live sensors"
-            specs.append(_Spec("ridge", all_live, "linear", True, note))
     if "ridge" in models and all_live and not any(s.model == "ridge" for s in specs):
         specs.append(_Spec("ridge", all_live, "linear", ridge=True))
     hood = tuple(s for s in POLY_SENSORS.get(joint, ()) if s in live and s in data.sensors)
@@ -409,6 +444,76 @@ def _specs(joint: str, data: FitData, live: set[str], models: Sequence[str]) -> 
     if "poly" in models and hood:
         specs.append(_Spec("poly", hood, "quadratic", ridge=True))
     return specs
+
+
+def _implied_spec(
+    joint: str, data: FitData, live: set[str], paper: tuple[str, ...]
+) -> _Spec | None:
+    """The map of a joint whose paper sensors are all faulty: linear over the sensors of the
+    joint it follows (:data:`PROXY_JOINT`, whose population map is the prior mean) and its own
+    neighbourhood (:data:`POLY_SENSORS`); ``None`` when none of them is alive."""
+    proxy = PROXY_JOINT.get(joint, "")
+    proxy_sensors = JOINT_BY_NAME[proxy].paper_sensors if proxy else ()
+    if not all(s in live for s in proxy_sensors):
+        proxy, proxy_sensors = "", ()
+    # the other long fingers' same joint: they share the closure level with this one
+    kind = joint.split("_", 1)[1]
+    others = tuple(f"{f}_{kind}" for f in LONG_FINGERS) if kind in ("mcp", "pip") else ()
+    hood = tuple(
+        s for s in (*POLY_SENSORS.get(joint, ()), *others) if s in live and s in data.sensors
+    )
+    sensors = tuple(dict.fromkeys((*proxy_sensors, *hood)))
+    if not sensors:
+        return None
+    dead = ", ".join(paper)
+    via = f"{proxy}'s population map and " if proxy else ""
+    note = f"paper sensor {dead} faulty: implied by {via}{', '.join(sensors)}"
+    return _Spec("implied", sensors, "linear", True, note, proxy)
+
+
+@dataclass(frozen=True)
+class _PriorContext:
+    """What every joint's prior is built from: the population's maps (``generic``, empty when
+    this glove has none: then :data:`FLAT_PRIOR_SD_FACTOR` widens every prior until it says
+    nothing), the radians per count of each sensor, the count resolution, and the session's
+    mean counts (the centre of every prior, per ``data.sensors`` column)."""
+
+    generic: dict[str, JointMap]
+    scales: dict[str, float]
+    bits: int
+    centre: np.ndarray
+
+    def prior(self, joint: str, spec: _Spec, col: dict[str, int]) -> Prior:
+        own = self.generic.get(spec.proxy or joint)
+        centre = self.centre[[col[s] for s in spec.sensors]]
+        near = frozenset(
+            (*paper_sensors_of_joint(joint), *POLY_SENSORS.get(joint, ()))
+        ) | (frozenset(spec.sensors) if spec.model == "implied" else frozenset())
+        prior = build_prior(
+            spec.sensors, spec.features, centre, own, self.scales, self.bits,
+            near=near, proxy=bool(spec.proxy),
+        )  # fmt: skip
+        if not self.generic:
+            return Prior(prior.mean, prior.sd * FLAT_PRIOR_SD_FACTOR, prior.centre, prior.features)
+        return prior
+
+
+#: Without a population profile for this glove, priors are this many times wider: the fit is
+#: then weighted least squares in all but name.
+FLAT_PRIOR_SD_FACTOR = 1e4
+
+
+def _population(data: FitData, population: Profile | None | str) -> dict[str, JointMap]:
+    """The population's joint maps: ``"generic"`` = the shipped generic profile of this glove
+    at this resolution (none for an unknown glove), or the given profile, or none."""
+    if isinstance(population, str):
+        try:
+            population = Profile.load(shipped_generic_path(data.glove_model, data.bits))
+        except (KeyError, CalibrationError):
+            population = None
+    if population is None:
+        return {}
+    return dict(population.joints)
 
 
 def _weighted_stats(y: np.ndarray, err: np.ndarray, w: np.ndarray) -> tuple[float, float]:
@@ -421,43 +526,44 @@ def _weighted_stats(y: np.ndarray, err: np.ndarray, w: np.ndarray) -> tuple[floa
     return float(np.degrees(np.sqrt(mse))), r2
 
 
-def _cross_validate(
-    phi: np.ndarray, y: np.ndarray, w: np.ndarray, fold: np.ndarray, folds: int, ridge: bool
-) -> np.ndarray:
-    """Out-of-fold prediction errors (radians) of every row; NaN where a fold was too small."""
-    alphas = RIDGE_ALPHAS if ridge else None
+def _fit_spec(
+    spec: _Spec, prior: Prior, x_all: np.ndarray, rows: np.ndarray, col: dict[str, int],
+    y: np.ndarray, w: np.ndarray, fold: np.ndarray, folds: int,
+) -> tuple[JointFit, np.ndarray]:  # fmt: skip
+    """Posterior fit plus cross-validation of one candidate on the labelled ``rows`` of one
+    joint. The folds reuse the full fit's noise level and robust weights, so cross-validation
+    costs one small eigendecomposition per fold."""
+    x_model = x_all[:, [col[s] for s in spec.sensors]]
+    design = prior.design(x_model[rows])
+    post = posterior(design, y, w, prior)
+    intercept, coef = to_raw(prior, post.theta)
+    used = w * post.robust
+    if len(y):
+        rmse_deg, r2 = _weighted_stats(y, y - post.predict(design), np.maximum(used, 1e-12))
+    else:
+        rmse_deg, r2 = float("nan"), float("nan")
     oof = np.full(len(y), np.nan)
-    min_train = 2 if ridge else phi.shape[1] + 1
-    for f in range(folds):
+    for f in range(folds if len(y) >= MIN_CAPTURES else 0):
         test = fold == f
         train = ~test
-        if not test.any() or train.sum() < min_train:
+        if not test.any() or train.sum() < 2:
             continue
-        std = Standardiser.of(phi[train])
-        sol = solve(std.apply(phi[train]), y[train], w[train], alphas)
-        oof[test] = y[test] - sol.predict(std.apply(phi[test]))
-    return oof
-
-
-def _fit_spec(
-    spec: _Spec, x_all: np.ndarray, col: dict[str, int], y: np.ndarray, w: np.ndarray,
-    fold: np.ndarray, folds: int,
-) -> tuple[JointFit, np.ndarray]:  # fmt: skip
-    """Full fit plus cross-validation of one candidate on the labelled rows of one joint."""
-    phi = feature_map(x_all[:, [col[s] for s in spec.sensors]], spec.features)
-    std = Standardiser.of(phi)
-    z = std.apply(phi)
-    sol = solve(z, y, w, RIDGE_ALPHAS if spec.ridge else None)
-    intercept, coef = std.to_raw(sol.b0, sol.beta)
-    rmse_deg, r2 = _weighted_stats(y, y - sol.predict(z), w)
-    oof = _cross_validate(phi, y, w, fold, folds, spec.ridge)
-    ok = np.isfinite(oof)
-    cv = _weighted_stats(y[ok], oof[ok], w[ok])[0] if ok.any() else float("nan")
+        part = posterior(
+            design[train], y[train], w[train], prior,
+            noise_rad=post.noise_rad, robust_weights=post.robust[train],
+        )  # fmt: skip
+        oof[test] = y[test] - part.predict(design[test])
+    ok = np.isfinite(oof) & (used > 0)
+    cv = _weighted_stats(y[ok], oof[ok], used[ok])[0] if ok.any() else float("nan")
+    sd = post.sd(prior.design(x_model))
+    sd_deg = float(np.degrees(np.sqrt(np.mean(sd * sd)))) if sd.size else 0.0
     fit = JointFit(
         spec.model, spec.sensors, spec.features, intercept, tuple(float(c) for c in coef),
-        int(len(y)), rmse_deg, r2, cv, sol.lam, spec.note,
+        int(len(y)), rmse_deg, r2, cv, 0.0, spec.note, sd_deg,
+        float(np.degrees(post.noise_rad)), int(np.sum(post.robust < 0.5)),
     )  # fmt: skip
-    return fit, oof
+    # a label the robust loss rejected scores as it would without it: out of the choice
+    return fit, np.where(used > 0, oof, np.nan)
 
 
 def _choose(cands: list[tuple[JointFit, np.ndarray]], w: np.ndarray) -> int:
@@ -561,7 +667,8 @@ def _fit_ratio(
 
 
 def _profile_dict(
-    data: FitData, joints: dict[str, JointFit], dip_ratio: dict[str, float], ident: str
+    data: FitData, joints: dict[str, JointFit], dip_ratio: dict[str, float], ident: str,
+    faulty: list[tuple[str, str]],
 ) -> dict[str, Any]:
     created = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
     entries = {name: joints[name].entry() for name in JOINT_NAMES if name in joints}
@@ -579,6 +686,7 @@ def _profile_dict(
         },
         "joints": entries,
         "dip_ratio": {f: float(dip_ratio[f]) for f in LONG_FINGERS},
+        **({"faulty_sensors": dict(faulty)} if faulty else {}),
     }
 
 
@@ -599,8 +707,15 @@ def fit_profile(
     folds: int = 5,
     seed: int = 0,
     progress: Progress | None = None,
+    population: Profile | None | str = "generic",
 ) -> FitResult:
     """Fit every joint of ``data`` with every model in ``models`` and build a profile.
+
+    Every model is the posterior mean under the population prior (:mod:`fit_prior`):
+    ``population`` is the profile whose maps are the prior mean (``"generic"``: the shipped
+    generic profile of this glove; ``None``: no prior, weighted least squares in all but
+    name). A joint with fewer than :data:`MIN_CAPTURES` labels keeps the posterior of its
+    paper map (the population's map when it has none).
 
     ``choose``: ``"cv"`` keeps per joint the model with the lowest ``folds``-fold CV RMSE (with
     the one-SE preference for simpler models); ``"paper"`` keeps the paper's map; any model name
@@ -616,15 +731,21 @@ def fit_profile(
     if folds < 2:
         raise CalibrationError(f"need two or more cross-validation folds, got {folds}")
 
-    dead = find_dead_sensors(np.asarray(data.counts, dtype=float), data.sensors, data.max_count)
-    live = set(data.sensors) - {name for name, _ in dead}
     x_all = np.asarray(data.counts, dtype=float)
     labels = np.array(data.angles, dtype=float)
     w_all = np.ones_like(labels) if data.weights is None else np.array(data.weights, dtype=float)
-    labels[~(w_all > 0)] = np.nan  # confidence 0 = not measured
+    labels[~(w_all > 0) | ~np.isfinite(w_all)] = np.nan  # confidence 0 = not measured
+    w_all = np.where(np.isfinite(labels), w_all, 0.0)
+    dead = find_sensor_faults(x_all, labels, data.sensors, data.max_count)
+    live = set(data.sensors) - {name for name, _ in dead}
     excluded, excluded_labels = _exclude_gross(data, labels, w_all, live)
     fold_rank = _fold_ids(data.n, seed)
     col = {s: i for i, s in enumerate(data.sensors)}
+    generic = _population(data, population)
+    context = _PriorContext(
+        generic, sensor_scales(generic), data.bits,
+        x_all.mean(axis=0) if data.n else np.zeros(len(data.sensors)),
+    )  # fmt: skip
 
     per_model: dict[str, dict[str, JointFit]] = {}
     chosen: dict[str, str] = {}
@@ -636,16 +757,22 @@ def fit_profile(
         r, rfit, note = _fit_ratio(finger, labels, w_all, fold_rank, folds)
         dip_ratio[finger] = r
         joint = f"{finger}_dip"
-        if not data.measures_dip:
-            if rfit is not None:
-                per_model.setdefault("ratio", {})[joint] = rfit
-            else:
-                # no labels to fit from: the paper's 2/3, and say so
-                per_model.setdefault("ratio", {})[joint] = JointFit(
-                    "ratio", (), "linear", 0.0, (), 0, 0.0, 0.0, 0.0, 0.0, note
-                )
-            chosen[joint] = paper[joint] = "ratio"
-            notes[joint] = note
+        if data.measures_dip and joint in live:
+            continue
+        if data.measures_dip:
+            # the DIP sensor is faulty: DIP follows PIP by the fitted ratio, as on an
+            # 18-sensor glove, never a fit on a constant
+            note = f"sensor {joint} faulty: {note}"
+        if rfit is not None:
+            rfit = JointFit(**{**rfit.__dict__, "note": note})
+            per_model.setdefault("ratio", {})[joint] = rfit
+        else:
+            # no labels to fit from: the paper's 2/3, and say so
+            per_model.setdefault("ratio", {})[joint] = JointFit(
+                "ratio", (), "linear", 0.0, (), 0, 0.0, 0.0, 0.0, 0.0, note
+            )
+        chosen[joint] = paper[joint] = "ratio"
+        notes[joint] = note
 
     targets = [j for j in JOINT_NAMES if j not in chosen]
     for done, joint in enumerate(targets, start=1):
@@ -653,13 +780,19 @@ def fit_profile(
         rows = np.flatnonzero(np.isfinite(labels[:, j]))
         specs = _specs(joint, data, live, models)
         if not specs:
-            unfitted.append((joint, "no live sensor for any requested model"))
-        elif len(rows) < MIN_CAPTURES:
-            unfitted.append((joint, f"{len(rows)} labelled capture(s), need {MIN_CAPTURES}"))
+            faulty = [s for s in paper_sensors_of(joint, data) if s not in live]
+            why = f"sensor {', '.join(faulty)} faulty and nothing else on the hand implies it" \
+                if faulty else "no live sensor for any requested model"  # fmt: skip
+            unfitted.append((joint, why))
         else:
+            if len(rows) < MIN_CAPTURES:
+                specs = specs[:1]  # too few labels to compare models: the paper's posterior
             y, w = labels[rows, j], w_all[rows, j]
-            fold = np.argsort(np.argsort(fold_rank[rows])) % min(folds, len(rows))
-            cands = [_fit_spec(s, x_all[rows], col, y, w, fold, folds) for s in specs]
+            fold = np.argsort(np.argsort(fold_rank[rows])) % max(min(folds, len(rows)), 1)
+            cands = [
+                _fit_spec(sp, context.prior(joint, sp, col), x_all, rows, col, y, w, fold, folds)
+                for sp in specs
+            ]
             for (fit, _), spec in zip(cands, specs, strict=True):
                 # a fallback that shares a model name with a requested model stays separate
                 per_model.setdefault(fit.model, {}).setdefault(joint, fit)
@@ -670,13 +803,9 @@ def fit_profile(
             if paper_fit is not None:
                 paper[joint] = paper_fit.model
             if choose == "cv":
-                # The paper's map (first) always competes; richer ones only with enough data.
-                eligible = [
-                    c
-                    for k, c in enumerate(cands)
-                    if k == 0 or len(rows) >= ROWS_PER_COEF * (len(c[0].coef) + 1)
-                ]
-                pick = eligible[_choose(eligible, w)][0]
+                # The prior keeps a rich model from swinging on few labels, so every candidate
+                # competes; the one-SE rule still prefers the paper's map when it is as good.
+                pick = cands[_choose(cands, w)][0]
             elif choose == "paper":
                 pick = paper_fit or cands[0][0]
             else:
@@ -693,11 +822,24 @@ def fit_profile(
             + (" …" if len(unfitted) > 4 else "")
         )
     joints = {name: per_model[model][name] for name, model in chosen.items()}
-    profile = _profile_dict(data, joints, dip_ratio, _ident(data, models, seed, folds))
+    profile = _profile_dict(data, joints, dip_ratio, _ident(data, models, seed, folds), dead)
     return FitResult(
         profile, per_model, chosen, paper, excluded, dead, dip_ratio, unfitted, notes,
         excluded_labels, data.n, folds,
     )  # fmt: skip
+
+
+def paper_sensors_of_joint(joint: str) -> tuple[str, ...]:
+    """The sensors under ``joint`` on a 22-sensor glove (its Table 2 sensors; a DIP's own)."""
+    return paper_sensors_of(joint, None)
+
+
+def paper_sensors_of(joint: str, data: FitData | None) -> tuple[str, ...]:
+    """The paper's (Table 2) sensors of ``joint`` on this glove (none for an 18-sensor DIP)."""
+    j = JOINT_BY_NAME[joint]
+    if j.group is JointGroup.DIP:
+        return (joint,) if data is None or data.measures_dip else ()
+    return j.paper_sensors
 
 
 def profile_for_model(result: FitResult, model: str) -> Profile:

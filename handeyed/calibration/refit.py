@@ -60,10 +60,12 @@ def fit_session(
 ) -> SessionFit:
     """Fit every joint of ``session``; the profile is validated before it is returned.
 
-    Joints the session could not label (no view measures them, e.g. the CMC joints and the
-    wrist) keep the map of ``fallback`` (default: the shipped generic profile of this glove),
-    marked ``"fit": {"source": "generic"}``, so the new profile never publishes a constant
-    where the old one moved. ``fallback=None`` leaves them out.
+    Joints the session could not label (no view measures them, e.g. the CMC joints) get the
+    posterior of the population prior, which without labels *is* the generic map (with its
+    between-user sd). Joints the fitter left out entirely (a model set without their sensors)
+    keep the map of ``fallback`` (default: the shipped generic profile of this glove), marked
+    ``"fit": {"source": "generic"}``, unless that map reads a sensor the fit found faulty.
+    ``fallback=None`` leaves them out.
     """
     data = session_fit_data(session, use_truth=use_truth)
     result = fit_profile(data, models=tuple(models), progress=progress)
@@ -94,11 +96,13 @@ def _shipped_generic(glove_model: str, bits: int) -> Profile | None:
 
 def with_fallback(profile: Profile, fallback: Profile) -> Profile:
     """``profile`` with the joints it lacks taken from ``fallback`` (each marked
-    ``"fit": {"source": fallback id}``), validated again."""
+    ``"fit": {"source": fallback id}``; never a map over one of ``profile``'s faulty sensors),
+    validated again."""
     data = profile.to_dict()
-    sensors = set(profile.sensors)
+    sensors = set(profile.sensors) - set(profile.faulty_sensors)
     joints = dict(data["joints"])
     for name, entry in fallback.to_dict()["joints"].items():
+        # a map on a faulty sensor would publish a constant: the joint stays out (0.0)
         if name in joints or not set(entry.get("sensors", [])) <= sensors:
             continue
         joints[name] = {**entry, "fit": {"source": str(fallback.id)}}

@@ -68,10 +68,17 @@ MODELS: Mapping[str, tuple[str, tuple[int, int | None]]] = MappingProxyType(
 
 #: Keys of the optional ``fit`` object and the types their values must have.
 FIT_KEYS: Mapping[str, type | tuple[type, ...]] = MappingProxyType(
-    {"n": int, "rmse_deg": float, "r2": float, "cv_rmse_deg": float}
-)
+    {
+        "n": int, "rmse_deg": float, "r2": float, "cv_rmse_deg": float,
+        # the fitter's posterior sd of the mapped angle and the label noise sd, degrees
+        "sd_deg": float, "noise_deg": float,
+    }
+)  # fmt: skip
 
-_TOP_KEYS = ("format", "version", "id", "created", "subject", "glove", "joints", "dip_ratio")
+_TOP_KEYS = (
+    "format", "version", "id", "created", "subject", "glove", "joints", "dip_ratio",
+    "faulty_sensors",
+)  # fmt: skip
 _TOP_REQUIRED = ("format", "version", "id", "created", "glove", "joints")
 _GLOVE_KEYS = ("model", "sensors", "hand", "bits")
 _JOINT_KEYS = ("model", "sensors", "features", "intercept", "coef", "points", "gain", "fit")
@@ -210,7 +217,8 @@ class Profile:
     resolution the coefficients expect (8 or 12); ``joints`` the mapped joints by name;
     ``dip_ratio`` the DIP/PIP ratio per long finger. Joints absent from ``joints`` are listed in
     :attr:`missing` and published as 0.0, except DIP joints, which then follow their PIP joint
-    (an implicit ``ratio`` joint with gain 1).
+    (an implicit ``ratio`` joint with gain 1). ``faulty_sensors`` (optional in the file) the
+    sensors the fit found dead or stuck, with the reason: no joint of this profile uses them.
     """
 
     id: str
@@ -224,6 +232,7 @@ class Profile:
     dip_ratio: Mapping[str, float] = field(
         default_factory=lambda: MappingProxyType(dict.fromkeys(LONG_FINGERS, DEFAULT_DIP_RATIO))
     )
+    faulty_sensors: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
 
     @property
     def missing(self) -> tuple[str, ...]:
@@ -297,6 +306,7 @@ class Profile:
             },
             "joints": {n: self.joints[n].to_dict() for n in JOINT_NAMES if n in self.joints},
             "dip_ratio": {f: self.dip_ratio[f] for f in LONG_FINGERS},
+            **({"faulty_sensors": dict(self.faulty_sensors)} if self.faulty_sensors else {}),
         }
 
     def to_json(self) -> str:
@@ -431,6 +441,12 @@ class _Validator:
                     )
                 dip_ratio[finger] = ratio
 
+        faulty: dict[str, str] = {}
+        if "faulty_sensors" in data:
+            raw_faulty = self.obj(data["faulty_sensors"], "faulty_sensors", sensors, ())
+            for sensor, reason in raw_faulty.items():
+                faulty[sensor] = self.string(reason, f"faulty_sensors.{sensor}", empty=True)
+
         return Profile(
             id=pid,
             created=created,
@@ -441,6 +457,7 @@ class _Validator:
             bits=int(bits),
             joints=MappingProxyType(joints),
             dip_ratio=MappingProxyType(dip_ratio),
+            faulty_sensors=MappingProxyType(faulty),
         )
 
     def joint(self, value: Any, key: str, joint: str, glove_sensors: tuple[str, ...]) -> JointMap:

@@ -1,0 +1,332 @@
+"""The population prior of a joint map, and its posterior (Bayesian linear regression).
+
+A user's sensor → angle map differs from the population's (the generic profile) by a spread
+that real calibrations show (docs/subject.md, "Random subjects: the spreads and where they come
+from"). So each joint model is fitted as the posterior mean under a Gaussian prior whose mean is
+the generic profile's map and whose covariance is that between-user spread: with many labels the
+posterior is weighted least squares, with none it is the generic map, and with a few it moves
+from the generic map only as far as the labels can carry it. That replaces the old rules
+"richer models only with three captures per coefficient" and "unlabelled joints keep the generic
+map", and it gives every joint a posterior uncertainty.
+
+Coordinates. A candidate model maps counts ``c`` of its sensors as
+``angle = a + β · φ(c - c̄)``, with ``c̄`` the session's mean counts (the *centre*), so ``a`` is the
+angle at the centre and the linear ``β`` the local slopes there; quadratic terms are products of
+centred counts. The prior is independent per coefficient in these coordinates (:class:`Prior`).
+:func:`to_raw` folds a solution back into the profile's raw-count layout exactly.
+
+Solving. The design is whitened by the prior standard deviations (``z = d · sd``), so the
+prior is the identity and the problem is ridge regression with penalty ``σ²`` (the label noise
+variance): one eigendecomposition of ``zᵀWz`` gives the posterior, the exact leave-one-out
+errors and the marginal likelihood (evidence) at every ``σ²`` at once; ``σ²`` is the
+evidence maximum on :data:`NOISE_GRID_RAD`. Mislabelled frames are handled by iteratively
+reweighted least squares with Tukey's biweight (:data:`TUKEY_C`, scale from the MAD), which
+gives a gross label weight 0: it does not move the fit at all.
+
+Per-row weights (vision confidence) multiply the precision of each label: a label of weight
+``w`` has noise variance ``σ² / w``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from handeyed.profile.format import JointMap, expand_features, quadratic_pairs
+
+#: Between-user spread of a sensor's offset (counts at 0 rad), as a standard deviation in 8-bit
+#: counts: offsets are drawn ±20 counts uniform around the nominal (docs/subject.md,
+#: ``OFFSET_USER_SPREAD``; read off ltaquet-cg3, where the two users' offsets differ by 0–18
+#: counts, median 13), so the sd is 20/√3. ×16 on 12-bit gloves.
+OFFSET_SD_COUNTS_8BIT = 20.0 / np.sqrt(3.0)
+#: Between-user spread of a sensor's gain, as the sd of its logarithm: gains are the nominal
+#: × log-uniform(1/√1.8 .. √1.8) (docs/subject.md, ``GAIN_USER_FACTOR``; ltaquet-cg3: the same
+#: sensor differs between two users by up to ×1.83), so sd(ln g) = ln 1.8 / √12. A map's slope
+#: is 1/gain, so its relative sd is the same.
+GAIN_SD_LOG = float(np.log(1.8) / np.sqrt(12.0))
+#: Prior sd of a coefficient on any sensor that is not the joint's own, in radians of the joint
+#: per radian of what that sensor measures. The documented cross-couplings (docs/subject.md,
+#: counts/rad of coupling over counts/rad of the sensor's gain): abduction ← neighbouring MCPs
+#: 4..20 / 215..300 ≤ 0.09; sensor overlap 0..6 / ~65 ≤ 0.09; thumb-index abd ← TM flexion
+#: 10..40 / 140 ≤ 0.29; palm arch ← ring CMC 15..45 / 118 ≤ 0.38; thumb rotation ← TM
+#: abduction 8..25 / 52 ≤ 0.48. 0.25 holds the typical ones well inside one sd and the largest
+#: within two. It applies to the sensors of the joint's known coupling neighbourhood
+#: (``near``); every other sensor gets :data:`FAR_SD`.
+CROSS_SD = 0.25
+#: Prior sd of a coefficient on a sensor outside the joint's coupling neighbourhood, same
+#: units: no documented coupling reaches that far (docs/subject.md), so it is near zero; not
+#: zero, so a glove's unknown cross-talk can still be learnt from many labels.
+FAR_SD = 0.02
+#: Prior sd of a quadratic coefficient, in radians per (radian of the two sensors' primaries)²:
+#: bend sensors saturate, curvature = gain × uniform(−0.12 .. 0.03) per rad (docs/subject.md,
+#: ``CURVATURE_FRACTION``), whose RMS is 0.063; 0.08 allows for the inverse map's own bow.
+CURVATURE_SD = 0.08
+#: Prior sd, in radians, of a joint's angle at the centre when its own sensors are faulty and
+#: the map is implied by other joints' sensors (a proxy): the long fingers share one closure
+#: level within about ±0.08 and 6 % of postures have one finger on its own (docs/subject.md,
+#: "Postures are built from synergies"), so the proxy may be off by tens of degrees.
+PROXY_ANGLE_SD_RAD = 0.5
+#: Prior sd of the coefficients taken from a proxy joint's map, relative to them: a finger
+#: follows its neighbour within the synergy's spread, not exactly.
+PROXY_RELATIVE_SD = 0.3
+
+#: Candidate label-noise standard deviations (radians) for the evidence maximum: 0.1° (the
+#: true angles of a synthetic session, quantisation only) to 30° (nothing but noise).
+NOISE_GRID_RAD = np.radians(np.logspace(np.log10(0.1), np.log10(30.0), 28))
+#: Tukey's biweight constant (95 % efficiency under Gaussian noise) and the rounds of IRLS.
+TUKEY_C = 4.685
+IRLS_ROUNDS = 8
+#: Fewer labels than this and a robust scale (MAD) is too unsteady: no reweighting.
+ROBUST_MIN_N = 12
+#: Floor of the robust scale, radians: near-perfect labels (MAD ≈ 0) must not make
+#: quantisation noise look gross.
+ROBUST_SCALE_FLOOR_RAD = float(np.radians(0.5))
+MAD_TO_SIGMA = 1.4826
+
+
+@dataclass(frozen=True)
+class Prior:
+    """Gaussian prior of one joint model in centred coordinates.
+
+    ``mean`` and ``sd`` are ``(1 + p,)``: the angle at ``centre`` (radians) first, then one per
+    feature of ``features`` over the centred counts (radians per count, per count² for the
+    quadratic terms). ``centre`` ``(k,)`` counts of the model's sensors.
+    """
+
+    mean: np.ndarray
+    sd: np.ndarray
+    centre: np.ndarray
+    features: str
+
+    def design(self, counts: np.ndarray) -> np.ndarray:
+        """``(n, 1 + p)`` design rows for counts ``(n, k)`` of the model's sensors."""
+        phi = expand_features(self.features, np.asarray(counts, dtype=float) - self.centre)
+        return np.column_stack([np.ones(len(phi)), phi])
+
+
+def sensor_scales(generic: Mapping[str, JointMap]) -> dict[str, float]:
+    """Radians per count of each sensor in the population: the largest |coefficient| the
+    generic profile gives it (its own joint's slope, 1/gain). A sensor no map uses gets the
+    median of the others."""
+    out: dict[str, float] = {}
+    for jm in generic.values():
+        if jm.features != "linear":
+            continue
+        for s, c in zip(jm.sensors, jm.coef, strict=False):
+            out[s] = max(out.get(s, 0.0), abs(float(c)))
+    return out
+
+
+def _scale_of(scales: Mapping[str, float], sensor: str, bits: int) -> float:
+    if sensor in scales:
+        return scales[sensor]
+    if scales:
+        return float(np.median(list(scales.values())))
+    return (1.0 / 70.0) / (16.0 if bits == 12 else 1.0)  # a flexion sensor's 1/gain
+
+
+def build_prior(
+    sensors: tuple[str, ...],
+    features: str,
+    centre: np.ndarray,
+    own: JointMap | None,
+    scales: Mapping[str, float],
+    bits: int,
+    *,
+    near: frozenset[str] | None = None,
+    proxy: bool = False,
+) -> Prior:
+    """The prior of a model over ``sensors`` with ``features``, centred at ``centre`` counts.
+
+    ``own`` is the population's map of the joint (the generic profile's entry; for a joint
+    whose sensors are faulty, the map of a joint it follows, with ``proxy=True``), or ``None``
+    for a zero-mean prior. Its coefficients are the mean on the sensors it shares with the
+    model; every coefficient gets a cross-coupling sd on top of the between-user gain spread
+    (:data:`CROSS_SD` for the sensors in ``near``, the joint's known coupling neighbourhood,
+    default all of them; :data:`FAR_SD` for the others); the angle at the centre gets the
+    offset and gain spreads of its sensors. When ``own`` uses a sensor the model lacks (it is
+    faulty), or is a proxy, the angle at the centre is only loosely known
+    (:data:`PROXY_ANGLE_SD_RAD`).
+    """
+    k = len(sensors)
+    centre = np.asarray(centre, dtype=float)
+    scale = np.array([_scale_of(scales, s, bits) for s in sensors])
+    offset_sd = OFFSET_SD_COUNTS_8BIT * (16.0 if bits == 12 else 1.0)
+    m_lin = np.zeros(k)
+    a0 = 0.0
+    usable = own is not None and own.model in ("linear", "linear2", "ridge") and \
+        own.features == "linear"  # fmt: skip
+    complete = usable and own is not None and set(own.sensors) <= set(sensors)
+    if usable and own is not None:
+        col = {s: i for i, s in enumerate(sensors)}
+        for s, c in zip(own.sensors, own.coef, strict=True):
+            if s in col:
+                m_lin[col[s]] = own.gain * float(c)
+        a0 = own.gain * float(own.intercept) + float(m_lin @ centre)
+    rel = PROXY_RELATIVE_SD if proxy else GAIN_SD_LOG
+    cross = np.array([CROSS_SD if near is None or s in near else FAR_SD for s in sensors])
+    sd_lin = np.sqrt((rel * m_lin) ** 2 + (cross * scale) ** 2)
+    if complete and not proxy:
+        sd_a = float(np.sqrt(np.sum((offset_sd * m_lin) ** 2) + (GAIN_SD_LOG * a0) ** 2))
+    else:
+        sd_a = PROXY_ANGLE_SD_RAD
+    mean = [np.array([a0]), m_lin]
+    sd = [np.array([max(sd_a, 1e-6)]), sd_lin]
+    if features == "quadratic":
+        pairs = quadratic_pairs(k)
+        mean.append(np.zeros(len(pairs)))
+        sd.append(np.array([CURVATURE_SD * scale[a] * scale[b] for a, b in pairs]))
+    return Prior(np.concatenate(mean), np.concatenate(sd), centre, features)
+
+
+@dataclass(frozen=True)
+class Posterior:
+    """The posterior of one joint model given labels.
+
+    ``theta`` ``(1 + p,)`` posterior mean in the prior's centred coordinates; ``cov``
+    its covariance; ``noise_rad`` the label noise sd (radians) at unit weight, from the
+    evidence maximum (0 without labels); ``loo`` exact leave-one-out errors of the labels
+    (radians); ``robust`` the final Tukey weight of each label (1 = kept in full, 0 = gross).
+    """
+
+    theta: np.ndarray
+    cov: np.ndarray
+    noise_rad: float
+    loo: np.ndarray
+    robust: np.ndarray
+
+    def predict(self, design: np.ndarray) -> np.ndarray:
+        return design @ self.theta
+
+    def sd(self, design: np.ndarray) -> np.ndarray:
+        """Posterior sd (radians) of the mapped angle at each design row (the map's own
+        uncertainty, not the label noise)."""
+        return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", design, self.cov, design), 0.0))
+
+
+@dataclass(frozen=True)
+class _Eig:
+    evals: np.ndarray
+    evecs: np.ndarray
+    proj: np.ndarray  # evecsᵀ zᵀ W r
+    rwr: float
+    n: int
+    log_w: float
+
+
+def _eig(z: np.ndarray, r: np.ndarray, w: np.ndarray) -> _Eig:
+    zw = z * w[:, None]
+    evals, evecs = np.linalg.eigh(zw.T @ z)
+    evals = np.clip(evals, 0.0, None)
+    keep = w > 0
+    return _Eig(evals, evecs, evecs.T @ (zw.T @ r), float(w @ (r * r)), int(keep.sum()),
+                float(np.sum(np.log(w[keep]))))  # fmt: skip
+
+
+def _log_evidence(e: _Eig, s2: np.ndarray) -> np.ndarray:
+    """Log marginal likelihood of the labels at each noise variance ``s2`` (up to a constant)."""
+    lam = e.evals[:, None]
+    quad = (e.rwr - np.sum(e.proj[:, None] ** 2 / (lam + s2[None, :]), axis=0)) / s2
+    logdet = e.n * np.log(s2) - e.log_w + np.sum(np.log1p(lam / s2[None, :]), axis=0)
+    return -0.5 * (quad + logdet)
+
+
+def _solve_u(e: _Eig, s2: float) -> tuple[np.ndarray, np.ndarray]:
+    """Posterior mean and covariance of the whitened coefficients at noise variance ``s2``."""
+    inv = 1.0 / (e.evals + s2)
+    u = e.evecs @ (inv * e.proj)
+    cov = (e.evecs * (s2 * inv)) @ e.evecs.T
+    return u, cov
+
+
+def _weighted_mad(res: np.ndarray, w: np.ndarray) -> float:
+    keep = w > 0
+    if not keep.any():
+        return ROBUST_SCALE_FLOOR_RAD
+    r = res[keep]
+    centre = float(np.median(r))
+    return max(MAD_TO_SIGMA * float(np.median(np.abs(r - centre))), ROBUST_SCALE_FLOOR_RAD)
+
+
+def posterior(
+    design: np.ndarray,
+    y: np.ndarray,
+    w: np.ndarray,
+    prior: Prior,
+    *,
+    robust: bool = True,
+    noise_rad: float | None = None,
+    robust_weights: np.ndarray | None = None,
+) -> Posterior:
+    """The posterior of ``prior`` given labels ``y`` (radians) at ``design`` rows, weights ``w``.
+
+    ``noise_rad`` fixes the label noise sd instead of maximising the evidence, and
+    ``robust_weights`` fixes the Tukey weights instead of iterating (both for cross-validation
+    folds, which reuse the full fit's). With no labels the result is the prior.
+    """
+    n = len(y)
+    sd = prior.sd
+    if n == 0:
+        return Posterior(prior.mean.copy(), np.diag(sd**2), 0.0, np.zeros(0), np.zeros(0))
+    z = design * sd[None, :]
+    r = y - design @ prior.mean
+    rw = np.ones(n) if robust_weights is None else np.asarray(robust_weights, dtype=float)
+
+    def fit(weights: np.ndarray) -> tuple[_Eig, float, np.ndarray, np.ndarray]:
+        e = _eig(z, r, weights)
+        if noise_rad is not None:
+            s2 = float(noise_rad) ** 2
+        elif e.n == 0:
+            s2 = float(NOISE_GRID_RAD[-1] ** 2)
+        else:
+            grid = NOISE_GRID_RAD**2
+            s2 = float(grid[int(np.argmax(_log_evidence(e, grid)))])
+        u, cov_u = _solve_u(e, s2)
+        return e, s2, u, cov_u
+
+    e, s2, u, cov_u = fit(w * rw)
+    if robust and robust_weights is None and n >= ROBUST_MIN_N:
+        for rnd in range(IRLS_ROUNDS):
+            res = r - z @ u
+            scale = _weighted_mad(res, w * (rw > 0))
+            if rnd < 2:  # Huber first: a convex start, so Tukey cannot lock onto a bad fit
+                t = np.abs(res) / (1.345 * scale)
+                new = np.where(t <= 1.0, 1.0, 1.0 / np.maximum(t, 1e-12))
+            else:
+                t = res / (TUKEY_C * scale)
+                new = np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
+            done = rnd >= 2 and np.allclose(new, rw, atol=1e-3)
+            rw = new
+            e, s2, u, cov_u = fit(w * rw)
+            if done:
+                break
+    weights = w * rw
+    res = r - z @ u
+    inv = 1.0 / (e.evals + s2)
+    lev = weights * (((z @ e.evecs) ** 2) @ inv)
+    loo = res / np.maximum(1.0 - lev, 1e-12)
+    theta = prior.mean + sd * u
+    cov = cov_u * np.outer(sd, sd)
+    return Posterior(theta, cov, float(np.sqrt(s2)), loo, rw)
+
+
+def to_raw(prior: Prior, theta: np.ndarray) -> tuple[float, np.ndarray]:
+    """Fold centred coefficients ``theta`` into the profile's ``(intercept, coef)`` over
+    ``φ(c)`` of raw counts: the same angle for every ``c``, exactly."""
+    c = prior.centre
+    k = len(c)
+    a = float(theta[0])
+    lin = np.array(theta[1 : 1 + k], dtype=float)
+    intercept = a - float(lin @ c)
+    if prior.features != "quadratic":
+        return intercept, lin
+    quad = np.array(theta[1 + k :], dtype=float)
+    raw_lin = lin.copy()
+    for q, (i, j) in zip(quad, quadratic_pairs(k), strict=True):
+        # q (c_i - c̄_i)(c_j - c̄_j) = q c_i c_j - q c̄_j c_i - q c̄_i c_j + q c̄_i c̄_j
+        raw_lin[i] -= q * c[j]
+        raw_lin[j] -= q * c[i]
+        intercept += q * c[i] * c[j]
+    return intercept, np.concatenate([raw_lin, quad])
