@@ -84,10 +84,16 @@ _SIMPLICITY = {
 }  # fmt: skip
 #: The calibration file's model name for a fitter model (the file knows four).
 FILE_MODEL = {"coupled": "ridge", "implied": "ridge"}
-#: The labelled captures a joint needs before the models compete by cross-validation; with
-#: fewer, the joint keeps the posterior of the paper's map (the prior carries it; with no
-#: label at all it is the population's map).
+#: The labelled captures a joint needs before its folds are cross-validated at all.
 MIN_CAPTURES = 4
+#: The labels a joint needs before richer models compete with the paper's map by
+#: cross-validation; with fewer, it keeps the posterior of the paper's map (the prior carries
+#: it; with no label at all it is the population's map). Measured on saved ``handeyed
+#: evaluate`` sessions (5–18 vision labels per joint): letting every prior-regularised model
+#: compete made the held-out error worse than the paper's posterior on 3 of 4 subjects
+#: (all joints 2.71 → 2.97°, 3.18 → 3.81°), choosing by evidence instead worse still; with the
+#: oracle's 55 labels per joint the choice helps. A video session has hundreds.
+CHOICE_MIN_LABELS = 30
 #: Weight of the prior DIP/PIP ratio (2/3) when fitting a finger's ratio, in rad² of PIP: as
 #: much as three captures with the PIP at 30°.
 RATIO_PRIOR_RAD2 = 3 * np.radians(30.0) ** 2
@@ -287,6 +293,7 @@ class JointFit:
     sd_deg: float = 0.0
     noise_deg: float = 0.0
     downweighted: int = 0
+    log_evidence: float = 0.0
 
     def entry(self, gain: float = 1.0) -> dict[str, Any]:
         """This fit as a ``joints`` entry of the calibration file."""
@@ -322,7 +329,8 @@ class FitResult:
     sensors are dead); ``excluded_captures`` ``[(capture index, reason)]``; ``dead_sensors``
     ``[(sensor, reason)]`` every faulty sensor (dead, stuck, or not following its joint:
     :mod:`handeyed.calibration.sensor_faults`); ``dip_ratio`` per long finger;
-    ``unfitted`` ``[(joint, reason)]`` for joints left out of the profile; ``notes`` ``{joint: text}`` for fallbacks;
+    ``unfitted`` ``[(joint, reason)]`` for joints left out of the profile; ``notes``
+    ``{joint: text}`` for fallbacks;
     ``excluded_labels`` every ``(capture, joint)`` label left out as gross; ``n_captures`` and
     ``folds`` what the fit saw.
     """
@@ -560,7 +568,7 @@ def _fit_spec(
     fit = JointFit(
         spec.model, spec.sensors, spec.features, intercept, tuple(float(c) for c in coef),
         int(len(y)), rmse_deg, r2, cv, 0.0, spec.note, sd_deg,
-        float(np.degrees(post.noise_rad)), int(np.sum(post.robust < 0.5)),
+        float(np.degrees(post.noise_rad)), int(np.sum(post.robust < 0.5)), post.log_evidence,
     )  # fmt: skip
     # a label the robust loss rejected scores as it would without it: out of the choice
     return fit, np.where(used > 0, oof, np.nan)
@@ -714,7 +722,7 @@ def fit_profile(
     Every model is the posterior mean under the population prior (:mod:`fit_prior`):
     ``population`` is the profile whose maps are the prior mean (``"generic"``: the shipped
     generic profile of this glove; ``None``: no prior, weighted least squares in all but
-    name). A joint with fewer than :data:`MIN_CAPTURES` labels keeps the posterior of its
+    name). A joint with fewer than :data:`CHOICE_MIN_LABELS` labels keeps the posterior of its
     paper map (the population's map when it has none).
 
     ``choose``: ``"cv"`` keeps per joint the model with the lowest ``folds``-fold CV RMSE (with
@@ -785,7 +793,7 @@ def fit_profile(
                 if faulty else "no live sensor for any requested model"  # fmt: skip
             unfitted.append((joint, why))
         else:
-            if len(rows) < MIN_CAPTURES:
+            if len(rows) < CHOICE_MIN_LABELS and choose == "cv":
                 specs = specs[:1]  # too few labels to compare models: the paper's posterior
             y, w = labels[rows, j], w_all[rows, j]
             fold = np.argsort(np.argsort(fold_rank[rows])) % max(min(folds, len(rows)), 1)

@@ -188,7 +188,9 @@ class Posterior:
     ``theta`` ``(1 + p,)`` posterior mean in the prior's centred coordinates; ``cov``
     its covariance; ``noise_rad`` the label noise sd (radians) at unit weight, from the
     evidence maximum (0 without labels); ``loo`` exact leave-one-out errors of the labels
-    (radians); ``robust`` the final Tukey weight of each label (1 = kept in full, 0 = gross).
+    (radians); ``robust`` the final Tukey weight of each label (1 = kept in full, 0 = gross);
+    ``log_evidence`` the log marginal likelihood of the labels under this model and prior (up
+    to a constant shared by every model of the same labels and weights).
     """
 
     theta: np.ndarray
@@ -196,6 +198,7 @@ class Posterior:
     noise_rad: float
     loo: np.ndarray
     robust: np.ndarray
+    log_evidence: float = 0.0
 
     def predict(self, design: np.ndarray) -> np.ndarray:
         return design @ self.theta
@@ -309,7 +312,8 @@ def posterior(
     loo = res / np.maximum(1.0 - lev, 1e-12)
     theta = prior.mean + sd * u
     cov = cov_u * np.outer(sd, sd)
-    return Posterior(theta, cov, float(np.sqrt(s2)), loo, rw)
+    evidence = float(_log_evidence(e, np.array([s2]))[0])
+    return Posterior(theta, cov, float(np.sqrt(s2)), loo, rw, evidence)
 
 
 def to_raw(prior: Prior, theta: np.ndarray) -> tuple[float, np.ndarray]:
