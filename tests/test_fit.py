@@ -222,9 +222,9 @@ def test_dead_sensors_are_detected_and_never_used():
     for fits in result.per_model.values():
         for joint, fit in fits.items():
             assert not set(fit.sensors) & set(dead), joint
-    # a joint whose only paper sensor is dead falls back to ridge over the live sensors
-    assert result.paper["index_pip"] == "ridge"
-    assert "dead" in result.notes["index_pip"]
+    # a joint whose only paper sensor is dead is implied by the rest of the hand
+    assert result.paper["index_pip"] == result.chosen["index_pip"] == "implied"
+    assert "faulty" in result.notes["index_pip"]
     assert result.fit_of("index_pip").cv_rmse_deg < 8.0  # DIP and MCP still tell a lot
 
 
@@ -241,8 +241,15 @@ def test_nan_labels_are_skipped_per_joint():
     result = fit_profile(FitData(data.sensors, data.counts, angles))
     assert result.fit_of("index_mcp").n == 100
     assert result.fit_of("middle_mcp").n == 150
-    assert "wrist_yaw" not in result.profile["joints"]
-    assert dict(result.unfitted)["wrist_yaw"].startswith("0 labelled")
+    # never measured: the population prior alone, i.e. the generic map, with its spread
+    from handeyed.profile import load_generic_profile
+
+    generic = load_generic_profile("cg2-22").joints["wrist_yaw"]
+    entry = result.profile["joints"]["wrist_yaw"]
+    assert entry["fit"]["n"] == 0 and entry["sensors"] == list(generic.sensors)
+    assert entry["intercept"] == pytest.approx(generic.intercept, abs=1e-12)
+    assert entry["coef"] == pytest.approx(generic.coef, abs=1e-15)
+    assert entry["fit"]["sd_deg"] > 5.0
 
 
 def test_confidence_weights_are_honoured():
@@ -329,7 +336,7 @@ def test_profile_format_fields(linear_fit):
     assert set(p["joints"]) == set(JOINT_NAMES)
     entry = p["joints"]["index_mcp"]
     assert entry["sensors"] == ["index_mcp"] and len(entry["coef"]) == 1
-    assert set(entry["fit"]) == {"n", "rmse_deg", "r2", "cv_rmse_deg"}
+    assert set(entry["fit"]) == {"n", "rmse_deg", "r2", "cv_rmse_deg", "sd_deg", "noise_deg"}
 
 
 def test_choose_paper_gives_the_paper_models(linear_fit):
@@ -375,7 +382,7 @@ def test_report_text_names_joints_models_exclusions_and_dead_sensors():
     for capture, _ in truth.outliers:
         assert f"#{capture}:" in text
     assert "wrist_yaw: did not move" in text
-    assert "ridge over the live sensors" in text
+    assert "wrist_yaw: paper sensor wrist_yaw faulty: implied by wrist_pitch" in text
 
 
 def test_plot_report_writes_a_readable_png(tmp_path, curved_fit):
@@ -393,17 +400,15 @@ def test_plot_report_writes_a_readable_png(tmp_path, curved_fit):
 
 
 def test_report_says_what_the_stream_does_with_unfitted_joints():
-    """Joints without labels keep the fallback map when the profile has one, else they are 0."""
-    import dataclasses
-
+    """Joints the fit leaves out keep the fallback map when the profile has one, else they
+    are 0. (Joints merely without labels are fitted: the prior's posterior.)"""
     from handeyed.calibration.refit import with_fallback
     from handeyed.calibration.report import format_report
     from handeyed.profile import Profile, load_generic_profile
 
     data, _ = synthetic_fit_data(80, seed=5)
-    angles = data.angles.copy()
-    angles[:, JOINT_INDEX["pinky_cmc"]] = np.nan  # no view labels it
-    result = fit_profile(dataclasses.replace(data, angles=angles))
+    # a model set without palm_arch's joint maps: pinky_cmc has no candidate
+    result = fit_profile(data, models=("linear2",))
     assert "pinky_cmc" in dict(result.unfitted)
     bare = format_report(result)
     assert "pinky_cmc: " in bare and "published as 0.0" in bare.split("pinky_cmc: ")[1].splitlines()[0]

@@ -94,6 +94,10 @@ MIN_CAPTURES = 4
 #: (all joints 2.71 → 2.97°, 3.18 → 3.81°), choosing by evidence instead worse still; with the
 #: oracle's 55 labels per joint the choice helps. A video session has hundreds.
 CHOICE_MIN_LABELS = 30
+#: A simpler model within this fraction of the best CV mean squared error (on top of one
+#: standard error) is kept: a 1 % (0.5 % of RMSE) gain is not worth a richer map, and with the
+#: robust loss the paired per-label errors can be nearly identical, making the SE vanish.
+CHOICE_TIE_FRACTION = 0.01
 #: Weight of the prior DIP/PIP ratio (2/3) when fitting a finger's ratio, in rad² of PIP: as
 #: much as three captures with the PIP at 30°.
 RATIO_PRIOR_RAD2 = 3 * np.radians(30.0) ** 2
@@ -536,14 +540,14 @@ def _weighted_stats(y: np.ndarray, err: np.ndarray, w: np.ndarray) -> tuple[floa
 
 def _fit_spec(
     spec: _Spec, prior: Prior, x_all: np.ndarray, rows: np.ndarray, col: dict[str, int],
-    y: np.ndarray, w: np.ndarray, fold: np.ndarray, folds: int,
+    y: np.ndarray, w: np.ndarray, fold: np.ndarray, folds: int, robust: bool = True,
 ) -> tuple[JointFit, np.ndarray]:  # fmt: skip
     """Posterior fit plus cross-validation of one candidate on the labelled ``rows`` of one
     joint. The folds reuse the full fit's noise level and robust weights, so cross-validation
     costs one small eigendecomposition per fold."""
     x_model = x_all[:, [col[s] for s in spec.sensors]]
     design = prior.design(x_model[rows])
-    post = posterior(design, y, w, prior)
+    post = posterior(design, y, w, prior, robust=robust)
     intercept, coef = to_raw(prior, post.theta)
     used = w * post.robust
     if len(y):
@@ -589,7 +593,7 @@ def _choose(cands: list[tuple[JointFit, np.ndarray]], w: np.ndarray) -> int:
             break
         diff = sq[i] - sq[best]
         se = float(np.std(diff)) / np.sqrt(max(len(diff) - 1, 1))
-        if mse[i] - mse[best] <= se:
+        if mse[i] - mse[best] <= se + CHOICE_TIE_FRACTION * mse[best]:
             keep = i
             break
     return keep
@@ -716,14 +720,16 @@ def fit_profile(
     seed: int = 0,
     progress: Progress | None = None,
     population: Profile | None | str = "generic",
+    robust: bool = True,
 ) -> FitResult:
     """Fit every joint of ``data`` with every model in ``models`` and build a profile.
 
     Every model is the posterior mean under the population prior (:mod:`fit_prior`):
     ``population`` is the profile whose maps are the prior mean (``"generic"``: the shipped
     generic profile of this glove; ``None``: no prior, weighted least squares in all but
-    name). A joint with fewer than :data:`CHOICE_MIN_LABELS` labels keeps the posterior of its
-    paper map (the population's map when it has none).
+    name); ``robust`` reweights mislabelled frames by Tukey's biweight (``False``: plain
+    Gaussian likelihood). A joint with fewer than :data:`CHOICE_MIN_LABELS` labels keeps the
+    posterior of its paper map (the population's map when it has none).
 
     ``choose``: ``"cv"`` keeps per joint the model with the lowest ``folds``-fold CV RMSE (with
     the one-SE preference for simpler models); ``"paper"`` keeps the paper's map; any model name
@@ -744,6 +750,10 @@ def fit_profile(
     w_all = np.ones_like(labels) if data.weights is None else np.array(data.weights, dtype=float)
     labels[~(w_all > 0) | ~np.isfinite(w_all)] = np.nan  # confidence 0 = not measured
     w_all = np.where(np.isfinite(labels), w_all, 0.0)
+    if not np.isfinite(labels).any():
+        raise CalibrationError(
+            "no joint could be fitted: the captures carry no label (every angle NaN or weight 0)"
+        )
     dead = find_sensor_faults(x_all, labels, data.sensors, data.max_count)
     live = set(data.sensors) - {name for name, _ in dead}
     excluded, excluded_labels = _exclude_gross(data, labels, w_all, live)
@@ -798,7 +808,9 @@ def fit_profile(
             y, w = labels[rows, j], w_all[rows, j]
             fold = np.argsort(np.argsort(fold_rank[rows])) % max(min(folds, len(rows)), 1)
             cands = [
-                _fit_spec(sp, context.prior(joint, sp, col), x_all, rows, col, y, w, fold, folds)
+                _fit_spec(
+                    sp, context.prior(joint, sp, col), x_all, rows, col, y, w, fold, folds, robust
+                )
                 for sp in specs
             ]
             for (fit, _), spec in zip(cands, specs, strict=True):

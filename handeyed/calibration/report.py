@@ -55,7 +55,8 @@ def format_report(result: FitResult, profile: Profile | None = None) -> str:
         f"({glove['hand']}, {len(glove['sensors'])} sensors, {glove['bits']}-bit), "
         f"{result.n_captures} captures, {result.folds}-fold CV",
         "",
-        f"{'joint':<14} {'model':<7} {'n':>4} {'RMSE°':>6} {'R²':>6} {'CV°':>6} | "
+        f"{'joint':<14} {'model':<7} {'n':>4} {'RMSE°':>6} {'R²':>6} {'CV°':>6} {'sd°':>5} "
+        f"{'noise°':>6} | "
         f"{'CV° linear':>10} {'linear2':>7} {'coupled':>7} {'ridge':>6} {'poly':>6} | sensors",
     ]
     lines.append("-" * len(lines[-1]))
@@ -68,7 +69,8 @@ def format_report(result: FitResult, profile: Profile | None = None) -> str:
             sensors = f"{result.dip_ratio[JOINT_BY_NAME[joint].finger]:.3f} × {DIP_OF_PIP[joint]}"
         lines.append(
             f"{joint:<14} {fit.model:<7} {fit.n:>4} {fit.rmse_deg:6.2f} {fit.r2:6.3f} "
-            f"{fit.cv_rmse_deg:6.2f} | {_cv(result, joint, 'linear'):>10} "
+            f"{fit.cv_rmse_deg:6.2f} {fit.sd_deg:5.2f} {fit.noise_deg:6.2f} | "
+            f"{_cv(result, joint, 'linear'):>10} "
             f"{_cv(result, joint, 'linear2'):>7} {_cv(result, joint, 'coupled'):>7} "
             f"{_cv(result, joint, 'ridge'):>6} "
             f"{_cv(result, joint, 'poly'):>6} | {sensors}"
@@ -84,10 +86,10 @@ def format_report(result: FitResult, profile: Profile | None = None) -> str:
     sections: list[tuple[str, list[str]]] = [
         ("Excluded captures", [f"#{i}: {why}" for i, why in result.excluded_captures]),
         (
-            "Dead sensors (left out of every model)",
+            "Faulty sensors (dead, stuck or not following their joint; left out of every model)",
             [f"{s}: {why}" for s, why in result.dead_sensors],
         ),
-        ("Fallbacks", [f"{j}: {note}" for j, note in result.notes.items() if "dead" in note]),
+        ("Fallbacks", [f"{j}: {note}" for j, note in result.notes.items() if "faulty" in note]),
         (
             "Not fitted",
             [f"{j}: {why}; {_fate(j, profile)}" for j, why in result.unfitted],
@@ -253,7 +255,7 @@ def plot_report(result: FitResult, data: FitData, path: str | os.PathLike[str]) 
              f"  {result.n_captures} captures, {result.folds}-fold CV")  # fmt: skip
     cv2.putText(sheet, title, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.65, _INK, 1, cv2.LINE_AA)
     dead = ", ".join(s for s, _ in result.dead_sensors) or "none"
-    sub = (f"dead sensors: {dead}   excluded captures: {len(result.excluded_captures)}   "
+    sub = (f"faulty sensors: {dead}   excluded captures: {len(result.excluded_captures)}   "
            "blue: captures  red: fit  x: excluded label")  # fmt: skip
     cv2.putText(sheet, sub, (10, 46), cv2.FONT_HERSHEY_SIMPLEX, 0.45, _INK, 1, cv2.LINE_AA)
     for k, joint in enumerate(joints):
