@@ -97,7 +97,8 @@ class ActiveCalibration:
     """What ``status`` says about the calibration in use: ``source`` is where the choice of it
     came from (``config``: ``[calibration] active`` or ``--profile``; ``remembered``: the last
     switch, kept across restarts in the profile directory; or the request that switched),
-    ``remembered`` whether the choice survives a restart and why not."""
+    ``remembered`` whether the choice survives a restart and why not; ``faulty_sensors`` the
+    sensors the profile's fit found dead or stuck (sensor → reason; no joint reads them)."""
 
     id: str
     name: str
@@ -107,6 +108,7 @@ class ActiveCalibration:
     remembered: str | None = None
     last_error: str | None = None
     last_error_at_ns: int | None = None
+    faulty_sensors: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -408,7 +410,7 @@ class Daemon:
         remembered = self.calibration.remembered if self.calibration is not None else None
         self.calibration = ActiveCalibration(
             id=profile.id, name=self.active_name, path=str(path), loaded_at_ns=time.time_ns(),
-            source=source, remembered=remembered,
+            source=source, remembered=remembered, faulty_sensors=dict(profile.faulty_sensors),
         )  # fmt: skip
 
     async def _remember(self, name: str) -> None:

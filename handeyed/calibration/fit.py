@@ -51,6 +51,7 @@ from handeyed.hand import (
     JOINT_BY_NAME,
     JOINT_NAMES,
     LONG_FINGERS,
+    SENSOR_PRIMARY,
     SENSORS_22,
     JointGroup,
 )
@@ -501,9 +502,10 @@ class _PriorContext:
         near = frozenset(
             (*paper_sensors_of_joint(joint), *POLY_SENSORS.get(joint, ()))
         ) | (frozenset(spec.sensors) if spec.model == "implied" else frozenset())
+        mine = frozenset(s for s in spec.sensors if joint in SENSOR_PRIMARY[s])
         prior = build_prior(
             spec.sensors, spec.features, centre, own, self.scales, self.bits,
-            near=near, proxy=bool(spec.proxy),
+            near=near, own_sensors=mine, proxy=bool(spec.proxy),
         )  # fmt: skip
         if not self.generic:
             return Prior(prior.mean, prior.sd * FLAT_PRIOR_SD_FACTOR, prior.centre, prior.features)
@@ -562,7 +564,8 @@ def _fit_spec(
             continue
         part = posterior(
             design[train], y[train], w[train], prior,
-            noise_rad=post.noise_rad, robust_weights=post.robust[train],
+            noise_rad=post.noise_rad, prior_scale=post.prior_scale,
+            robust_weights=post.robust[train],
         )  # fmt: skip
         oof[test] = y[test] - part.predict(design[test])
     ok = np.isfinite(oof) & (used > 0)

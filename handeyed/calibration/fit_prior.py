@@ -75,6 +75,20 @@ PROXY_RELATIVE_SD = 0.3
 #: Candidate label-noise standard deviations (radians) for the evidence maximum: 0.1° (the
 #: true angles of a synthetic session, quantisation only) to 30° (nothing but noise).
 NOISE_GRID_RAD = np.radians(np.logspace(np.log10(0.1), np.log10(30.0), 28))
+#: A weak scaled-inverse-χ² prior on the label noise variance, so that three labels cannot claim
+#: a noise of 0.1° (and with it the certainty to override the population): ``NOISE_PRIOR_DOF``
+#: pseudo-labels at ``NOISE_PRIOR_RAD``, the vision label error of a still capture
+#: (``handeyed evaluate``'s ``vision.label_rmse_deg``: 1–3° by group). Hundreds of labels
+#: outweigh it.
+NOISE_PRIOR_RAD = float(np.radians(2.0))
+NOISE_PRIOR_DOF = 3.0
+#: Factors the prior's sds may be widened by, chosen with the noise by the evidence: the
+#: between-user spread is read off few real users (two in ltaquet-cg3), so a user outside it
+#: must be able to show so with enough labels, instead of being pulled to the population.
+#: Each doubling costs ``PRIOR_SCALE_PENALTY`` nats of log prior, so with a handful of labels
+#: the population's spread stands.
+PRIOR_SCALE_GRID = np.array([1.0, 2.0, 4.0, 8.0, 16.0, 32.0])
+PRIOR_SCALE_PENALTY = 2.0
 #: Tukey's biweight constant (95 % efficiency under Gaussian noise) and the rounds of IRLS.
 TUKEY_C = 4.685
 IRLS_ROUNDS = 8
@@ -136,6 +150,7 @@ def build_prior(
     bits: int,
     *,
     near: frozenset[str] | None = None,
+    own_sensors: frozenset[str] = frozenset(),
     proxy: bool = False,
 ) -> Prior:
     """The prior of a model over ``sensors`` with ``features``, centred at ``centre`` counts.
@@ -145,9 +160,10 @@ def build_prior(
     for a zero-mean prior. Its coefficients are the mean on the sensors it shares with the
     model; every coefficient gets a cross-coupling sd on top of the between-user gain spread
     (:data:`CROSS_SD` for the sensors in ``near``, the joint's known coupling neighbourhood,
-    default all of them; :data:`FAR_SD` for the others); the angle at the centre gets the
-    offset and gain spreads of its sensors. When ``own`` uses a sensor the model lacks (it is
-    faulty), or is a proxy, the angle at the centre is only loosely known
+    default all of them; :data:`FAR_SD` for the others; none for ``own_sensors``, the sensors
+    that measure the joint itself, whose slope varies by the gain spread); the angle at the
+    centre gets the offset and gain spreads of its sensors. When ``own`` uses a sensor the
+    model lacks (it is faulty), or is a proxy, the angle at the centre is only loosely known
     (:data:`PROXY_ANGLE_SD_RAD`).
     """
     k = len(sensors)
@@ -166,7 +182,12 @@ def build_prior(
                 m_lin[col[s]] = own.gain * float(c)
         a0 = own.gain * float(own.intercept) + float(m_lin @ centre)
     rel = PROXY_RELATIVE_SD if proxy else GAIN_SD_LOG
-    cross = np.array([CROSS_SD if near is None or s in near else FAR_SD for s in sensors])
+    cross = np.array([
+        0.0 if s in own_sensors and complete and not proxy
+        else CROSS_SD if near is None or s in near
+        else FAR_SD
+        for s in sensors
+    ])  # fmt: skip
     sd_lin = np.sqrt((rel * m_lin) ** 2 + (cross * scale) ** 2)
     if complete and not proxy:
         sd_a = float(np.sqrt(np.sum((offset_sd * m_lin) ** 2) + (GAIN_SD_LOG * a0) ** 2))
@@ -190,7 +211,8 @@ class Posterior:
     evidence maximum (0 without labels); ``loo`` exact leave-one-out errors of the labels
     (radians); ``robust`` the final Tukey weight of each label (1 = kept in full, 0 = gross);
     ``log_evidence`` the log marginal likelihood of the labels under this model and prior (up
-    to a constant shared by every model of the same labels and weights).
+    to a constant shared by every model of the same labels and weights); ``prior_scale`` the
+    factor the evidence widened the prior's sds by (1: the population's spread).
     """
 
     theta: np.ndarray
@@ -199,6 +221,7 @@ class Posterior:
     loo: np.ndarray
     robust: np.ndarray
     log_evidence: float = 0.0
+    prior_scale: float = 1.0
 
     def predict(self, design: np.ndarray) -> np.ndarray:
         return design @ self.theta
@@ -236,6 +259,11 @@ def _log_evidence(e: _Eig, s2: np.ndarray) -> np.ndarray:
     return -0.5 * (quad + logdet)
 
 
+def _widened(e: _Eig, tau: float) -> _Eig:
+    """``e`` for the prior's sds × ``tau`` (the whitened design scales by ``tau``)."""
+    return _Eig(e.evals * tau * tau, e.evecs, e.proj * tau, e.rwr, e.n, e.log_w)
+
+
 def _solve_u(e: _Eig, s2: float) -> tuple[np.ndarray, np.ndarray]:
     """Posterior mean and covariance of the whitened coefficients at noise variance ``s2``."""
     inv = 1.0 / (e.evals + s2)
@@ -261,13 +289,15 @@ def posterior(
     *,
     robust: bool = True,
     noise_rad: float | None = None,
+    prior_scale: float | None = None,
     robust_weights: np.ndarray | None = None,
 ) -> Posterior:
     """The posterior of ``prior`` given labels ``y`` (radians) at ``design`` rows, weights ``w``.
 
-    ``noise_rad`` fixes the label noise sd instead of maximising the evidence, and
-    ``robust_weights`` fixes the Tukey weights instead of iterating (both for cross-validation
-    folds, which reuse the full fit's). With no labels the result is the prior.
+    ``noise_rad`` and ``prior_scale`` fix the label noise sd and the prior's widening instead
+    of maximising the evidence, and ``robust_weights`` fixes the Tukey weights instead of
+    iterating (all three for cross-validation folds, which reuse the full fit's). With no
+    labels the result is the prior.
     """
     n = len(y)
     sd = prior.sd
@@ -277,19 +307,35 @@ def posterior(
     r = y - design @ prior.mean
     rw = np.ones(n) if robust_weights is None else np.asarray(robust_weights, dtype=float)
 
-    def fit(weights: np.ndarray) -> tuple[_Eig, float, np.ndarray, np.ndarray]:
-        e = _eig(z, r, weights)
-        if noise_rad is not None:
-            s2 = float(noise_rad) ** 2
-        elif e.n == 0:
-            s2 = float(NOISE_GRID_RAD[-1] ** 2)
-        else:
-            grid = NOISE_GRID_RAD**2
-            s2 = float(grid[int(np.argmax(_log_evidence(e, grid)))])
-        u, cov_u = _solve_u(e, s2)
-        return e, s2, u, cov_u
+    grid = NOISE_GRID_RAD**2
+    log_prior_noise = -(NOISE_PRIOR_DOF / 2 + 1) * np.log(grid) \
+        - NOISE_PRIOR_DOF * NOISE_PRIOR_RAD**2 / (2 * grid)  # fmt: skip
 
-    e, s2, u, cov_u = fit(w * rw)
+    def fit(weights: np.ndarray) -> tuple[_Eig, float, float, np.ndarray, np.ndarray]:
+        base = _eig(z, r, weights)
+        taus = PRIOR_SCALE_GRID if prior_scale is None else np.array([prior_scale])
+        best: tuple[float, float, float] | None = None  # (score, tau, s2)
+        for tau in taus:
+            e = _widened(base, float(tau))
+            if noise_rad is not None:
+                s2s = np.array([float(noise_rad) ** 2])
+                score = np.zeros(1) if prior_scale is not None else _log_evidence(e, s2s)
+            elif e.n == 0:
+                s2s, score = grid[-1:], np.zeros(1)
+            else:
+                s2s, score = grid, _log_evidence(e, grid) + log_prior_noise
+            score = score - PRIOR_SCALE_PENALTY * np.log2(tau) ** 2
+            k = int(np.argmax(score))
+            if best is None or score[k] > best[0]:
+                best = (float(score[k]), float(tau), float(s2s[k]))
+        assert best is not None
+        _, tau, s2 = best
+        e = _widened(base, tau)
+        u, cov_u = _solve_u(e, s2)
+        return e, tau, s2, u, cov_u
+
+    e, tau, s2, u, cov_u = fit(w * rw)
+    z = z * tau  # the whitened design of the chosen widening
     if robust and robust_weights is None and n >= ROBUST_MIN_N:
         for rnd in range(IRLS_ROUNDS):
             res = r - z @ u
@@ -302,7 +348,9 @@ def posterior(
                 new = np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
             done = rnd >= 2 and np.allclose(new, rw, atol=1e-3)
             rw = new
-            e, s2, u, cov_u = fit(w * rw)
+            z = z / tau
+            e, tau, s2, u, cov_u = fit(w * rw)
+            z = z * tau
             if done:
                 break
     weights = w * rw
@@ -310,10 +358,10 @@ def posterior(
     inv = 1.0 / (e.evals + s2)
     lev = weights * (((z @ e.evecs) ** 2) @ inv)
     loo = res / np.maximum(1.0 - lev, 1e-12)
-    theta = prior.mean + sd * u
-    cov = cov_u * np.outer(sd, sd)
+    theta = prior.mean + tau * sd * u
+    cov = cov_u * np.outer(tau * sd, tau * sd)
     evidence = float(_log_evidence(e, np.array([s2]))[0])
-    return Posterior(theta, cov, float(np.sqrt(s2)), loo, rw, evidence)
+    return Posterior(theta, cov, float(np.sqrt(s2)), loo, rw, evidence, tau)
 
 
 def to_raw(prior: Prior, theta: np.ndarray) -> tuple[float, np.ndarray]:

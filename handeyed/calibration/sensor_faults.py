@@ -7,8 +7,10 @@ A sensor is *faulty* when it carries no information about the joint it sits on:
 - or it does not follow its joint: the labels of what it measures (its
   :data:`handeyed.hand.SENSOR_PRIMARY` combination of joint angles) span at least
   :data:`FOLLOW_MIN_RANGE_RAD` over :data:`FOLLOW_MIN_LABELS` or more captures, yet its counts
-  are uncorrelated with them (``|r|`` < :data:`FOLLOW_MIN_CORRELATION`) — a sensor that reads
-  noise around a constant, or a broken wire picking up its neighbour.
+  are uncorrelated with them *and with every other labelled joint* (``|r|`` <
+  :data:`FOLLOW_MIN_CORRELATION`) — a sensor that reads noise around a constant. The other
+  joints count because a strongly cross-coupled sensor (an abduction sensor pulled by two MCPs)
+  may follow its neighbours more than its own joint and still be healthy.
 
 A faulty sensor is left out of every model; the fitter maps its joint from what the rest of
 the hand implies (:mod:`handeyed.calibration.fit`), and the profile lists it
@@ -56,12 +58,29 @@ def find_sensor_faults(
         x = counts[labelled, i]
         if float(np.ptp(u)) < FOLLOW_MIN_RANGE_RAD:
             continue
-        sx, su = float(np.std(x)), float(np.std(u))
-        r = 0.0 if sx == 0.0 else float(np.mean((x - x.mean()) * (u - u.mean())) / (sx * su))
-        if abs(r) < FOLLOW_MIN_CORRELATION:
+        r = _correlation(x, u)
+        if abs(r) < FOLLOW_MIN_CORRELATION and _follows_nothing(counts[:, i], angles):
             joint = " − ".join(primary) if len(primary) > 1 else next(iter(primary))
             faults[sensor] = (
                 f"does not follow {joint}: its labels span {np.degrees(np.ptp(u)):.0f}° over "
                 f"{int(labelled.sum())} captures but the counts correlate |r| = {abs(r):.2f}"
             )
     return [(s, faults[s]) for s in sensors if s in faults]
+
+
+def _correlation(x: np.ndarray, u: np.ndarray) -> float:
+    sx, su = float(np.std(x)), float(np.std(u))
+    if sx == 0.0 or su == 0.0:
+        return 0.0
+    return float(np.mean((x - x.mean()) * (u - u.mean())) / (sx * su))
+
+
+def _follows_nothing(x: np.ndarray, angles: np.ndarray) -> bool:
+    """True when counts ``x`` correlate with no joint's labels (enough of them, over a range)."""
+    for j in range(angles.shape[1]):
+        rows = np.isfinite(angles[:, j])
+        if rows.sum() < FOLLOW_MIN_LABELS or float(np.ptp(angles[rows, j])) < FOLLOW_MIN_RANGE_RAD:
+            continue
+        if abs(_correlation(x[rows], angles[rows, j])) >= FOLLOW_MIN_CORRELATION:
+            return False
+    return True

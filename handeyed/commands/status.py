@@ -49,6 +49,8 @@ def summary(s: dict[str, Any], prefix: str) -> str:
         f"  profile   {cal.get('name', '?')} ({cal.get('id', '?')}) from {cal.get('path', '?')}"
         + (f", chosen by {cal['source']}" if cal.get("source") else ""),
     ]
+    for sensor, why in (cal.get("faulty_sensors") or {}).items():
+        lines.append(f"  faulty    sensor {sensor}: {why} (its joint is mapped without it)")
     if cal.get("last_error"):
         lines.append(f"  refused   {cal['last_error']}")
     for name, out in (s.get("outputs") or {}).items():
