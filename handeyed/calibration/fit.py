@@ -25,6 +25,7 @@ Pure and CPU-bound: callers on the event loop run it with ``asyncio.to_thread``.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -179,7 +180,8 @@ def _proxy_joints() -> dict[str, str]:
     """The joint whose population map stands in for a joint whose own sensors are faulty.
 
     The long fingers share one closure level (docs/subject.md, synergies), so a finger's MCP or
-    PIP follows its neighbour's; the thumb's MCP and IP flex together. Abduction, the CMC
+    PIP follows its neighbour's; the thumb's MCP and IP flex together. (On a glove with DIP
+    sensors a PIP follows its own DIP first: PIP = DIP / the fitted ratio.) Abduction, the CMC
     joints and the wrist have no such partner: their implied map has a zero-mean prior and
     rests on the labels and the neighbourhood's sensors alone.
     """
@@ -418,8 +420,10 @@ class _Spec:
     features: str
     ridge: bool
     note: str = ""
-    #: the joint whose population map is the prior mean (a faulty-sensor fallback), else ""
+    #: the joint whose population map (× ``proxy_factor``) is the prior mean (a faulty-sensor
+    #: fallback), else ""
     proxy: str = ""
+    proxy_factor: float = 1.0
 
 
 def _fold_ids(n: int, seed: int) -> np.ndarray:
@@ -429,7 +433,10 @@ def _fold_ids(n: int, seed: int) -> np.ndarray:
     return rank
 
 
-def _specs(joint: str, data: FitData, live: set[str], models: Sequence[str]) -> list[_Spec]:
+def _specs(
+    joint: str, data: FitData, live: set[str], models: Sequence[str],
+    dip_ratio: dict[str, float],
+) -> list[_Spec]:  # fmt: skip
     """The candidate models for ``joint`` on this glove with these live sensors."""
     paper = paper_sensors_of(joint, data)
     if not paper:
@@ -438,7 +445,7 @@ def _specs(joint: str, data: FitData, live: set[str], models: Sequence[str]) -> 
     specs: list[_Spec] = []
     alive = tuple(s for s in paper if s in live)
     if not alive:
-        implied = _implied_spec(joint, data, live, paper)
+        implied = _implied_spec(joint, data, live, paper, dip_ratio)
         return [implied] if implied is not None else []
     paper_name = "linear" if len(paper) == 1 else "linear2"
     if paper_name in models:
@@ -460,18 +467,25 @@ def _specs(joint: str, data: FitData, live: set[str], models: Sequence[str]) -> 
 
 
 def _implied_spec(
-    joint: str, data: FitData, live: set[str], paper: tuple[str, ...]
-) -> _Spec | None:
+    joint: str, data: FitData, live: set[str], paper: tuple[str, ...],
+    dip_ratio: dict[str, float],
+) -> _Spec | None:  # fmt: skip
     """The map of a joint whose paper sensors are all faulty: linear over the sensors of the
     joint it follows (:data:`PROXY_JOINT`, whose population map is the prior mean) and its own
     neighbourhood (:data:`POLY_SENSORS`); ``None`` when none of them is alive."""
-    proxy = PROXY_JOINT.get(joint, "")
-    proxy_sensors = JOINT_BY_NAME[proxy].paper_sensors if proxy else ()
-    if not all(s in live for s in proxy_sensors):
+    proxy, factor = PROXY_JOINT.get(joint, ""), 1.0
+    own_dip = joint.replace("_pip", "_dip")
+    if joint.endswith("_pip") and data.measures_dip and own_dip in live:
+        # the hand's own coupling: DIP = ratio × PIP, so PIP = DIP sensor's map / ratio
+        proxy, factor = own_dip, 1.0 / dip_ratio[JOINT_BY_NAME[joint].finger]
+    proxy_sensors = paper_sensors_of(proxy, data) if proxy else ()
+    if not proxy_sensors or not all(s in live for s in proxy_sensors):
         proxy, proxy_sensors = "", ()
-    # the other long fingers' same joint: they share the closure level with this one
+    # the other long fingers' same joint: they share the closure level with this one (not
+    # needed when the finger's own DIP stands in)
     kind = joint.split("_", 1)[1]
-    others = tuple(f"{f}_{kind}" for f in LONG_FINGERS) if kind in ("mcp", "pip") else ()
+    others = tuple(f"{f}_{kind}" for f in LONG_FINGERS) \
+        if kind in ("mcp", "pip") and proxy != own_dip else ()  # fmt: skip
     hood = tuple(
         s for s in (*POLY_SENSORS.get(joint, ()), *others) if s in live and s in data.sensors
     )
@@ -479,9 +493,10 @@ def _implied_spec(
     if not sensors:
         return None
     dead = ", ".join(paper)
-    via = f"{proxy}'s population map and " if proxy else ""
+    via = f"{proxy}'s population map" + (f" / {1 / factor:.3f}" if factor != 1.0 else "")
+    via = f"{via} and " if proxy else ""
     note = f"paper sensor {dead} faulty: implied by {via}{', '.join(sensors)}"
-    return _Spec("implied", sensors, "linear", True, note, proxy)
+    return _Spec("implied", sensors, "linear", True, note, proxy, factor)
 
 
 @dataclass(frozen=True)
@@ -498,6 +513,8 @@ class _PriorContext:
 
     def prior(self, joint: str, spec: _Spec, col: dict[str, int]) -> Prior:
         own = self.generic.get(spec.proxy or joint)
+        if own is not None and spec.proxy_factor != 1.0:
+            own = dataclasses.replace(own, gain=own.gain * spec.proxy_factor)
         centre = self.centre[[col[s] for s in spec.sensors]]
         near = frozenset(
             (*paper_sensors_of_joint(joint), *POLY_SENSORS.get(joint, ()))
@@ -508,7 +525,7 @@ class _PriorContext:
             near=near, own_sensors=mine, proxy=bool(spec.proxy),
         )  # fmt: skip
         if not self.generic:
-            return Prior(prior.mean, prior.sd * FLAT_PRIOR_SD_FACTOR, prior.centre, prior.features)
+            return dataclasses.replace(prior, sd=prior.sd * FLAT_PRIOR_SD_FACTOR)
         return prior
 
 
@@ -799,15 +816,13 @@ def fit_profile(
     for done, joint in enumerate(targets, start=1):
         j = JOINT_NAMES.index(joint)
         rows = np.flatnonzero(np.isfinite(labels[:, j]))
-        specs = _specs(joint, data, live, models)
+        specs = _specs(joint, data, live, models, dip_ratio)
         if not specs:
             faulty = [s for s in paper_sensors_of(joint, data) if s not in live]
             why = f"sensor {', '.join(faulty)} faulty and nothing else on the hand implies it" \
                 if faulty else "no live sensor for any requested model"  # fmt: skip
             unfitted.append((joint, why))
         else:
-            if len(rows) < CHOICE_MIN_LABELS and choose == "cv":
-                specs = specs[:1]  # too few labels to compare models: the paper's posterior
             y, w = labels[rows, j], w_all[rows, j]
             fold = np.argsort(np.argsort(fold_rank[rows])) % max(min(folds, len(rows)), 1)
             cands = [
@@ -828,7 +843,9 @@ def fit_profile(
             if choose == "cv":
                 # The prior keeps a rich model from swinging on few labels, so every candidate
                 # competes; the one-SE rule still prefers the paper's map when it is as good.
-                pick = cands[_choose(cands, w)][0]
+                # too few labels to compare models: the paper's posterior
+                few = len(rows) < CHOICE_MIN_LABELS
+                pick = cands[0][0] if few else cands[_choose(cands, w)][0]
             elif choose == "paper":
                 pick = paper_fit or cands[0][0]
             else:

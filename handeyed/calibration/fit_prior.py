@@ -106,13 +106,17 @@ class Prior:
 
     ``mean`` and ``sd`` are ``(1 + p,)``: the angle at ``centre`` (radians) first, then one per
     feature of ``features`` over the centred counts (radians per count, per count² for the
-    quadratic terms). ``centre`` ``(k,)`` counts of the model's sensors.
+    quadratic terms). ``centre`` ``(k,)`` counts of the model's sensors. ``widens`` marks the
+    coefficients whose spread the evidence may widen (:data:`PRIOR_SCALE_GRID`): the angle at
+    the centre and the joint's own slopes, whose spread was read off few users; the
+    cross-coupling and curvature terms keep theirs. ``None``: all of them.
     """
 
     mean: np.ndarray
     sd: np.ndarray
     centre: np.ndarray
     features: str
+    widens: np.ndarray | None = None
 
     def design(self, counts: np.ndarray) -> np.ndarray:
         """``(n, 1 + p)`` design rows for counts ``(n, k)`` of the model's sensors."""
@@ -199,7 +203,10 @@ def build_prior(
         pairs = quadratic_pairs(k)
         mean.append(np.zeros(len(pairs)))
         sd.append(np.array([CURVATURE_SD * scale[a] * scale[b] for a, b in pairs]))
-    return Prior(np.concatenate(mean), np.concatenate(sd), centre, features)
+    widens = np.zeros(len(np.concatenate(sd)), dtype=bool)
+    widens[0] = True
+    widens[1 : 1 + k] = [s in own_sensors for s in sensors]
+    return Prior(np.concatenate(mean), np.concatenate(sd), centre, features, widens)
 
 
 @dataclass(frozen=True)
@@ -242,15 +249,6 @@ class _Eig:
     log_w: float
 
 
-def _eig(z: np.ndarray, r: np.ndarray, w: np.ndarray) -> _Eig:
-    zw = z * w[:, None]
-    evals, evecs = np.linalg.eigh(zw.T @ z)
-    evals = np.clip(evals, 0.0, None)
-    keep = w > 0
-    return _Eig(evals, evecs, evecs.T @ (zw.T @ r), float(w @ (r * r)), int(keep.sum()),
-                float(np.sum(np.log(w[keep]))))  # fmt: skip
-
-
 def _log_evidence(e: _Eig, s2: np.ndarray) -> np.ndarray:
     """Log marginal likelihood of the labels at each noise variance ``s2`` (up to a constant)."""
     lam = e.evals[:, None]
@@ -259,9 +257,29 @@ def _log_evidence(e: _Eig, s2: np.ndarray) -> np.ndarray:
     return -0.5 * (quad + logdet)
 
 
-def _widened(e: _Eig, tau: float) -> _Eig:
-    """``e`` for the prior's sds × ``tau`` (the whitened design scales by ``tau``)."""
-    return _Eig(e.evals * tau * tau, e.evecs, e.proj * tau, e.rwr, e.n, e.log_w)
+@dataclass(frozen=True)
+class _Gram:
+    """``zᵀWz``, ``zᵀWr`` and what the evidence needs, at the prior's own sds."""
+
+    gram: np.ndarray
+    zwr: np.ndarray
+    rwr: float
+    n: int
+    log_w: float
+
+
+def _gram(z: np.ndarray, r: np.ndarray, w: np.ndarray) -> _Gram:
+    zw = z * w[:, None]
+    keep = w > 0
+    return _Gram(zw.T @ z, zw.T @ r, float(w @ (r * r)), int(keep.sum()),
+                 float(np.sum(np.log(w[keep]))))  # fmt: skip
+
+
+def _eig_scaled(g: _Gram, scale: np.ndarray) -> _Eig:
+    """The eigensystem of the whitened problem with the prior's sds × ``scale`` (per coef)."""
+    evals, evecs = np.linalg.eigh(g.gram * np.outer(scale, scale))
+    evals = np.clip(evals, 0.0, None)
+    return _Eig(evals, evecs, evecs.T @ (g.zwr * scale), g.rwr, g.n, g.log_w)
 
 
 def _solve_u(e: _Eig, s2: float) -> tuple[np.ndarray, np.ndarray]:
@@ -311,12 +329,17 @@ def posterior(
     log_prior_noise = -(NOISE_PRIOR_DOF / 2 + 1) * np.log(grid) \
         - NOISE_PRIOR_DOF * NOISE_PRIOR_RAD**2 / (2 * grid)  # fmt: skip
 
+    widens = np.ones(len(sd), dtype=bool) if prior.widens is None else prior.widens
+
+    def scale_of(tau: float) -> np.ndarray:
+        return np.where(widens, tau, 1.0)
+
     def fit(weights: np.ndarray) -> tuple[_Eig, float, float, np.ndarray, np.ndarray]:
-        base = _eig(z, r, weights)
+        base = _gram(z, r, weights)
         taus = PRIOR_SCALE_GRID if prior_scale is None else np.array([prior_scale])
         best: tuple[float, float, float] | None = None  # (score, tau, s2)
         for tau in taus:
-            e = _widened(base, float(tau))
+            e = _eig_scaled(base, scale_of(float(tau)))
             if noise_rad is not None:
                 s2s = np.array([float(noise_rad) ** 2])
                 score = np.zeros(1) if prior_scale is not None else _log_evidence(e, s2s)
@@ -330,12 +353,12 @@ def posterior(
                 best = (float(score[k]), float(tau), float(s2s[k]))
         assert best is not None
         _, tau, s2 = best
-        e = _widened(base, tau)
+        e = _eig_scaled(base, scale_of(tau))
         u, cov_u = _solve_u(e, s2)
         return e, tau, s2, u, cov_u
 
     e, tau, s2, u, cov_u = fit(w * rw)
-    z = z * tau  # the whitened design of the chosen widening
+    z = z * scale_of(tau)  # the whitened design of the chosen widening
     if robust and robust_weights is None and n >= ROBUST_MIN_N:
         for rnd in range(IRLS_ROUNDS):
             res = r - z @ u
@@ -348,9 +371,9 @@ def posterior(
                 new = np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
             done = rnd >= 2 and np.allclose(new, rw, atol=1e-3)
             rw = new
-            z = z / tau
+            z = z / scale_of(tau)
             e, tau, s2, u, cov_u = fit(w * rw)
-            z = z * tau
+            z = z * scale_of(tau)
             if done:
                 break
     weights = w * rw
@@ -358,8 +381,9 @@ def posterior(
     inv = 1.0 / (e.evals + s2)
     lev = weights * (((z @ e.evecs) ** 2) @ inv)
     loo = res / np.maximum(1.0 - lev, 1e-12)
-    theta = prior.mean + tau * sd * u
-    cov = cov_u * np.outer(tau * sd, tau * sd)
+    sd_used = sd * scale_of(tau)
+    theta = prior.mean + sd_used * u
+    cov = cov_u * np.outer(sd_used, sd_used)
     evidence = float(_log_evidence(e, np.array([s2]))[0])
     return Posterior(theta, cov, float(np.sqrt(s2)), loo, rw, evidence, tau)
 
