@@ -41,7 +41,14 @@ from handeyed.calibration.fit_models import (
     fit_linear2_paper,
     fit_linear_paper,
 )
-from handeyed.calibration.fit_prior import Prior, build_prior, posterior, sensor_scales, to_raw
+from handeyed.calibration.fit_prior import (
+    Prior,
+    build_prior,
+    cross_validate,
+    posterior,
+    sensor_scales,
+    to_raw,
+)
 from handeyed.calibration.fit_robust import gross_labels
 from handeyed.calibration.sensor_faults import find_sensor_faults
 from handeyed.errors import CalibrationError
@@ -96,6 +103,12 @@ MIN_CAPTURES = 4
 #: (all joints 2.71 → 2.97°, 3.18 → 3.81°), choosing by evidence instead worse still; with the
 #: oracle's 55 labels per joint the choice helps. A video session has hundreds.
 CHOICE_MIN_LABELS = 30
+#: A model richer than the paper's competes only with at least this many labels per
+#: coefficient. The prior keeps a rich model from swinging on few labels, but cross-validation
+#: scores it only inside the poses the calibration covered: on saved sessions with true angles
+#: (55 prompted captures), `ridge` over 22 sensors won CV for ring and pinky abduction
+#: (1.9° vs `coupled` 2.1°) yet was worse on held-out random poses (2.7° vs 1.3°).
+ROWS_PER_COEF = 3
 #: A simpler model within this fraction of the best CV mean squared error (on top of one
 #: standard error) is kept: a 1 % (0.5 % of RMSE) gain is not worth a richer map, and with the
 #: robust loss the paired per-label errors can be nearly identical, making the SE vanish.
@@ -560,13 +573,15 @@ def _weighted_stats(y: np.ndarray, err: np.ndarray, w: np.ndarray) -> tuple[floa
 def _fit_spec(
     spec: _Spec, prior: Prior, x_all: np.ndarray, rows: np.ndarray, col: dict[str, int],
     y: np.ndarray, w: np.ndarray, fold: np.ndarray, folds: int, robust: bool = True,
-) -> tuple[JointFit, np.ndarray]:  # fmt: skip
+    robust_weights: np.ndarray | None = None,
+) -> tuple[JointFit, np.ndarray, np.ndarray]:  # fmt: skip
     """Posterior fit plus cross-validation of one candidate on the labelled ``rows`` of one
-    joint. The folds reuse the full fit's noise level and robust weights, so cross-validation
-    costs one small eigendecomposition per fold."""
+    joint (``robust_weights``: the joint's robust weights, else this fit finds its own);
+    ``(fit, out-of-fold errors, robust weights)``. The folds reuse the full fit's noise level
+    and robust weights, so cross-validation costs one small eigendecomposition per fold."""
     x_model = x_all[:, [col[s] for s in spec.sensors]]
     design = prior.design(x_model[rows])
-    post = posterior(design, y, w, prior, robust=robust)
+    post = posterior(design, y, w, prior, robust=robust, robust_weights=robust_weights)
     intercept, coef = to_raw(prior, post.theta)
     used = w * post.robust
     if len(y):
@@ -574,17 +589,8 @@ def _fit_spec(
     else:
         rmse_deg, r2 = float("nan"), float("nan")
     oof = np.full(len(y), np.nan)
-    for f in range(folds if len(y) >= MIN_CAPTURES else 0):
-        test = fold == f
-        train = ~test
-        if not test.any() or train.sum() < 2:
-            continue
-        part = posterior(
-            design[train], y[train], w[train], prior,
-            noise_rad=post.noise_rad, prior_scale=post.prior_scale,
-            robust_weights=post.robust[train],
-        )  # fmt: skip
-        oof[test] = y[test] - part.predict(design[test])
+    if len(y) >= MIN_CAPTURES:
+        oof = cross_validate(design, y, w, prior, post, fold, folds)
     ok = np.isfinite(oof) & (used > 0)
     cv = _weighted_stats(y[ok], oof[ok], used[ok])[0] if ok.any() else float("nan")
     sd = post.sd(prior.design(x_model))
@@ -595,7 +601,7 @@ def _fit_spec(
         float(np.degrees(post.noise_rad)), int(np.sum(post.robust < 0.5)), post.log_evidence,
     )  # fmt: skip
     # a label the robust loss rejected scores as it would without it: out of the choice
-    return fit, np.where(used > 0, oof, np.nan)
+    return fit, np.where(used > 0, oof, np.nan), post.robust
 
 
 def _choose(cands: list[tuple[JointFit, np.ndarray]], w: np.ndarray) -> int:
@@ -825,12 +831,18 @@ def fit_profile(
         else:
             y, w = labels[rows, j], w_all[rows, j]
             fold = np.argsort(np.argsort(fold_rank[rows])) % max(min(folds, len(rows)), 1)
+            # The robust loss runs once per joint, on its most flexible candidate (the last:
+            # poly where there is one), and every candidate sees those weights: the models
+            # are compared on the same labels, and the reweighting is paid once.
+            priors = [context.prior(joint, sp, col) for sp in specs]
+            judge = _fit_spec(specs[-1], priors[-1], x_all, rows, col, y, w, fold, folds, robust)
+            rw = np.ones(len(rows))
+            if robust and judge[0].n:
+                rw = judge[2]
             cands = [
-                _fit_spec(
-                    sp, context.prior(joint, sp, col), x_all, rows, col, y, w, fold, folds, robust
-                )
-                for sp in specs
-            ]
+                _fit_spec(sp, pr, x_all, rows, col, y, w, fold, folds, robust, rw)[:2]
+                for sp, pr in zip(specs[:-1], priors[:-1], strict=True)
+            ] + [judge[:2]]
             for (fit, _), spec in zip(cands, specs, strict=True):
                 # a fallback that shares a model name with a requested model stays separate
                 per_model.setdefault(fit.model, {}).setdefault(joint, fit)
@@ -843,9 +855,14 @@ def fit_profile(
             if choose == "cv":
                 # The prior keeps a rich model from swinging on few labels, so every candidate
                 # competes; the one-SE rule still prefers the paper's map when it is as good.
-                # too few labels to compare models: the paper's posterior
+                # too few labels to compare models: the paper's posterior; and a richer model
+                # competes only with ROWS_PER_COEF labels per coefficient
+                eligible = [
+                    c for k, c in enumerate(cands)
+                    if k == 0 or len(rows) >= ROWS_PER_COEF * (len(c[0].coef) + 1)
+                ]  # fmt: skip
                 few = len(rows) < CHOICE_MIN_LABELS
-                pick = cands[0][0] if few else cands[_choose(cands, w)][0]
+                pick = cands[0][0] if few else eligible[_choose(eligible, w)][0]
             elif choose == "paper":
                 pick = paper_fit or cands[0][0]
             else:

@@ -91,12 +91,18 @@ PRIOR_SCALE_GRID = np.array([1.0, 2.0, 4.0, 8.0, 16.0, 32.0])
 PRIOR_SCALE_PENALTY = 2.0
 #: Tukey's biweight constant (95 % efficiency under Gaussian noise) and the rounds of IRLS.
 TUKEY_C = 4.685
-IRLS_ROUNDS = 8
+#: The Tukey cutoff is never below this: a label within 15° of the fit is at worst a hard one
+#: for the model (a curled finger where the map bows), not a mislabel, and dropping those
+#: costs accuracy at the ends of the range (seen on saved sessions, true angles: pinky
+#: abduction 1.9° → 3.3° held-out with a 4.685·MAD cutoff alone). Mislabelled frames — a
+#: marker taken for its neighbour, the wrong pose — are off by 20° and more.
+TUKEY_MIN_CUTOFF_RAD = float(np.radians(15.0))
+IRLS_ROUNDS = 6
 #: Fewer labels than this and a robust scale (MAD) is too unsteady: no reweighting.
 ROBUST_MIN_N = 12
 #: Floor of the robust scale, radians: near-perfect labels (MAD ≈ 0) must not make
 #: quantisation noise look gross.
-ROBUST_SCALE_FLOOR_RAD = float(np.radians(0.5))
+ROBUST_SCALE_FLOOR_RAD = float(np.radians(1.0))
 MAD_TO_SIGMA = 1.4826
 
 
@@ -236,7 +242,7 @@ class Posterior:
     def sd(self, design: np.ndarray) -> np.ndarray:
         """Posterior sd (radians) of the mapped angle at each design row (the map's own
         uncertainty, not the label noise)."""
-        return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", design, self.cov, design), 0.0))
+        return np.sqrt(np.maximum(np.sum((design @ self.cov) * design, axis=1), 0.0))
 
 
 @dataclass(frozen=True)
@@ -306,16 +312,15 @@ def posterior(
     prior: Prior,
     *,
     robust: bool = True,
-    noise_rad: float | None = None,
-    prior_scale: float | None = None,
     robust_weights: np.ndarray | None = None,
 ) -> Posterior:
     """The posterior of ``prior`` given labels ``y`` (radians) at ``design`` rows, weights ``w``.
 
-    ``noise_rad`` and ``prior_scale`` fix the label noise sd and the prior's widening instead
-    of maximising the evidence, and ``robust_weights`` fixes the Tukey weights instead of
-    iterating (all three for cross-validation folds, which reuse the full fit's). With no
-    labels the result is the prior.
+    The noise sd and the prior's widening are the evidence maximum; with ``robust`` (and
+    :data:`ROBUST_MIN_N` labels or more) the labels are reweighted by Huber, then Tukey, with
+    the noise and widening held during the reweighting and chosen again for the final weights.
+    ``robust_weights`` gives those weights instead (another model's, so that every candidate
+    of a joint sees the same labels). With no labels the result is the prior.
     """
     n = len(y)
     sd = prior.sd
@@ -323,69 +328,101 @@ def posterior(
         return Posterior(prior.mean.copy(), np.diag(sd**2), 0.0, np.zeros(0), np.zeros(0))
     z = design * sd[None, :]
     r = y - design @ prior.mean
-    rw = np.ones(n) if robust_weights is None else np.asarray(robust_weights, dtype=float)
-
-    grid = NOISE_GRID_RAD**2
-    log_prior_noise = -(NOISE_PRIOR_DOF / 2 + 1) * np.log(grid) \
-        - NOISE_PRIOR_DOF * NOISE_PRIOR_RAD**2 / (2 * grid)  # fmt: skip
-
     widens = np.ones(len(sd), dtype=bool) if prior.widens is None else prior.widens
-
-    def scale_of(tau: float) -> np.ndarray:
-        return np.where(widens, tau, 1.0)
-
-    def fit(weights: np.ndarray) -> tuple[_Eig, float, float, np.ndarray, np.ndarray]:
-        base = _gram(z, r, weights)
-        taus = PRIOR_SCALE_GRID if prior_scale is None else np.array([prior_scale])
-        best: tuple[float, float, float] | None = None  # (score, tau, s2)
-        for tau in taus:
-            e = _eig_scaled(base, scale_of(float(tau)))
-            if noise_rad is not None:
-                s2s = np.array([float(noise_rad) ** 2])
-                score = np.zeros(1) if prior_scale is not None else _log_evidence(e, s2s)
-            elif e.n == 0:
-                s2s, score = grid[-1:], np.zeros(1)
-            else:
-                s2s, score = grid, _log_evidence(e, grid) + log_prior_noise
-            score = score - PRIOR_SCALE_PENALTY * np.log2(tau) ** 2
-            k = int(np.argmax(score))
-            if best is None or score[k] > best[0]:
-                best = (float(score[k]), float(tau), float(s2s[k]))
-        assert best is not None
-        _, tau, s2 = best
-        e = _eig_scaled(base, scale_of(tau))
-        u, cov_u = _solve_u(e, s2)
-        return e, tau, s2, u, cov_u
-
-    e, tau, s2, u, cov_u = fit(w * rw)
-    z = z * scale_of(tau)  # the whitened design of the chosen widening
+    rw = np.ones(n) if robust_weights is None else np.asarray(robust_weights, dtype=float)
+    g = _gram(z, r, w * rw)
+    tau, s2 = _choose_noise_and_widening(g, widens)
+    e, u, cov_u = _solve_at(g, widens, tau, s2)
     if robust and robust_weights is None and n >= ROBUST_MIN_N:
         for rnd in range(IRLS_ROUNDS):
-            res = r - z @ u
-            scale = _weighted_mad(res, w * (rw > 0))
+            res = r - (z * np.where(widens, tau, 1.0)) @ u
+            mad = _weighted_mad(res, w * (rw > 0))
             if rnd < 2:  # Huber first: a convex start, so Tukey cannot lock onto a bad fit
-                t = np.abs(res) / (1.345 * scale)
+                t = np.abs(res) / (1.345 * mad)
                 new = np.where(t <= 1.0, 1.0, 1.0 / np.maximum(t, 1e-12))
             else:
-                t = res / (TUKEY_C * scale)
+                t = res / max(TUKEY_C * mad, TUKEY_MIN_CUTOFF_RAD)
                 new = np.where(np.abs(t) < 1.0, (1.0 - t * t) ** 2, 0.0)
             done = rnd >= 2 and np.allclose(new, rw, atol=1e-3)
             rw = new
-            z = z / scale_of(tau)
-            e, tau, s2, u, cov_u = fit(w * rw)
-            z = z * scale_of(tau)
+            g = _gram(z, r, w * rw)
+            e, u, cov_u = _solve_at(g, widens, tau, s2)
             if done:
                 break
+        tau, s2 = _choose_noise_and_widening(g, widens)
+        e, u, cov_u = _solve_at(g, widens, tau, s2)
+    scale = np.where(widens, tau, 1.0)
+    zs = z * scale
     weights = w * rw
-    res = r - z @ u
+    res = r - zs @ u
     inv = 1.0 / (e.evals + s2)
-    lev = weights * (((z @ e.evecs) ** 2) @ inv)
+    lev = weights * (((zs @ e.evecs) ** 2) @ inv)
     loo = res / np.maximum(1.0 - lev, 1e-12)
-    sd_used = sd * scale_of(tau)
+    sd_used = sd * scale
     theta = prior.mean + sd_used * u
     cov = cov_u * np.outer(sd_used, sd_used)
     evidence = float(_log_evidence(e, np.array([s2]))[0])
     return Posterior(theta, cov, float(np.sqrt(s2)), loo, rw, evidence, tau)
+
+
+def cross_validate(
+    design: np.ndarray, y: np.ndarray, w: np.ndarray, prior: Prior, post: Posterior,
+    fold: np.ndarray, folds: int,
+) -> np.ndarray:  # fmt: skip
+    """Out-of-fold errors (radians) of every label; NaN where a fold left too little to train.
+
+    Each fold's training fit uses the full fit's robust weights, noise and widening; its Gram
+    matrix is the full one minus the held-out rows', so the folds cost one small
+    eigendecomposition each instead of a pass over the data.
+    """
+    oof = np.full(len(y), np.nan)
+    if len(y) == 0:
+        return oof
+    sd = prior.sd
+    z = design * sd[None, :]
+    r = y - design @ prior.mean
+    widens = np.ones(len(sd), dtype=bool) if prior.widens is None else prior.widens
+    weights = w * post.robust
+    full = _gram(z, r, weights)
+    s2 = post.noise_rad**2
+    scale = np.where(widens, post.prior_scale, 1.0)
+    for f in range(folds):
+        test = fold == f
+        if not test.any() or (~test).sum() < 2:
+            continue
+        part = _gram(z[test], r[test], weights[test])
+        train = _Gram(full.gram - part.gram, full.zwr - part.zwr, full.rwr - part.rwr,
+                      full.n - part.n, full.log_w - part.log_w)  # fmt: skip
+        e = _eig_scaled(train, scale)
+        u, _ = _solve_u(e, s2)
+        oof[test] = r[test] - (z[test] * scale) @ u
+    return oof
+
+
+def _choose_noise_and_widening(g: _Gram, widens: np.ndarray) -> tuple[float, float]:
+    """``(widening, noise variance)`` maximising the evidence plus their weak priors."""
+    grid = NOISE_GRID_RAD**2
+    log_prior_noise = -(NOISE_PRIOR_DOF / 2 + 1) * np.log(grid) \
+        - NOISE_PRIOR_DOF * NOISE_PRIOR_RAD**2 / (2 * grid)  # fmt: skip
+    if g.n == 0:
+        return 1.0, float(grid[-1])
+    best = (-np.inf, 1.0, float(grid[-1]))
+    for tau in PRIOR_SCALE_GRID:
+        e = _eig_scaled(g, np.where(widens, tau, 1.0))
+        score = _log_evidence(e, grid) + log_prior_noise \
+            - PRIOR_SCALE_PENALTY * np.log2(tau) ** 2  # fmt: skip
+        k = int(np.argmax(score))
+        if score[k] > best[0]:
+            best = (float(score[k]), float(tau), float(grid[k]))
+    return best[1], best[2]
+
+
+def _solve_at(
+    g: _Gram, widens: np.ndarray, tau: float, s2: float
+) -> tuple[_Eig, np.ndarray, np.ndarray]:
+    e = _eig_scaled(g, np.where(widens, tau, 1.0))
+    u, cov_u = _solve_u(e, s2)
+    return e, u, cov_u
 
 
 def to_raw(prior: Prior, theta: np.ndarray) -> tuple[float, np.ndarray]:

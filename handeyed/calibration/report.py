@@ -56,7 +56,7 @@ def format_report(result: FitResult, profile: Profile | None = None) -> str:
         f"{result.n_captures} captures, {result.folds}-fold CV",
         "",
         f"{'joint':<14} {'model':<7} {'n':>4} {'RMSE°':>6} {'R²':>6} {'CV°':>6} {'sd°':>5} "
-        f"{'noise°':>6} | "
+        f"{'noise°':>6} {'dw':>3} | "
         f"{'CV° linear':>10} {'linear2':>7} {'coupled':>7} {'ridge':>6} {'poly':>6} | sensors",
     ]
     lines.append("-" * len(lines[-1]))
@@ -69,7 +69,8 @@ def format_report(result: FitResult, profile: Profile | None = None) -> str:
             sensors = f"{result.dip_ratio[JOINT_BY_NAME[joint].finger]:.3f} × {DIP_OF_PIP[joint]}"
         lines.append(
             f"{joint:<14} {fit.model:<7} {fit.n:>4} {fit.rmse_deg:6.2f} {fit.r2:6.3f} "
-            f"{fit.cv_rmse_deg:6.2f} {fit.sd_deg:5.2f} {fit.noise_deg:6.2f} | "
+            f"{fit.cv_rmse_deg:6.2f} {fit.sd_deg:5.2f} {fit.noise_deg:6.2f} "
+            f"{fit.downweighted:>3} | "
             f"{_cv(result, joint, 'linear'):>10} "
             f"{_cv(result, joint, 'linear2'):>7} {_cv(result, joint, 'coupled'):>7} "
             f"{_cv(result, joint, 'ridge'):>6} "
