@@ -42,6 +42,7 @@ from handeyed.calibration.fit_models import (
     fit_linear_paper,
 )
 from handeyed.calibration.fit_prior import (
+    Posterior,
     Prior,
     build_prior,
     cross_validate,
@@ -573,15 +574,17 @@ def _weighted_stats(y: np.ndarray, err: np.ndarray, w: np.ndarray) -> tuple[floa
 def _fit_spec(
     spec: _Spec, prior: Prior, x_all: np.ndarray, rows: np.ndarray, col: dict[str, int],
     y: np.ndarray, w: np.ndarray, fold: np.ndarray, folds: int, robust: bool = True,
-    robust_weights: np.ndarray | None = None,
-) -> tuple[JointFit, np.ndarray, np.ndarray]:  # fmt: skip
+    robust_weights: np.ndarray | None = None, prior_scale: float | None = None,
+) -> tuple[JointFit, np.ndarray, Posterior]:  # fmt: skip
     """Posterior fit plus cross-validation of one candidate on the labelled ``rows`` of one
-    joint (``robust_weights``: the joint's robust weights, else this fit finds its own);
-    ``(fit, out-of-fold errors, robust weights)``. The folds reuse the full fit's noise level
-    and robust weights, so cross-validation costs one small eigendecomposition per fold."""
+    joint (``robust_weights`` and ``prior_scale``: the joint's robust weights and prior
+    widening, else this fit finds its own); ``(fit, out-of-fold errors, posterior)``. The
+    folds reuse the full fit's noise level and robust weights, so cross-validation costs one
+    small eigendecomposition per fold."""
     x_model = x_all[:, [col[s] for s in spec.sensors]]
     design = prior.design(x_model[rows])
-    post = posterior(design, y, w, prior, robust=robust, robust_weights=robust_weights)
+    post = posterior(design, y, w, prior, robust=robust, robust_weights=robust_weights,
+                     prior_scale=prior_scale)  # fmt: skip
     intercept, coef = to_raw(prior, post.theta)
     used = w * post.robust
     if len(y):
@@ -601,7 +604,7 @@ def _fit_spec(
         float(np.degrees(post.noise_rad)), int(np.sum(post.robust < 0.5)), post.log_evidence,
     )  # fmt: skip
     # a label the robust loss rejected scores as it would without it: out of the choice
-    return fit, np.where(used > 0, oof, np.nan), post.robust
+    return fit, np.where(used > 0, oof, np.nan), post
 
 
 def _choose(cands: list[tuple[JointFit, np.ndarray]], w: np.ndarray) -> int:
@@ -831,18 +834,17 @@ def fit_profile(
         else:
             y, w = labels[rows, j], w_all[rows, j]
             fold = np.argsort(np.argsort(fold_rank[rows])) % max(min(folds, len(rows)), 1)
-            # The robust loss runs once per joint, on its most flexible candidate (the last:
-            # poly where there is one), and every candidate sees those weights: the models
-            # are compared on the same labels, and the reweighting is paid once.
+            # The robust loss and the prior's widening are found once per joint, on its most
+            # flexible candidate (the last: poly where there is one), and every candidate
+            # uses them: the models are compared on the same labels, at the same cost as one.
             priors = [context.prior(joint, sp, col) for sp in specs]
             judge = _fit_spec(specs[-1], priors[-1], x_all, rows, col, y, w, fold, folds, robust)
-            rw = np.ones(len(rows))
-            if robust and judge[0].n:
-                rw = judge[2]
+            rw = judge[2].robust if robust and len(rows) else np.ones(len(rows))
             cands = [
-                _fit_spec(sp, pr, x_all, rows, col, y, w, fold, folds, robust, rw)[:2]
+                _fit_spec(sp, pr, x_all, rows, col, y, w, fold, folds, robust, rw,
+                          judge[2].prior_scale)[:2]
                 for sp, pr in zip(specs[:-1], priors[:-1], strict=True)
-            ] + [judge[:2]]
+            ] + [judge[:2]]  # fmt: skip
             for (fit, _), spec in zip(cands, specs, strict=True):
                 # a fallback that shares a model name with a requested model stays separate
                 per_model.setdefault(fit.model, {}).setdefault(joint, fit)

@@ -313,6 +313,7 @@ def posterior(
     *,
     robust: bool = True,
     robust_weights: np.ndarray | None = None,
+    prior_scale: float | None = None,
 ) -> Posterior:
     """The posterior of ``prior`` given labels ``y`` (radians) at ``design`` rows, weights ``w``.
 
@@ -320,7 +321,8 @@ def posterior(
     :data:`ROBUST_MIN_N` labels or more) the labels are reweighted by Huber, then Tukey, with
     the noise and widening held during the reweighting and chosen again for the final weights.
     ``robust_weights`` gives those weights instead (another model's, so that every candidate
-    of a joint sees the same labels). With no labels the result is the prior.
+    of a joint sees the same labels), ``prior_scale`` the widening. With no labels the result
+    is the prior.
     """
     n = len(y)
     sd = prior.sd
@@ -331,7 +333,8 @@ def posterior(
     widens = np.ones(len(sd), dtype=bool) if prior.widens is None else prior.widens
     rw = np.ones(n) if robust_weights is None else np.asarray(robust_weights, dtype=float)
     g = _gram(z, r, w * rw)
-    tau, s2 = _choose_noise_and_widening(g, widens)
+    taus = PRIOR_SCALE_GRID if prior_scale is None else np.array([prior_scale])
+    tau, s2 = _choose_noise_and_widening(g, widens, taus)
     e, u, cov_u = _solve_at(g, widens, tau, s2)
     if robust and robust_weights is None and n >= ROBUST_MIN_N:
         for rnd in range(IRLS_ROUNDS):
@@ -349,7 +352,7 @@ def posterior(
             e, u, cov_u = _solve_at(g, widens, tau, s2)
             if done:
                 break
-        tau, s2 = _choose_noise_and_widening(g, widens)
+        tau, s2 = _choose_noise_and_widening(g, widens, taus)
         e, u, cov_u = _solve_at(g, widens, tau, s2)
     scale = np.where(widens, tau, 1.0)
     zs = z * scale
@@ -399,15 +402,17 @@ def cross_validate(
     return oof
 
 
-def _choose_noise_and_widening(g: _Gram, widens: np.ndarray) -> tuple[float, float]:
-    """``(widening, noise variance)`` maximising the evidence plus their weak priors."""
+def _choose_noise_and_widening(
+    g: _Gram, widens: np.ndarray, taus: np.ndarray
+) -> tuple[float, float]:
+    """``(widening among taus, noise variance)`` maximising the evidence plus weak priors."""
     grid = NOISE_GRID_RAD**2
     log_prior_noise = -(NOISE_PRIOR_DOF / 2 + 1) * np.log(grid) \
         - NOISE_PRIOR_DOF * NOISE_PRIOR_RAD**2 / (2 * grid)  # fmt: skip
     if g.n == 0:
         return 1.0, float(grid[-1])
     best = (-np.inf, 1.0, float(grid[-1]))
-    for tau in PRIOR_SCALE_GRID:
+    for tau in taus:
         e = _eig_scaled(g, np.where(widens, tau, 1.0))
         score = _log_evidence(e, grid) + log_prior_noise \
             - PRIOR_SCALE_PENALTY * np.log2(tau) ** 2  # fmt: skip
