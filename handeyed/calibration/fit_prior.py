@@ -334,8 +334,8 @@ def posterior(
     rw = np.ones(n) if robust_weights is None else np.asarray(robust_weights, dtype=float)
     g = _gram(z, r, w * rw)
     taus = PRIOR_SCALE_GRID if prior_scale is None else np.array([prior_scale])
-    tau, s2 = _choose_noise_and_widening(g, widens, taus)
-    e, u, cov_u = _solve_at(g, widens, tau, s2)
+    tau, s2, e = _choose_noise_and_widening(g, widens, taus)
+    u, cov_u = _solve_u(e, s2)
     if robust and robust_weights is None and n >= ROBUST_MIN_N:
         for rnd in range(IRLS_ROUNDS):
             res = r - (z * np.where(widens, tau, 1.0)) @ u
@@ -352,8 +352,8 @@ def posterior(
             e, u, cov_u = _solve_at(g, widens, tau, s2)
             if done:
                 break
-        tau, s2 = _choose_noise_and_widening(g, widens, taus)
-        e, u, cov_u = _solve_at(g, widens, tau, s2)
+        tau, s2, e = _choose_noise_and_widening(g, widens, taus)
+        u, cov_u = _solve_u(e, s2)
     scale = np.where(widens, tau, 1.0)
     zs = z * scale
     weights = w * rw
@@ -402,24 +402,29 @@ def cross_validate(
     return oof
 
 
+_NOISE_GRID_VAR = NOISE_GRID_RAD**2
+_LOG_PRIOR_NOISE = -(NOISE_PRIOR_DOF / 2 + 1) * np.log(_NOISE_GRID_VAR) \
+    - NOISE_PRIOR_DOF * NOISE_PRIOR_RAD**2 / (2 * _NOISE_GRID_VAR)  # fmt: skip
+
+
 def _choose_noise_and_widening(
     g: _Gram, widens: np.ndarray, taus: np.ndarray
-) -> tuple[float, float]:
-    """``(widening among taus, noise variance)`` maximising the evidence plus weak priors."""
-    grid = NOISE_GRID_RAD**2
-    log_prior_noise = -(NOISE_PRIOR_DOF / 2 + 1) * np.log(grid) \
-        - NOISE_PRIOR_DOF * NOISE_PRIOR_RAD**2 / (2 * grid)  # fmt: skip
-    if g.n == 0:
-        return 1.0, float(grid[-1])
-    best = (-np.inf, 1.0, float(grid[-1]))
+) -> tuple[float, float, _Eig]:
+    """``(widening among taus, noise variance, eigensystem at that widening)`` maximising the
+    evidence plus their weak priors."""
+    grid = _NOISE_GRID_VAR
+    best: tuple[float, float, float, _Eig] | None = None
     for tau in taus:
         e = _eig_scaled(g, np.where(widens, tau, 1.0))
-        score = _log_evidence(e, grid) + log_prior_noise \
+        if g.n == 0:
+            return float(tau), float(grid[-1]), e
+        score = _log_evidence(e, grid) + _LOG_PRIOR_NOISE \
             - PRIOR_SCALE_PENALTY * np.log2(tau) ** 2  # fmt: skip
         k = int(np.argmax(score))
-        if score[k] > best[0]:
-            best = (float(score[k]), float(tau), float(grid[k]))
-    return best[1], best[2]
+        if best is None or score[k] > best[0]:
+            best = (float(score[k]), float(tau), float(grid[k]), e)
+    assert best is not None
+    return best[1], best[2], best[3]
 
 
 def _solve_at(
