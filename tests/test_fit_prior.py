@@ -279,14 +279,8 @@ def test_healthy_sensors_are_not_called_faulty():
 def test_every_sensor_constant_is_refused_with_the_reason():
     data, _ = synthetic_fit_data(40, seed=19)
     flat = FitData(data.sensors, np.full_like(data.counts, 100.0), data.angles)
-    result_or_error: object
-    try:
-        result_or_error = fit_profile(flat)
-    except CalibrationError as err:
-        result_or_error = err
-    assert isinstance(result_or_error, CalibrationError)
-    assert "no joint could be fitted" in str(result_or_error)
-    assert "faulty" in str(result_or_error)
+    with pytest.raises(CalibrationError, match="no joint could be fitted: .* faulty"):
+        fit_profile(flat)
 
 
 def test_a_session_without_any_label_is_refused():
