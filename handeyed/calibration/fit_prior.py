@@ -77,11 +77,12 @@ PROXY_RELATIVE_SD = 0.3
 NOISE_GRID_RAD = np.radians(np.logspace(np.log10(0.1), np.log10(30.0), 28))
 #: A weak scaled-inverse-χ² prior on the label noise variance, so that three labels cannot claim
 #: a noise of 0.1° (and with it the certainty to override the population): ``NOISE_PRIOR_DOF``
-#: pseudo-labels at ``NOISE_PRIOR_RAD``, the vision label error of a still capture
-#: (``handeyed evaluate``'s ``vision.label_rmse_deg``: 1–3° by group). Hundreds of labels
-#: outweigh it.
+#: pseudo-label at ``NOISE_PRIOR_RAD``, the vision label error of a still capture
+#: (``handeyed evaluate``'s ``vision.label_rmse_deg``: 1–3° by group). One, not three: the DIP
+#: labels (0.9° error, 4–7 a joint) were held too close to the population with three (saved
+#: sessions: DIP 0.1–0.4° better on four of six with one).
 NOISE_PRIOR_RAD = float(np.radians(2.0))
-NOISE_PRIOR_DOF = 3.0
+NOISE_PRIOR_DOF = 1.0
 #: Factors the prior's sds may be widened by, chosen with the noise by the evidence: the
 #: between-user spread is read off few real users (two in ltaquet-cg3), so a user outside it
 #: must be able to show so with enough labels, instead of being pulled to the population.
