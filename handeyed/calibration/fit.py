@@ -221,7 +221,9 @@ class FitData:
     ``counts`` ``(n, S)``: the glove counts per capture (mean over the hold), columns in
     ``sensors`` (record) order. ``angles`` ``(n, 25)``: measured joint angles in radians, columns
     in :data:`handeyed.hand.JOINT_NAMES` order, NaN where not measured. ``weights`` ``(n, 25)``:
-    vision confidence 0..1 per label (0 = ignore), ``None`` = all 1.
+    vision confidence 0..1 per label (0 = ignore), ``None`` = all 1. ``groups`` ``(n,)``:
+    rows that are not independent share a group id (frames of the same second of video) and
+    are held out together in cross-validation; ``None`` = every row its own.
     """
 
     sensors: tuple[str, ...]
@@ -231,6 +233,7 @@ class FitData:
     glove_model: str = "cg2-22"
     hand: str = "right"
     subject: str = ""
+    groups: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         unknown = [s for s in self.sensors if s not in SENSORS_22]
@@ -253,6 +256,10 @@ class FitData:
             raise CalibrationError(
                 f"fit data: weights must be the shape of angles {(n, len(JOINT_NAMES))}, "
                 f"got {np.shape(self.weights)}"
+            )
+        if self.groups is not None and np.shape(self.groups) != (n,):
+            raise CalibrationError(
+                f"fit data: groups must be one id per capture ({n},), got {np.shape(self.groups)}"
             )
         if not np.all(np.isfinite(self.counts)):
             raise CalibrationError("fit data: counts contain NaN or infinity")
@@ -440,11 +447,24 @@ class _Spec:
     proxy_factor: float = 1.0
 
 
-def _fold_ids(n: int, seed: int) -> np.ndarray:
-    """Rank of each capture in one seeded permutation; a joint's folds follow this order."""
-    rank = np.empty(n, dtype=np.int64)
-    rank[np.random.default_rng(seed).permutation(n)] = np.arange(n)
-    return rank
+def _fold_ids(n: int, seed: int, groups: np.ndarray | None = None) -> np.ndarray:
+    """Rank of each capture in one seeded permutation (of its group, when ``groups`` are
+    given: a group's captures share a rank); a joint's folds follow this order."""
+    if groups is None:
+        rank = np.empty(n, dtype=np.int64)
+        rank[np.random.default_rng(seed).permutation(n)] = np.arange(n)
+        return rank
+    ids, member = np.unique(np.asarray(groups), return_inverse=True)
+    order = np.empty(len(ids), dtype=np.int64)
+    order[np.random.default_rng(seed).permutation(len(ids))] = np.arange(len(ids))
+    return order[member]
+
+
+def _folds(ranks: np.ndarray, folds: int) -> np.ndarray:
+    """The fold of each of a joint's captures from their ranks: rank by rank in turn, so a
+    group (one rank) stays in one fold."""
+    ids, member = np.unique(ranks, return_inverse=True)
+    return member % max(min(folds, len(ids)), 1)
 
 
 def _specs(
@@ -693,7 +713,7 @@ def _fit_ratio(
 
     everything = np.ones(len(rows), dtype=bool)
     r = ratio(everything)
-    fold = np.argsort(np.argsort(fold_rank[rows])) % min(folds, len(rows))
+    fold = _folds(fold_rank[rows], min(folds, len(rows)))
     oof = np.full(len(rows), np.nan)
     for f in range(int(fold.max()) + 1):
         test = fold == f
@@ -786,7 +806,7 @@ def fit_profile(
     dead = find_sensor_faults(x_all, labels, data.sensors, data.max_count)
     live = set(data.sensors) - {name for name, _ in dead}
     excluded, excluded_labels = _exclude_gross(data, labels, w_all, live)
-    fold_rank = _fold_ids(data.n, seed)
+    fold_rank = _fold_ids(data.n, seed, data.groups)
     col = {s: i for i, s in enumerate(data.sensors)}
     generic = _population(data, population)
     context = _PriorContext(
@@ -833,7 +853,7 @@ def fit_profile(
             unfitted.append((joint, why))
         else:
             y, w = labels[rows, j], w_all[rows, j]
-            fold = np.argsort(np.argsort(fold_rank[rows])) % max(min(folds, len(rows)), 1)
+            fold = _folds(fold_rank[rows], min(folds, len(rows)))
             # The robust loss and the prior's widening are found once per joint, on its most
             # flexible candidate (the last: poly where there is one), and every candidate
             # uses them: the models are compared on the same labels, at the same cost as one.

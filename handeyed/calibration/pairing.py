@@ -82,12 +82,13 @@ class FrameLabels:
 @dataclass(frozen=True)
 class PairedRows:
     """Fitter rows: ``counts`` (n, S) at each frame's exposure, its ``angles``, ``confidence``
-    and ``truth`` (n, 25), for the frames that could be paired."""
+    and ``truth`` (n, 25), and its stamp ``t_ns`` (n,), for the frames that could be paired."""
 
     counts: np.ndarray
     angles: np.ndarray
     confidence: np.ndarray
     truth: np.ndarray
+    t_ns: np.ndarray
 
 
 def pair(labels: FrameLabels, glove: GloveTrack, latency_ns: int) -> PairedRows:
@@ -96,4 +97,4 @@ def pair(labels: FrameLabels, glove: GloveTrack, latency_ns: int) -> PairedRows:
     counts = glove.at(labels.t_ns - int(latency_ns))
     keep = np.isfinite(counts).all(axis=1) & np.isfinite(labels.angles).any(axis=1)
     return PairedRows(counts[keep], labels.angles[keep], labels.confidence[keep],
-                      labels.truth[keep])  # fmt: skip
+                      labels.truth[keep], np.asarray(labels.t_ns)[keep])  # fmt: skip

@@ -27,6 +27,9 @@ DEFAULT_MODELS = ("linear", "linear2", "coupled", "ridge", "poly")
 #: once those other joints move (measured: seed 7, ``best`` 17.7° with them, against ``paper``
 #: 3.7°). The joint's own sensors and the known couplings are what the motion does vary.
 VIDEO_MODELS = ("linear", "linear2", "coupled")
+#: A video session's frames are cross-validated in blocks of this long (ns): neighbouring
+#: frames see the same posture, so a fold holding out single frames would hide extrapolation.
+VIDEO_GROUP_NS = 1_000_000_000
 
 
 @dataclass(frozen=True)
@@ -45,6 +48,7 @@ def session_fit_data(session: Session, *, use_truth: bool = False) -> FitData:
     ``use_truth`` takes the synthetic truth instead of the vision labels (the ``oracle``).
     """
     counts, angles, conf = session.label_arrays(use_truth=use_truth)
+    groups = np.arange(len(counts))  # a still capture is independent of the others
     if session.is_video:  # every usable frame of the video, paired at its exposure time
         from handeyed.calibration.video import video_rows
 
@@ -52,12 +56,16 @@ def session_fit_data(session: Session, *, use_truth: bool = False) -> FitData:
         if use_truth:
             ok = np.isfinite(rows.truth).all(axis=1)
             v_angles, v_conf = rows.truth[ok], np.ones_like(rows.truth[ok])
-            v_counts = rows.counts[ok]
+            v_counts, v_t_ns = rows.counts[ok], rows.t_ns[ok]
         else:
             v_counts, v_angles, v_conf = rows.counts, rows.angles, rows.confidence
+            v_t_ns = rows.t_ns
         counts = np.concatenate([counts, v_counts])
         angles = np.concatenate([angles, v_angles])
         conf = np.concatenate([conf, v_conf])
+        # Frames of the same second of motion are not independent: they are held out together.
+        seconds = (v_t_ns // VIDEO_GROUP_NS).astype(np.int64)
+        groups = np.concatenate([groups, len(groups) + seconds - seconds.min(initial=0)])
     if len(counts) == 0:
         raise CalibrationError(f"{session.directory}: the session has no captures to fit")
     glove = session.meta["glove"]
@@ -69,6 +77,7 @@ def session_fit_data(session: Session, *, use_truth: bool = False) -> FitData:
         glove_model=str(glove.get("model", "cg2-22")),
         hand=str(glove.get("hand", "right")),
         subject=str(session.meta.get("subject", "")),
+        groups=groups,
     )
 
 
