@@ -415,3 +415,22 @@ def test_report_says_what_the_stream_does_with_unfitted_joints():
     profile = with_fallback(Profile.from_dict(result.profile, "fit"), load_generic_profile("cg2-22"))
     line = format_report(result, profile).split("pinky_cmc: ")[1].splitlines()[0]
     assert "keeps the map of generic-cg2-22" in line and "published as 0" not in line
+
+
+def test_rows_of_one_group_are_held_out_together_and_ungrouped_folds_are_unchanged():
+    from handeyed.calibration.fit import _fold_ids, _folds
+
+    ranks = _fold_ids(40, 3)
+    assert np.array_equal(_folds(ranks, 5), np.argsort(np.argsort(ranks)) % 5)
+    groups = np.repeat(np.arange(8), 5)  # 8 seconds of video, 5 frames each
+    folds = _folds(_fold_ids(40, 3, groups), 5)
+    for g in range(8):
+        assert len(set(folds[groups == g])) == 1  # a second of frames stays in one fold
+    assert set(folds) == set(range(5))
+    assert set(_folds(_fold_ids(6, 3, np.array([0, 0, 0, 1, 1, 1])), 5)) == {0, 1}  # 2 groups
+
+
+def test_groups_must_be_one_id_per_capture():
+    with pytest.raises(CalibrationError, match="groups must be one id per capture"):
+        FitData(sensors=("index_mcp",), counts=np.zeros((3, 1)),
+                angles=np.zeros((3, len(JOINT_NAMES))), groups=np.zeros(2))  # fmt: skip
