@@ -500,6 +500,25 @@ def _specs(
     return specs
 
 
+#: A richer candidate's every sensor must move over the joint's labelled captures by at least
+#: this share of its movement over the whole session (standard deviation of counts). A sensor
+#: held still while the joint was labelled (the index MCP during the thumb's segments of a
+#: video) leaves its coefficient to the prior alone, and cross-validation on those captures
+#: cannot see the map swing once that sensor moves.
+IDENTIFIABLE_SPREAD = 0.3
+
+
+def _identifiable(spec: _Spec, x_all: np.ndarray, rows: np.ndarray, col: dict[str, int]) -> bool:
+    """Whether the captures in ``rows`` move every sensor of ``spec`` (see
+    :data:`IDENTIFIABLE_SPREAD`)."""
+    if len(rows) < 2:
+        return True
+    cols = np.array([col[s] for s in spec.sensors], dtype=np.intp)
+    whole = x_all[:, cols].std(axis=0)
+    mine = x_all[np.ix_(rows, cols)].std(axis=0)
+    return bool(np.all((whole == 0) | (mine >= IDENTIFIABLE_SPREAD * whole)))
+
+
 def _implied_spec(
     joint: str, data: FitData, live: set[str], paper: tuple[str, ...],
     dip_ratio: dict[str, float],
@@ -846,6 +865,8 @@ def fit_profile(
         j = JOINT_NAMES.index(joint)
         rows = np.flatnonzero(np.isfinite(labels[:, j]))
         specs = _specs(joint, data, live, models, dip_ratio)
+        # the paper's map (first) always competes; a richer one only if its data can set it
+        specs = specs[:1] + [sp for sp in specs[1:] if _identifiable(sp, x_all, rows, col)]
         if not specs:
             faulty = [s for s in paper_sensors_of(joint, data) if s not in live]
             why = f"sensor {', '.join(faulty)} faulty and nothing else on the hand implies it" \
