@@ -434,3 +434,16 @@ def test_groups_must_be_one_id_per_capture():
     with pytest.raises(CalibrationError, match="groups must be one id per capture"):
         FitData(sensors=("index_mcp",), counts=np.zeros((3, 1)),
                 angles=np.zeros((3, len(JOINT_NAMES))), groups=np.zeros(2))  # fmt: skip
+
+
+def test_a_richer_model_needs_its_labels_to_move_every_sensor_it_reads():
+    from handeyed.calibration.fit import _identifiable, _Spec
+
+    rng = np.random.default_rng(0)
+    x = rng.uniform(50, 200, (100, 2))
+    x[:50, 1] = 120.0 + rng.normal(0, 1, 50)  # sensor b held still while the joint was labelled
+    col = {"a": 0, "b": 1}
+    spec = _Spec("coupled", ("a", "b"), "linear", ridge=True)
+    assert not _identifiable(spec, x, np.arange(50), col)
+    assert _identifiable(spec, x, np.arange(50, 100), col)
+    assert _identifiable(_Spec("linear", ("a",), "linear", ridge=False), x, np.arange(50), col)
