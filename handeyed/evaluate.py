@@ -153,12 +153,7 @@ async def run_captures(
     driver = GloveDriver(world.port(), model=world.model, rate_hz=100.0, mode="poll")
     await driver.start()
     tap = RecordTap()
-
-    async def feed() -> None:
-        async for record in driver.records():
-            tap.push(record)
-
-    feeder = asyncio.create_task(feed())
+    feeder = asyncio.create_task(driver.deliver(tap.push))  # ends with driver.close()
     user = world.user(rng)
     # The simulated user holds its imperfect pose on the glove: the camera adds none.
     camera = world.camera(finger_deg=0.0)
@@ -177,10 +172,8 @@ async def run_captures(
             )
             progress(f"  capture {i}/{len(poses)} {pose.name} ({pose.view}): {note}")
     finally:
-        feeder.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await feeder
         await driver.close()
+        await feeder
         user.release()
         camera.close()
     return done

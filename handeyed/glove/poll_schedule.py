@@ -52,10 +52,6 @@ class PollSchedule:
         #: How late each recent poll left after its deadline, s (negative: just before it).
         self.lateness_s: deque[float] = deque(maxlen=LATENESS_KEPT)
 
-    @property
-    def running(self) -> bool:
-        return self._timer is not None or self._outstanding
-
     def resume(self, send: Callable[[], bool], on_silence: Callable[[], None]) -> None:
         """Start polling on a link: at once the first time, else at the grid's next slot.
 

@@ -13,7 +13,6 @@ next. Every step is the daemon's own code except who moves the hand and how fram
 from __future__ import annotations
 
 import asyncio
-import contextlib
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -78,12 +77,7 @@ async def _run(world: SyntheticWorld, session: Session, plan: Plan, *, seed: int
                          clock=clock)  # fmt: skip
     await driver.start()
     records: list[RawRecord] = []
-
-    async def feed() -> None:
-        async for record in driver.records():
-            records.append(record)
-
-    feeder = asyncio.create_task(feed())
+    feeder = asyncio.create_task(driver.deliver(records.append))  # ends with driver.close()
     user = world.user(np.random.default_rng(seed))
     takes: list[dict[str, Any]] = []
     try:
@@ -137,10 +131,8 @@ async def _run(world: SyntheticWorld, session: Session, plan: Plan, *, seed: int
         delays = [e.sent_ns - e.sample_ns for e in glove.emitted() if e.sent_ns]
         glove_delay_s = float(np.median(delays)) / 1e9 if delays else 0.0
     finally:
-        feeder.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await feeder
         await driver.close()
+        await feeder
         user.release()
     return VideoRun(takes, timing, user_time, plan, glove_delay_s)
 
