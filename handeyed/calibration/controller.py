@@ -16,7 +16,6 @@ from __future__ import annotations
 import asyncio
 import datetime as _dt
 import logging
-import math
 import os
 import time
 from collections.abc import Awaitable, Callable
@@ -473,9 +472,8 @@ class CalibrationController:
                     self.state = "capturing"
         self.last_fit = {"profile": subject, "id": fit.profile.id, "path": str(path),
                          "plot": str(plot) if plot else None}  # fmt: skip
-        # JSON has no NaN (a browser's JSON.parse refuses it): a joint too thinly labelled to
-        # cross-validate (the prior's posterior) has no CV error, null
-        joints = {j: {"model": m, "cv_rmse_deg": _json_number(fit.result.fit_of(j).cv_rmse_deg)}
+        # a joint too thinly labelled to cross-validate has a NaN CV error (null in the reply)
+        joints = {j: {"model": m, "cv_rmse_deg": fit.result.fit_of(j).cv_rmse_deg}
                   for j, m in fit.result.chosen.items()}  # fmt: skip
         video: dict[str, Any] = {}
         if session.is_video:
@@ -627,11 +625,6 @@ class CalibrationController:
         self.poses, self.subject, self.state = [], "", "idle"
         self.plan = None
         return {"ok": True, "ended": was}
-
-
-def _json_number(value: float) -> float | None:
-    """``value``, or None where it is not a finite number (JSON has no NaN or infinity)."""
-    return float(value) if math.isfinite(value) else None
 
 
 def _hand_length(body: dict[str, Any], default: float) -> float:

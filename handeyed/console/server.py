@@ -29,7 +29,7 @@ from handeyed.console.stream import MAX_CLIENTS, Client, ConsoleStream
 from handeyed.control import ControlService
 from handeyed.errors import ControlRefused
 from handeyed.transport.keys import QUERIES
-from handeyed.transport.payloads import PayloadError, decode
+from handeyed.transport.payloads import PayloadError, decode, encode
 
 log = logging.getLogger(__name__)
 
@@ -214,7 +214,8 @@ class Console:
             return _error(409, str(err))
         if isinstance(reply, bytes):  # the calibration file, as it is on disk
             return web.Response(body=reply, content_type="application/json")
-        return web.json_response(reply)
+        # the Zenoh adapter's encoder: the same bytes, NaN and infinity as null (JSON has none)
+        return web.Response(body=encode(reply), content_type="application/json")
 
     async def _query(self, request: web.Request) -> web.Response:
         return await self._ask(request.path.removeprefix("/api/"))
