@@ -179,8 +179,11 @@ def test_a_quick_calibration_by_clicks_ends_with_the_new_profile_active(browser,
         c.screenshot("calibrate-fit")
         c.page.click("#cal-activate")
         c.page.wait_for_selector("text=active: alice")
+        # Activate is one click that activates and then ends the session (two requests): wait
+        # for the second too, not just for the first's effect
         status = wait_status(c.session, f"{PREFIX}/status",
-                             lambda s: s["calibration"]["name"] == "alice")  # fmt: skip
+                             lambda s: s["calibration"]["name"] == "alice"
+                             and s["calibration_mode"]["state"] == "idle")  # fmt: skip
         assert status["calibration"]["id"].startswith("alice-")
         assert status["calibration_mode"]["state"] == "idle"
 
