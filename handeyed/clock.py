@@ -6,6 +6,11 @@ event loop. In production both are the system's. In tests a :class:`VirtualTimeL
 the loop: its clock only moves when every task is waiting, and then jumps straight to the next
 timer, so a test of "the glove stalls for 0.6 s" takes microseconds and gives the same answer
 on an idle machine and on one with every core busy. :func:`run_virtual` runs a coroutine on one.
+
+Work handed to a thread through the loop (``asyncio.to_thread``, ``run_in_executor``: rendering
+a frame, the vision, writing a session) takes no virtual time: while any is under way the clock
+stands still and the loop waits for it for real, so what the work sees and what the loop does
+meanwhile do not depend on how fast the thread was.
 """
 
 from __future__ import annotations
@@ -67,9 +72,10 @@ class _VirtualSelector(selectors.BaseSelector):
     """A real selector whose blocking waits become jumps of the loop's virtual time.
 
     Ready file descriptors (a thread's ``call_soon_threadsafe``) are served first, without
-    moving time; a wait with a timeout advances the clock by exactly that timeout; a wait
-    without one (no timer at all) blocks for real, briefly, and then raises
-    :class:`VirtualTimeDeadlock`.
+    moving time; while the loop's executor runs work (see the module docstring) a wait blocks
+    for real until something arrives, without moving time; otherwise a wait with a timeout
+    advances the clock by exactly that timeout, and a wait without one (no timer at all) blocks
+    for real, briefly, and then raises :class:`VirtualTimeDeadlock`.
     """
 
     def __init__(self, loop: VirtualTimeLoop) -> None:
@@ -95,6 +101,8 @@ class _VirtualSelector(selectors.BaseSelector):
         ready = self._real.select(0)
         if ready or timeout == 0:
             return ready
+        if self._loop.working:
+            return self._real.select(timeout=None)  # the thread's result will wake it
         if timeout is None:
             ready = self._real.select(IDLE_LIMIT_S)
             if not ready:
@@ -111,11 +119,22 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
 
     def __init__(self, epoch_ns: int = VIRTUAL_EPOCH_NS) -> None:
         self._virtual_s = 0.0
+        #: Executor calls under way (virtual time stands still while there are any).
+        self.working = 0
         super().__init__(_VirtualSelector(self))
         self.clock: Clock = _VirtualClock(self, epoch_ns)
 
     def time(self) -> float:
         return self._virtual_s
+
+    def run_in_executor(self, executor: Any, func: Any, *args: Any) -> asyncio.Future[Any]:  # type: ignore[override]
+        future = super().run_in_executor(executor, func, *args)
+        self.working += 1
+        future.add_done_callback(self._work_done)
+        return future
+
+    def _work_done(self, _: asyncio.Future[Any]) -> None:
+        self.working -= 1
 
     def advance(self, seconds: float) -> None:
         """Move the virtual clock forward (the loop does this itself when it would wait)."""

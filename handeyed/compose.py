@@ -121,7 +121,8 @@ def calibration_factory(
     def make(glove: GloveInfo, bits: int, activate: Activate, current_map: CurrentMap) -> Any:
         from handeyed.calibration.controller import CalibrationController
 
-        prompter = world.user(np.random.default_rng()) if world is not None else None
+        # seeded by the world: the same --emulate seed, the same simulated user
+        prompter = world.user() if world is not None else None
         return CalibrationController(
             profile_dir=profile_dir, sessions_dir=sessions, glove=glove, bits=bits,
             camera=camera, camera_name="synthetic" if world is not None else spec,

@@ -408,6 +408,40 @@ def test_records_are_stamped_with_the_drivers_clock(_round: int) -> None:
     virtual(test)
 
 
+def test_a_driver_given_no_clock_stamps_on_the_loops(_round: int) -> None:
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        glove = VirtualGlove("cg2-22", SUBJECT, motion=MotionGenerator(SUBJECT, 3), seed=3)
+        driver = GloveDriver(VirtualPort(glove))
+        try:
+            await driver.start()
+            first = await anext(driver.records())
+            assert first.t_ns == VIRTUAL_EPOCH_NS + round(loop.time() * 1e9)
+        finally:
+            await driver.close()
+            glove.close()
+
+    run_virtual(main())
+
+
+def test_work_on_a_thread_takes_no_virtual_time(_round: int) -> None:
+    """Rendering, vision, disk: while the loop's executor works, virtual time stands still (a
+    timer due meanwhile fires after it), however long the work takes for real."""
+    import time
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        fired: list[float] = []
+        loop.call_later(0.01, lambda: fired.append(loop.time()))
+        start = loop.time()
+        await asyncio.to_thread(time.sleep, 0.05)  # the work: longer than the timer's delay
+        assert loop.time() == start and not fired
+        await asyncio.sleep(0.02)
+        assert fired == [pytest.approx(start + 0.01)]
+
+    run_virtual(main())
+
+
 @pytest.mark.slow
 def test_this_module_passes_twenty_times_beside_two_cpu_hogs() -> None:
     """The virtual tests do not depend on how busy the machine is: run them all 20 times in a

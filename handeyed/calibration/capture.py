@@ -14,13 +14,15 @@ daemon's current map says the held pose is not even near the prompt it is not ta
 frame must be newer than the hold's start (a webcam's buffer hands out old frames) and the glove
 still still when it was taken. A frame whose vision measured too little is stored but marked
 unusable, and the reply asks for the pose again with the reason.
+
+Waits and deadlines are on the event loop's clock, so on a virtual-time loop (the virtual
+glove, :mod:`handeyed.clock`) a capture is exact whatever the machine's load.
 """
 
 from __future__ import annotations
 
 import asyncio
 import threading
-import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -235,15 +237,16 @@ async def wait_still(
     hand never moved, never held still, or held something far from the prompt).
     """
     check = check or HoldCheck()
-    started = time.monotonic()
+    now = asyncio.get_running_loop().time  # the loop's clock: virtual on a virtual-time loop
+    started = now()
     deadline = started + timeout_s
     needed = max(3, int(hold_s * min_rate_hz))
     moved = False
     why = "no glove records arrived"
-    while time.monotonic() < deadline:
-        if not await tap.wait(min(1.0, max(0.01, deadline - time.monotonic()))):
+    while now() < deadline:
+        if not await tap.wait(min(1.0, max(0.01, deadline - now()))):
             continue
-        if time.monotonic() - started < check.not_before_s:
+        if now() - started < check.not_before_s:
             why = "the hand was not turned to the view in time"
             continue
         if not moved:
@@ -279,6 +282,7 @@ async def frame_in_hold(
     CalibrationError when the camera gives only old frames, or the hand moved meanwhile.
     """
     start_ns = window[0].t_ns
+    now = asyncio.get_running_loop().time
     stale = 0
     for _ in range(tries):
         try:
@@ -288,8 +292,8 @@ async def frame_in_hold(
         if frame.t_ns < start_ns:
             stale += 1
             continue
-        deadline = time.monotonic() + settle_s  # records up to the frame's time may still come
-        while tap.newest_ns < frame.t_ns and time.monotonic() < deadline:
+        deadline = now() + settle_s  # records up to the frame's time may still come
+        while tap.newest_ns < frame.t_ns and now() < deadline:
             await tap.wait(settle_s)
         held = [r for r in tap.since(start_ns) if r.t_ns <= max(frame.t_ns, window[-1].t_ns)]
         if not is_still(held, max_std_counts):
@@ -360,17 +364,18 @@ async def capture_pose(
     target = angles_vector(pose.target)
     if check is not None:
         check = check.for_pose(pose, bits)
-    deadline = time.monotonic() + timeout_s
+    now = asyncio.get_running_loop().time
+    deadline = now() + timeout_s
     while True:  # a hold broken before its frame (a twitch) is followed by the next one
         window = await wait_still(tap, hold_s=hold_s, max_std_counts=STILL_STD_COUNTS * scale,
-                                  timeout_s=max(0.01, deadline - time.monotonic()),
+                                  timeout_s=max(0.01, deadline - now()),
                                   check=check)  # fmt: skip
         try:
             frame = await frame_in_hold(camera, pose.view, tap, window,
                                         max_std_counts=STILL_STD_COUNTS * scale)  # fmt: skip
             break
         except HoldBroken:
-            if time.monotonic() >= deadline:
+            if now() >= deadline:
                 raise
     h, w = frame.image.shape[:2]
     try:

@@ -54,6 +54,7 @@ from handeyed.errors import (
     DeviceTimeout,
     DeviceUnsupported,
 )
+from handeyed.glove.loop_device import loop_clock
 from handeyed.glove.poll_schedule import PollSchedule
 from handeyed.glove.ports import Link, Port
 from handeyed.glove.serial_port import SerialPort
@@ -198,7 +199,9 @@ class GloveDriver:
     the link is ``STALLED``; ``digital_filter`` ``None`` keeps the glove's filter on when
     ``rate_hz`` is achievable with it and turns it off otherwise; ``status_byte`` /
     ``timestamps`` put the status byte / device timestamp in 8-bit records (stream mode always
-    turns timestamps on); ``clock`` stamps records (``t_ns``); ``backoff`` paces reconnects.
+    turns timestamps on); ``clock`` stamps records (``t_ns``; default: the loop's own clock
+    at :meth:`start`, a virtual-time loop's virtual one, else the system's); ``backoff`` paces
+    reconnects.
     """
 
     def __init__(
@@ -214,7 +217,7 @@ class GloveDriver:
         digital_filter: bool | None = None,
         status_byte: bool = False,
         timestamps: bool = False,
-        clock: Clock = SYSTEM_CLOCK,
+        clock: Clock | None = None,
         backoff: Backoff = Backoff(),
     ) -> None:
         self.port = port if isinstance(port, Port) else SerialPort(port, baud)
@@ -234,7 +237,8 @@ class GloveDriver:
         self.digital_filter = digital_filter
         self.status_byte = status_byte
         self.timestamps = timestamps or mode == "stream"
-        self.clock = clock
+        self.clock = clock or SYSTEM_CLOCK
+        self._loop_clock = clock is None  # the loop's own, found at start()
         self.backoff = backoff
         self.on_state = on_state
         self._state = LinkState.CLOSED
@@ -326,6 +330,8 @@ class GloveDriver:
         """
         if self._task is not None:
             return
+        if self._loop_clock:
+            self.clock = loop_clock(asyncio.get_running_loop())
         self._closing = False
         delays = self.backoff.delays()
         while True:

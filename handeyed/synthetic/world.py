@@ -108,13 +108,15 @@ class SyntheticWorld:
         """The synthetic camera filming the subject's true hand.
 
         ``finger_deg`` is the camera's own deviation from the hand (0: glove and camera see one
-        hand, as when the simulated user already holds its imperfect pose).
+        hand, as when the simulated user already holds its imperfect pose). Frames are stamped on
+        the glove's clock (virtual for a virtual glove on a virtual-time loop).
         """
         from handeyed.vision.sources import SyntheticSource
 
         return SyntheticSource(
             self.glove.pose_at, seed=self.seed, hand=self.subject.hand,
-            hand_length_mm=self.subject.hand_length_mm, finger_deg=finger_deg, **kwargs,
+            hand_length_mm=self.subject.hand_length_mm, finger_deg=finger_deg,
+            **{"clock": self.glove.clock, **kwargs},
         )  # fmt: skip
 
     def video_camera(self, **kwargs: Any) -> CameraSource:
@@ -125,7 +127,7 @@ class SyntheticWorld:
 
         return SyntheticVideoSource(
             self.glove.pose_at, seed=self.seed, hand=self.subject.hand,
-            hand_length_mm=self.subject.hand_length_mm, **kwargs,
+            hand_length_mm=self.subject.hand_length_mm, **{"clock": self.glove.clock, **kwargs},
         )  # fmt: skip
 
     def user(self, rng: np.random.Generator | None = None, **kwargs: Any) -> SimulatedUser:

@@ -212,20 +212,22 @@ class SyntheticSource(CameraSource):
     (e.g. the emulated glove's motion); each frame renders them in the current ``view``.
     ``finger_deg`` is the camera's own per-joint deviation from ``angles``; a closed loop whose
     glove already holds the user's imperfect pose passes 0, so glove and camera see one hand.
+    Frames are stamped with ``clock``'s wall time (the glove's: a virtual glove's is virtual).
     """
 
     def __init__(self, angles: Callable[[int], np.ndarray], *, view: str = "back",
                  seed: int | None = None, width: int = 640, height: int = 480,
                  hand: str = "right", hand_length_mm: float = 185.0,
-                 finger_deg: float = 3.0) -> None:  # fmt: skip
+                 finger_deg: float = 3.0, clock: Clock = SYSTEM_CLOCK) -> None:  # fmt: skip
         self.angles = angles
         self.view = view
         self.hand = hand
         self.hand_length_mm = hand_length_mm
         self.camera = SyntheticCamera(seed, width, height, finger_deg=finger_deg)
+        self.clock = clock
 
     def read(self) -> Frame:
-        t_ns = time.time_ns()
+        t_ns = self.clock.time_ns()
         return self.camera.capture(self.angles(t_ns), self.view, hand=self.hand,
                                    hand_length_mm=self.hand_length_mm, t_ns=t_ns)  # fmt: skip
 
