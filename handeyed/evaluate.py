@@ -290,17 +290,18 @@ def _new_session(directory: Path, subject: Any, model: str, seed: int,
 
 
 def _video_calibration(subject: Any, model: str, seed: int, session: Session,
-                       progress: Progress, script: Any = None, budget_s: float | None = None,
+                       progress: Progress, script: Any = None, plan: Any = None,
                        fps: float = 30.0) -> Any:  # fmt: skip
-    """The video session of ``subject`` on a virtual glove, into ``session``."""
+    """The video session of ``subject`` on a virtual glove, into ``session``: ``plan``, or the
+    whole guided motion (``script``, default :func:`default_script`) within its budget."""
     from handeyed.calibration.guidance import Plan, sensed_joints
-    from handeyed.calibration.motion import BUDGET_S, default_script, script_duration_s
+    from handeyed.calibration.motion import default_script, script_duration_s
     from handeyed.synthetic.video_session import run_video_session
     from handeyed.vision.synthetic import CameraTiming
 
-    script = default_script() if script is None else script
-    plan = Plan(script, budget_s=BUDGET_S if budget_s is None else budget_s,
-                sensed=sensed_joints(model))
+    if plan is None:
+        plan = Plan(default_script() if script is None else script, sensed=sensed_joints(model))
+    script = plan.script
     progress(f"calibrating {subject.name} on an emulated {model} from video: {len(script)} "
              f"segments, {script_duration_s(script):.0f} s of guided motion")  # fmt: skip
     with SyntheticWorld(subject, model=model, seed=seed, link="virtual") as world:
@@ -335,20 +336,19 @@ def _redo_block(subject: Any, model: str, seed: int, profile: Profile, calibrati
     """The subject re-dons the glove (offsets redrawn within the real spread), the video
     re-don runs, and its offsets-only refit is scored against the truth (with the stale
     profile, not refitted, for comparison)."""
-    from handeyed.calibration.motion import REDO_BUDGET_S, redo_script
-    from handeyed.calibration.redo import refit_offsets_rows
-    from handeyed.calibration.video import session_latency, video_rows
+    from handeyed.calibration.guidance import redo_plan
+    from handeyed.calibration.redo import refit_offsets_video
+    from handeyed.calibration.video import session_latency
     from handeyed.synthetic.redon import redonned
 
     again = redonned(subject, np.random.default_rng([seed, 0x4ED0]))
     session = _new_session(directory / "redo", again, model, seed + 1, [], video=True)
     progress("re-don: the subject takes the glove off and on; the quick re-don runs")
-    run = _video_calibration(again, model, seed + 1, session, progress, script=redo_script(),
-                             budget_s=REDO_BUDGET_S, fps=fps)  # fmt: skip
-    estimate = session_latency(calibration)
-    rows, _ = video_rows(session, latency_s=estimate.latency_s if estimate else None)
-    new, shifts = refit_offsets_rows(profile, rows.counts, rows.angles,
-                                     GLOVE_MODELS[model].sensors, new_id=f"{profile.id}-redo")
+    run = _video_calibration(again, model, seed + 1, session, progress, plan=redo_plan(model),
+                             fps=fps)  # fmt: skip
+    redo = refit_offsets_video(profile, session, new_id=f"{profile.id}-redo",
+                               latency=session_latency(calibration))  # fmt: skip
+    new, shifts = redo.profile, redo.shifts_deg
     glove = GLOVE_MODELS[model]
     scored = held_out_score(new, again, glove, held_out, seed)
     stale = held_out_score(profile, again, glove, held_out, seed)

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from handeyed.calibration.motion import BUDGET_S, Segment
+from handeyed.calibration.motion import BUDGET_S, REDO_BUDGET_S, Segment, redo_script
 from handeyed.hand import JOINT_BY_NAME, JOINT_INDEX
 
 #: Labels a joint needs, at least, to count as covered.
@@ -201,3 +201,11 @@ class Plan:
         """Per joint: label count and range covered (degrees), for every joint labelled."""
         return {j: c.to_json() for j, c in coverage(self.frames).items()
                 if j in JOINT_INDEX}  # fmt: skip
+
+
+def redo_plan(glove_model: str) -> Plan:
+    """The video re-don's plan for a ``glove_model`` glove: the segments of
+    :func:`~handeyed.calibration.motion.redo_script` within
+    :data:`~handeyed.calibration.motion.REDO_BUDGET_S` (``handeyed evaluate`` and the daemon's
+    ``calibrate/redo`` both play it)."""
+    return Plan(redo_script(), budget_s=REDO_BUDGET_S, sensed=sensed_joints(glove_model))

@@ -2,18 +2,23 @@
 
 Putting a glove on again shifts where each bend sensor sits over its joint; the gains barely
 change, the offsets do (calibration-literature §2: repeatability between wearings is a few
-degrees). So instead of a whole session, one or two poses are captured and each joint's
-intercept is moved so that the active map agrees with what the camera measured, on average.
-Slopes, cross-coupling terms and gains are kept.
+degrees). So instead of a whole session, a few seconds of guided motion are filmed (the video
+re-don, :func:`~handeyed.calibration.motion.redo_script`; or two still poses) and each joint's
+intercept is moved so that the active map agrees with what the camera measured (the median
+residual). Slopes, cross-coupling terms and gains are kept. ``handeyed evaluate`` and the
+daemon's ``calibrate/redo`` refit through the same functions.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from handeyed.calibration.latency import LatencyEstimate
+from handeyed.calibration.session import Session
 from handeyed.errors import CalibrationError
 from handeyed.hand import JOINT_INDEX, JOINT_NAMES
 from handeyed.profile.format import Profile
@@ -70,3 +75,32 @@ def refit_offsets_rows(
         raise CalibrationError("the re-don captures measured no joint the profile maps")
     data["id"] = new_id
     return Profile.from_dict(data, source=f"re-don of {profile.id}"), shifts
+
+
+@dataclass(frozen=True)
+class VideoRedo:
+    """A video re-don refitted: the ``profile`` with its offsets shifted, the ``shifts_deg``
+    per joint, the ``latency`` the frames were paired at (None: at their stamps) and how many
+    paired ``rows`` (frames) it used."""
+
+    profile: Profile
+    shifts_deg: dict[str, float]
+    latency: LatencyEstimate | None
+    rows: int
+
+
+def refit_offsets_video(profile: Profile, session: Session, *, new_id: str,
+                        latency: LatencyEstimate | None = None) -> VideoRedo:  # fmt: skip
+    """The offsets of ``profile`` refitted on a video re-don ``session`` (every usable frame
+    paired with the glove at its exposure, then :func:`refit_offsets_rows`).
+
+    ``latency`` is the camera latency to pair at: the full calibration's estimate (a minute of
+    motion says more than the re-don's seconds); None estimates it from the re-don's own frames
+    (0 when they cannot tell). CalibrationError when no frame measured a joint the profile maps.
+    """
+    from handeyed.calibration.video import video_rows
+
+    rows, estimate = video_rows(session, latency_s=latency.latency_s if latency else None)
+    new, shifts = refit_offsets_rows(profile, rows.counts, rows.angles, session.sensors,
+                                     new_id=new_id)  # fmt: skip
+    return VideoRedo(new, shifts, latency or estimate, len(rows.counts))
