@@ -1,4 +1,5 @@
-"""An in-process daemon on the emulated glove, from a config file's text, for sink tests."""
+"""An in-process daemon on the emulated glove, from a config file's text, for sink tests (and,
+with the virtual glove on a virtual-time loop, for exact tests of calibration mode)."""
 
 from __future__ import annotations
 
@@ -16,20 +17,25 @@ from handeyed.daemon import Daemon
 BASE = """
 [glove]
 reply_timeout_s = 0.3
+{glove}
 [calibration]
 profile_dir = "{profile_dir}"
+{calibration}
 [zenoh]
 listen = ["{endpoint}"]
 """
 
 
 @contextlib.asynccontextmanager
-async def running(tmp_path, outputs: str) -> AsyncIterator[tuple[Daemon, str]]:
+async def running(tmp_path, outputs: str, *, glove: str = "",
+                  calibration: str = "") -> AsyncIterator[tuple[Daemon, str]]:  # fmt: skip
     """The daemon of ``[glove] … [zenoh]`` plus ``outputs`` (TOML), started; yields it and
-    its endpoint, and stops it on exit."""
+    its endpoint, and stops it on exit. ``glove`` and ``calibration`` are more lines of those
+    tables (``interface = "virtual"``: the in-process glove, exact on a virtual-time loop)."""
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     path = tmp_path / "handeyed.toml"
-    path.write_text(BASE.format(profile_dir=tmp_path, endpoint=endpoint) + outputs)
+    path.write_text(BASE.format(profile_dir=tmp_path, endpoint=endpoint, glove=glove,
+                                calibration=calibration) + outputs)  # fmt: skip
     config = cfgmod.validate(cfgmod.load(path, environ={}), source=str(path))
     daemon = build_daemon(config, emulate=EmulateSpec("cg2-22"), install_signal_handlers=False)
     run = asyncio.create_task(daemon.run())

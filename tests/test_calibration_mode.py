@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import subprocess
 import sys
@@ -62,6 +63,14 @@ BAD = [
     ("start", b'{"subject": "x", "video": true, "quick": true}', "no 'quick' or 'resume'"),
     ("start", b"[1]", "JSON object"),
     ("start", b"\xff", "not JSON"),
+    ("redo", b"{}", "'subject'"),
+    ("redo", b'{"subject": "x", "bogus": 1}', "unknown field"),
+    ("redo", b'{"subject": "x", "stills": "yes"}', "'stills' must be true or false"),
+    ("redo", b'{"subject": "x", "timeout_s": 5}', 'only with "stills": true'),
+    ("redo", b'{"subject": "x", "stills": true, "timeout_s": "5"}', "'timeout_s' must be"),
+    ("redo", b'{"subject": "x", "hand_length_mm": 10}', "'hand_length_mm'"),
+    ("redo", b'{"subject": "x"}', "no profile to re-don for 'x'"),
+    ("redo", b"[1]", "JSON object"),
 ]
 
 
@@ -141,7 +150,13 @@ def test_evaluate_small_run_writes_the_contract_json(tmp_path):
     assert "generic" in run.stdout and "oracle" in run.stdout
 
 
-def test_quick_redo_refits_offsets_only(zenoh_endpoint, tmp_path):
+def test_quick_redo_refits_offsets_only(tmp_path):
+    """The still re-don (``{"stills": true}``) on a daemon whose glove is the in-process one, run
+    on a virtual-time loop: holds, frames, timeouts and the simulated user are all on virtual
+    time, and worker threads take none, so the result does not depend on the machine's load."""
+    from running_daemon import running
+
+    from handeyed.clock import run_virtual
     from handeyed.profile.store import shipped_dir
 
     generic = json.loads((shipped_dir() / "generic.json").read_text())
@@ -152,22 +167,23 @@ def test_quick_redo_refits_offsets_only(zenoh_endpoint, tmp_path):
     for joint in flexion:
         shifted["joints"][joint]["intercept"] -= 0.14
     (tmp_path / "frank.json").write_text(json.dumps(shifted))
-    with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path),
-                       "--profile", "frank") as daemon:  # fmt: skip
-        with client(zenoh_endpoint):
-            pass
-        run = subprocess.run(
-            [sys.executable, "-m", "handeyed", "calibrate", "--subject", "frank", "--redo",
-             "--connect", zenoh_endpoint],
-            capture_output=True, text=True, timeout=120,
-        )  # fmt: skip
-        code, err = daemon.stop()
-    assert run.returncode == 0, run.stdout + run.stderr
-    assert "active calibration: frank-redo-" in run.stdout
+
+    async def redo() -> tuple[dict, str]:
+        async with running(tmp_path, "", glove='interface = "virtual"',
+                           calibration='active = "frank"\nwatch = false') as (daemon, _):  # fmt: skip
+            await asyncio.sleep(1.0)  # a second of free motion first, as a person would
+            body = b'{"subject": "frank", "stills": true}'
+            reply = await daemon.control.handle("calibrate/redo", body)
+            return reply, daemon.status()["calibration"]["id"]
+
+    out, active = run_virtual(redo())
+    assert out["mode"] == "stills" and out["id"].startswith("frank-redo-") and active == out["id"]
     after = Profile.load(tmp_path / "frank.json")
+    assert after.id == out["id"]
+    assert len(Session.open(out["session"]).captures()) == 2  # both poses, at the first attempt
     before = Profile.from_dict(shifted)
-    moved = [j for j in flexion if f"  {j} " in run.stdout]
-    assert len(moved) >= 4, run.stdout  # the flat side view measures most flexion joints
+    moved = [j for j in flexion if j in out["shifts_deg"]]
+    assert len(moved) >= 4, out["shifts_deg"]  # the flat side view measures most flexion joints
     residual = []
     for joint in flexion:
         j_after, j_before = after.joints[joint], before.joints[joint]
@@ -180,4 +196,73 @@ def test_quick_redo_refits_offsets_only(zenoh_endpoint, tmp_path):
             assert j_after.intercept == j_before.intercept, joint
     # On average the 8° offset error is mostly gone.
     assert np.mean(residual) < 0.5 * 0.14
+
+
+def test_a_video_redo_on_a_running_daemon_brings_the_offsets_back(zenoh_endpoint, tmp_path):
+    """``calibrate --redo`` is the video re-don: the emulated subject has put the glove on again
+    (every sensor's zero moved by a draw of the real spread between wearings), follows the
+    re-don's guided motion, and only the offsets of its profile move, back to within 1° (RMS
+    over held-out poses) of what the profile did before the re-donning, in at most the re-don's
+    10 s, while the stream goes on gap-free."""
+    import re
+
+    from handeyed.calibration.motion import REDO_BUDGET_S, redo_script
+    from handeyed.emulator.subject import Subject
+    from handeyed.evaluate import held_out_score
+    from handeyed.gloves import GLOVE_MODELS
+    from handeyed.profile.store import shipped_generic_path
+    from handeyed.synthetic.redon import redonned
+
+    # The generic map is fitted to the average subject: it is that subject's calibration.
+    subject = Subject.default()
+    again = redonned(subject, np.random.default_rng([1, 0x4ED0]))
+    (tmp_path / "again.toml").write_text(again.to_toml())
+    calibrated = {**json.loads(shipped_generic_path("cg2-22").read_text()), "id": "rita-1"}
+    (tmp_path / "rita.json").write_text(json.dumps(calibrated))
+    joints = Collector()
+    cli = [sys.executable, "-m", "handeyed", "calibrate", "--subject", "rita", "--redo",
+           "--connect", zenoh_endpoint]  # fmt: skip
+    with DaemonProcess(zenoh_endpoint, "--emulate", str(tmp_path / "again.toml"),
+                       "--profile-dir", str(tmp_path), "--profile", "rita") as daemon:  # fmt: skip
+        with client(zenoh_endpoint) as session:
+            wait_status(session, f"{PREFIX}/status", lambda s: s["state"] == "running")
+            subscribe(session, f"{PREFIX}/joints", joints)
+            run = subprocess.run(cli, capture_output=True, text=True, timeout=120)
+            assert run.returncode == 0, run.stdout + run.stderr
+            samples = joints.wait_for(lambda s: s[-1]["calibration"].startswith("rita-redo-"))
+            # --stills asks for the still re-don: its hold timeout goes along (and is checked)
+            stills = subprocess.run([*cli, "--stills", "--timeout", "500"], capture_output=True,
+                                    text=True, timeout=60)  # fmt: skip
+        code, err = daemon.stop()
     assert code == 0, err
+    assert stills.returncode == 2 and "'timeout_s' must be" in stills.stderr, stills.stderr
+    assert "hold a flat hand" in stills.stdout
+    out = run.stdout
+    assert out.count("  now: re-don:") == len(redo_script())
+    assert "active calibration: rita-redo-" in out
+    user_time_s = float(re.search(r"frames in ([0-9.]+) s of 10 s", out)[1])
+    assert user_time_s <= REDO_BUDGET_S, out
+    assert "labels per joint" in out and "index_mcp" in out
+    # The stream never stopped, and switched to the re-donned profile.
+    assert gap_free(samples)
+    ids = [s["calibration"] for s in samples]
+    assert ids[0] == "rita-1" and ids[-1].startswith("rita-redo-")
+    # The session is stored like any video session's, one segment per motion.
+    stored = Session.open(next((tmp_path / "sessions").glob("rita-redo-*")))
+    segments = stored.segments()
+    assert stored.is_video
+    assert [s.segment["name"] for s in segments] == [s.name for s in redo_script()]
+    assert all(s.frames and len(s.t_ns) and s.images for s in segments)
+    # Only the offsets were refitted.
+    after, before = Profile.load(tmp_path / "rita.json"), Profile.from_dict(calibrated)
+    assert after.id.startswith("rita-redo-")
+    for joint, mapped in after.joints.items():
+        assert mapped.coef == before.joints[joint].coef and mapped.gain == before.joints[joint].gain
+    glove = GLOVE_MODELS["cg2-22"]
+    stale = held_out_score(before, again, glove, 300, 0)["rmse_deg"]
+    redone = held_out_score(after, again, glove, 300, 0)["rmse_deg"]
+    full = held_out_score(before, subject, glove, 300, 0)["rmse_deg"]
+    for group in ("flexion", "abduction", "thumb", "dip", "all"):
+        assert redone[group] <= stale[group], (group, redone, stale)
+    # measured: 3.5° stale, 1.3° re-donned, 1.0° before the re-donning (the issue's target: 1°)
+    assert redone["all"] <= full["all"] + 1.0, (redone, full)

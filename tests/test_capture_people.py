@@ -247,7 +247,7 @@ async def test_the_redo_waits_for_a_lingering_user_to_leave_the_pose_they_were_i
         ctl.prompter.follow(by_name[NEAR])  # holding a bend
         await asyncio.sleep(1.0)
         ctl.prompter.linger_s = 1.5  # and still holding it when the re-don starts
-        await ctl.redo({"subject": "red", "timeout_s": 20})
+        await ctl.redo({"subject": "red", "stills": True, "timeout_s": 20})
         directory = max((tmp_path / "sessions").glob("red-redo-*"))
         caps = Session.open(directory).captures()
     flat = np.zeros(len(JOINT_NAMES))

@@ -26,6 +26,7 @@ import numpy as np
 
 from handeyed.calibration.capture import HoldCheck, Prompter, RecordTap, prompt_and_capture
 from handeyed.calibration.guidance import Plan, sensed_joints
+from handeyed.calibration.latency import LatencyEstimate
 from handeyed.calibration.motion import default_script
 from handeyed.calibration.session import Session
 from handeyed.calibration.video import LiveRecorder, SegmentTake, store_take
@@ -335,13 +336,7 @@ class CalibrationController:
         if not isinstance(manual, bool):
             raise ControlRefused("'manual' must be true or false")
         name = body.get("pose")
-        timeout_s = body.get("timeout_s", 15.0)
-        if (
-            isinstance(timeout_s, bool)
-            or not isinstance(timeout_s, int | float)
-            or not (0 < timeout_s <= 120)
-        ):
-            raise ControlRefused("'timeout_s' must be a number of seconds in (0, 120]")
+        timeout_s = _timeout_s(body)
         if name is None:
             pose = self._next_pose()
             if pose is None:
@@ -495,31 +490,36 @@ class CalibrationController:
         return result
 
     async def redo(self, body: dict[str, Any]) -> dict[str, Any]:
-        """Quick re-don: capture the re-don poses, shift the offsets of ``subject``'s profile,
-        save it atomically and activate it (see :mod:`handeyed.calibration.redo`)."""
-        from handeyed.calibration.redo import refit_offsets
-
-        subject, hand_length = self._opening(body, {"timeout_s"})
+        """Quick re-don (the glove was taken off and put on again): film the re-don's guided
+        segments (:func:`~handeyed.calibration.guidance.redo_plan`, each played as a video
+        session's capture), or with ``{"stills": true}`` capture the two re-don poses; shift
+        only the offsets of ``subject``'s profile to what the camera measured (see
+        :mod:`handeyed.calibration.redo`), save it atomically and activate it. The session is
+        kept as ``<sessions>/<subject>-redo-<stamp>``. ControlRefused for a bad request, a
+        subject without a profile, or a re-don that measured nothing."""
+        subject, hand_length = self._opening(body, {"stills", "timeout_s"})
+        stills = body.get("stills", False)
+        if not isinstance(stills, bool):
+            raise ControlRefused("'stills' must be true or false")
+        if "timeout_s" in body and not stills:
+            raise ControlRefused("'timeout_s' is the hold timeout of a still re-don: a video "
+                                 'one takes it only with "stills": true')  # fmt: skip
+        timeout_s = _timeout_s(body)
         path = self.profile_dir / f"{subject}.json"
         try:
-            profile = Profile.load(path)
+            profile = Profile.load(path)  # on the loop: no other request may open a session
         except CalibrationError as err:
-            raise ControlRefused(f"no profile to re-don: {err}") from err
+            raise ControlRefused(f"no profile to re-don for {subject!r}: {err}") from err
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
         directory = self.sessions_dir / f"{subject}-redo-{stamp}"
-        session = await self._open(subject, lambda: (
-            self._new_session(directory, subject, redo_poses(), hand_length), hand_length,
-        ))  # fmt: skip
+        new_id = f"{subject}-redo-{stamp}"
         try:
-            for pose in session.poses:
-                for _ in range(RETAKES):
-                    taken = await self.capture(
-                        {"pose": pose.name, "timeout_s": body.get("timeout_s", 15.0)}
-                    )
-                    if taken["retake"] is None:
-                        break
-            new, shifts = refit_offsets(profile, session.captures(), session.sensors,
-                                        new_id=f"{subject}-redo-{stamp}")  # fmt: skip
+            if stills:
+                new, reply = await self._redo_stills(subject, hand_length, directory, profile,
+                                                     new_id, timeout_s)  # fmt: skip
+            else:
+                new, reply = await self._redo_video(subject, hand_length, directory, profile,
+                                                    new_id)  # fmt: skip
             await asyncio.to_thread(save_profile, new, path)
             self.last_fit = {"profile": subject, "id": new.id, "path": str(path), "plot": None}
         except CalibrationError as err:
@@ -529,8 +529,81 @@ class CalibrationController:
         activated = await self.activate_profile(subject)
         if not activated.get("ok"):
             raise ControlRefused(str(activated.get("error")))
-        return {"ok": True, "id": new.id, "path": str(path), "shifts_deg": shifts,
+        return {"ok": True, "id": new.id, "path": str(path), "session": str(directory), **reply,
                 "active": activated.get("active")}  # fmt: skip
+
+    async def _redo_stills(self, subject: str, hand_length: float, directory: Path,
+                           profile: Profile, new_id: str, timeout_s: float,
+                           ) -> tuple[Profile, dict[str, Any]]:  # fmt: skip
+        """The still re-don: each re-don pose until a usable capture (at most :data:`RETAKES`
+        attempts), then the offsets refitted on the captures."""
+        from handeyed.calibration.redo import refit_offsets
+
+        session = await self._open(subject, lambda: (
+            self._new_session(directory, subject, redo_poses(), hand_length), hand_length,
+        ))  # fmt: skip
+        for pose in session.poses:
+            for _ in range(RETAKES):
+                taken = await self.capture({"pose": pose.name, "timeout_s": timeout_s})
+                if taken["retake"] is None:
+                    break
+        new, shifts = await asyncio.to_thread(refit_offsets, profile, session.captures(),
+                                              session.sensors, new_id=new_id)  # fmt: skip
+        return new, {"mode": "stills", "shifts_deg": shifts}
+
+    async def _redo_video(
+        self, subject: str, hand_length: float, directory: Path, profile: Profile, new_id: str
+    ) -> tuple[Profile, dict[str, Any]]:
+        """The video re-don: every segment of the re-don's plan played and recorded as a video
+        session's are, then the offsets refitted on every usable frame, paired at the camera
+        latency of the subject's last video calibration (else estimated from the re-don)."""
+        from handeyed.calibration.guidance import redo_plan
+        from handeyed.calibration.redo import refit_offsets_video
+
+        plan = redo_plan(self.glove.model)
+
+        def make() -> tuple[Session, float]:
+            made = self._new_session(directory, subject, [], hand_length,
+                                     video={"script": [s.to_json() for s in plan.script],
+                                            "redo_of": profile.id})  # fmt: skip
+            self.plan = plan
+            return made, hand_length
+
+        session = await self._open(subject, make, video=True)
+        segments = []
+        while plan.next() is not None:
+            if self.session is not session:
+                raise ControlRefused("the re-don was cancelled")
+            taken = await self._record_segment({})
+            segments.append({**{k: v for k, v in taken.items() if k != "progress"},
+                             "elapsed_s": round(plan.elapsed[-1], 3)})  # fmt: skip
+        latency = await asyncio.to_thread(self._calibration_latency, subject)
+        redo = await asyncio.to_thread(refit_offsets_video, profile, session, new_id=new_id,
+                                       latency=latency)  # fmt: skip
+        paired = None
+        if redo.latency is not None:
+            paired = {**redo.latency.to_json(), "from": "calibration" if latency else "re-don"}
+        return redo.profile, {
+            "mode": "video", "shifts_deg": redo.shifts_deg, "user_time_s": round(plan.used_s, 3),
+            "budget_s": plan.budget_s, "labels": plan.labels_json(), "frames": redo.rows,
+            "latency": paired, "segments": segments,
+        }  # fmt: skip
+
+    def _calibration_latency(self, subject: str) -> LatencyEstimate | None:
+        """The camera latency estimated from ``subject``'s last full session, if it was a video
+        session with enough motion to tell (blocking: reads the session)."""
+        from handeyed.calibration.video import session_latency
+
+        latest = self._latest_session(subject)
+        if latest is None:
+            return None
+        try:
+            session = Session.open(latest)
+            return session_latency(session) if session.is_video else None
+        except SessionError as err:
+            log.warning("re-don of %s: the last session %s is not readable (%s); the latency is "
+                        "estimated from the re-don", subject, latest, err)  # fmt: skip
+            return None
 
     # --- what the console shows ----------------------------------------------------------------
 
@@ -625,6 +698,14 @@ class CalibrationController:
         self.poses, self.subject, self.state = [], "", "idle"
         self.plan = None
         return {"ok": True, "ended": was}
+
+
+def _timeout_s(body: dict[str, Any]) -> float:
+    """``timeout_s`` of a still capture (seconds to wait for a hold; default 15)."""
+    value = body.get("timeout_s", 15.0)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 < value <= 120:
+        raise ControlRefused("'timeout_s' must be a number of seconds in (0, 120]")
+    return float(value)
 
 
 def _hand_length(body: dict[str, Any], default: float) -> float:

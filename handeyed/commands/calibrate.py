@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 from typing import Any
@@ -30,8 +31,13 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "with its glove samples, measures the angles, and stores the capture durably; a "
             "frame in which the camera saw no hand is asked for again. Then the map is fitted, "
             "written to <profile_dir>/<subject>.json and activated live (and kept active across "
-            "restarts). Ctrl-C or a timeout ends the session; --resume continues it. With an "
-            "emulated glove (run --emulate) the synthetic subject follows the prompts itself."
+            "restarts). Ctrl-C or a timeout ends the session; --resume continues it. --redo is "
+            "the quick re-don after putting the glove on again: by default about 8 s of guided "
+            "motion (little-finger side to the camera bending the fingers a little, then the "
+            "back spreading them), filmed like a video session; with --stills two held poses "
+            "instead. Only the offsets of SUBJECT's profile are refitted; it is saved and "
+            "activated. With an emulated glove (run --emulate) the synthetic subject follows "
+            "the prompts itself."
         ),
     )
     p.add_argument("--subject", help="the user's profile name, e.g. alice")
@@ -43,7 +49,8 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--stills",
         action="store_true",
-        help="the still-prompt session (55 poses, each formed and held) instead of the video one",
+        help="the still-prompt session (55 poses, each formed and held) instead of the video one;"
+        " with --redo the two-pose re-don instead of the video re-don",
     )
     p.add_argument("--quick", action="store_true",
                    help="a short still-prompt pose set (12 poses)")  # fmt: skip
@@ -52,7 +59,8 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--redo",
         action="store_true",
-        help="quick re-don: two poses, refit only the offsets of SUBJECT's profile",
+        help="quick re-don after putting the glove on again: about 8 s of guided motion filmed "
+        "(with --stills: two held poses), only the offsets of SUBJECT's profile refitted",
     )
     p.add_argument(
         "--prompts",
@@ -149,17 +157,62 @@ def _hand(args: argparse.Namespace) -> dict[str, float]:
 def _redo(daemon: Daemon, args: argparse.Namespace) -> int:
     from handeyed.calibration.controller import RETAKES, TURN_S
 
-    print("re-don: hold a flat hand with its little-finger side to the camera; once it is "
-          f"captured, turn the back of the hand to the camera (within {TURN_S:g} s) and hold "
-          "it there", flush=True)  # fmt: skip
-    body = {"subject": args.subject, "timeout_s": args.timeout, **_hand(args)}
-    # Every attempt the daemon may make at both poses, and the turn between them.
-    wait = 2 * RETAKES * (args.timeout + TURN_S) + 30.0
-    out = daemon.request("calibrate/redo", body, timeout=wait)
+    body: dict[str, Any] = {"subject": args.subject, **_hand(args)}
+    if args.stills:
+        print("re-don: hold a flat hand with its little-finger side to the camera; once it is "
+              f"captured, turn the back of the hand to the camera (within {TURN_S:g} s) and "
+              "hold it there", flush=True)  # fmt: skip
+        body |= {"stills": True, "timeout_s": args.timeout}
+        # Every attempt the daemon may make at both poses, and the turn between them.
+        out = daemon.request("calibrate/redo", body,
+                             timeout=2 * RETAKES * (args.timeout + TURN_S) + 30.0)  # fmt: skip
+    else:
+        out = _redo_video(daemon, body)
     for joint, shift in sorted(out["shifts_deg"].items()):
         print(f"  {joint:14} offset {shift:+6.2f}°")
+    if out.get("mode") == "video":
+        latency = out.get("latency")
+        print(f"re-don: {out['frames']} frames in {out['user_time_s']:.1f} s of "
+              f"{out['budget_s']:.0f} s; camera latency "
+              + (f"{latency['latency_ms']:.1f} ms (from the {latency['from']})" if latency
+                 else "not estimated (frames paired at their stamps)"))  # fmt: skip
+        labels = out["labels"].items()
+        print("labels per joint (count, range °): " + ", ".join(
+            f"{j} {v['count']}/{v['range_deg']:.0f}" for j, v in labels))  # fmt: skip
     print(f"active calibration: {out['id']}")
     return 0
+
+
+def _redo_video(daemon: Daemon, body: dict[str, Any]) -> dict[str, Any]:
+    """The video re-don: one request plays every segment; meanwhile the daemon's status says
+    which segment is being filmed, and its prompt is printed as it starts."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from handeyed.calibration.motion import REDO_BUDGET_S, redo_script, script_duration_s
+
+    script = redo_script()
+    print(f"re-don: {len(script)} guided motions, about {script_duration_s(script):.0f} s; "
+          "follow each prompt slowly in front of the camera", flush=True)  # fmt: skip
+    prompts = {s.name: s for s in script}
+    pool = ThreadPoolExecutor(1, thread_name_prefix="handeyed-redo")
+    try:
+        reply = pool.submit(daemon.request, "calibrate/redo", body,
+                            timeout=REDO_BUDGET_S + 60.0)  # fmt: skip
+        shown = None
+        while not reply.done():
+            mode = daemon.request("status").get("calibration_mode") or {}
+            now = mode.get("next") if mode.get("mode") == "video" else None
+            if now is not None and now != shown and now in prompts:
+                segment = prompts[now]
+                print(f"  now: {segment.prompt} ({segment.view} view, {segment.duration_s:.0f} s)",
+                      flush=True)  # fmt: skip
+                shown = now
+            with contextlib.suppress(TimeoutError):
+                reply.result(timeout=0.2)
+        return reply.result()
+    finally:
+        # Ctrl-C: the caller cancels the re-don, which answers the request still waiting
+        pool.shutdown(wait=False)
 
 
 def _session(daemon: Daemon, args: argparse.Namespace, started: dict[str, Any],

@@ -384,7 +384,7 @@ $("cal-activate").addEventListener("click", act(async () => {
   await refreshStatus();
 }));
 $("cal-redo").addEventListener("click", act(async () => {
-  $("cal-state").textContent = "re-don: follow the poses…";
+  $("cal-state").textContent = "re-don: follow the guided motion (about 8 s)…";
   const done = await control("calibrate/redo", { subject: $("cal-subject").value });
   $("cal-state").textContent = `re-done: ${done.id} active`;
   await refreshStatus();
