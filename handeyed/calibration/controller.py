@@ -583,10 +583,14 @@ class CalibrationController:
         paired = None
         if redo.latency is not None:
             paired = {**redo.latency.to_json(), "from": "calibration" if latency else "re-don"}
+        # the user's time as the guidance counts it (each segment from its prompt until it is
+        # stored: wall time, longer on a starved machine), and the guided motion in it
+        motion_s = sum(s.duration_s for s in plan.played)
         return redo.profile, {
             "mode": "video", "shifts_deg": redo.shifts_deg, "user_time_s": round(plan.used_s, 3),
-            "budget_s": plan.budget_s, "labels": plan.labels_json(), "frames": redo.rows,
-            "latency": paired, "segments": segments,
+            "motion_s": round(motion_s, 3), "budget_s": plan.budget_s,
+            "labels": plan.labels_json(), "frames": redo.rows, "latency": paired,
+            "segments": segments,
         }  # fmt: skip
 
     def _calibration_latency(self, subject: str) -> LatencyEstimate | None:

@@ -201,6 +201,8 @@ class LiveRecorder:
             nonlocal finished
             try:
                 while not self._stop.is_set():
+                    if clock_ns() > end_ns:
+                        break  # any frame read now is stamped after the segment: not read
                     try:
                         frame = read_view(self.camera, segment.view)
                     except VisionError:

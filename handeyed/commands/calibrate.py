@@ -172,8 +172,8 @@ def _redo(daemon: Daemon, args: argparse.Namespace) -> int:
         print(f"  {joint:14} offset {shift:+6.2f}°")
     if out.get("mode") == "video":
         latency = out.get("latency")
-        print(f"re-don: {out['frames']} frames in {out['user_time_s']:.1f} s of "
-              f"{out['budget_s']:.0f} s; camera latency "
+        print(f"re-don: {out['frames']} frames, {out['motion_s']:.1f} s of guided motion in "
+              f"{out['user_time_s']:.1f} s (budget {out['budget_s']:.0f} s); camera latency "
               + (f"{latency['latency_ms']:.1f} ms (from the {latency['from']})" if latency
                  else "not estimated (frames paired at their stamps)"))  # fmt: skip
         labels = out["labels"].items()
