@@ -263,14 +263,14 @@ async def test_a_port_the_user_may_not_open_is_refused_at_once(monkeypatch) -> N
     """Permission denied (a user outside dialout) cannot be made here, where tests run as root:
     the one thing mocked is the OS refusing the open."""
     import serial
-    import serial_asyncio_fast
 
     from handeyed.errors import DeviceUnsupported
+    from handeyed.glove import serial_port
 
-    async def refuse(*args, **kwargs):
+    def refuse(*args, **kwargs):
         raise serial.SerialException(13, "could not open port /dev/ttyUSB7: [Errno 13] Permission denied")
 
-    monkeypatch.setattr(serial_asyncio_fast, "create_serial_connection", refuse)
+    monkeypatch.setattr(serial_port, "open_device", refuse)
     driver = GloveDriver("/dev/ttyUSB7")
     with pytest.raises(DeviceUnsupported, match="glove.port: permission denied.*dialout") as err:
         await driver.start(retry=True)  # not retried
@@ -281,7 +281,6 @@ async def test_a_port_refused_just_after_it_appeared_is_waited_for(monkeypatch, 
     """A glove plugged in while the daemon waits: udev sets the node's group a moment after it
     appears, and an open in between is refused. That is retried, not final."""
     import serial
-    import serial_asyncio_fast
 
     from handeyed.errors import DeviceInitError
     from handeyed.glove import serial_port
@@ -289,10 +288,10 @@ async def test_a_port_refused_just_after_it_appeared_is_waited_for(monkeypatch, 
     node = tmp_path / "ttyUSB0"
     node.touch()  # just made
 
-    async def refuse(*args, **kwargs):
+    def refuse(*args, **kwargs):
         raise serial.SerialException(13, f"could not open port {node}: [Errno 13] Permission denied")
 
-    monkeypatch.setattr(serial_asyncio_fast, "create_serial_connection", refuse)
+    monkeypatch.setattr(serial_port, "open_device", refuse)
     with pytest.raises(DeviceInitError, match="cannot open the serial port"):
         await GloveDriver(str(node)).start(retry=False)  # retryable: a retry=True start waits
     changed = node.stat().st_ctime
@@ -341,4 +340,4 @@ async def test_a_port_that_fails_under_a_write_is_a_lost_link_not_a_traceback(ca
     finally:
         link.close()
     assert "Traceback" not in caplog.text and not [r for r in caplog.records if r.exc_info]
-    assert "error on serial transport" in caplog.text
+    assert "port lost: [Errno 5] Input/output error" in caplog.text  # one line says why

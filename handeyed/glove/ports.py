@@ -7,8 +7,8 @@ resolves when the connection ends. The driver (:mod:`handeyed.glove.driver`) sup
 the protocol lives in the codec. The backends (the composition root picks one by
 ``[glove] interface``):
 
-* :class:`~handeyed.glove.serial_port.SerialPort`: a serial device or pty through
-  pyserial-asyncio-fast (a path or a pyserial URL);
+* :class:`~handeyed.glove.serial_port.SerialPort`: a serial device or pty, read and written on
+  its descriptor;
 * :class:`~handeyed.glove.virtual_port.VirtualPort`: an in-process null modem to an emulated
   glove on the event loop (:class:`handeyed.emulator.virtual.VirtualGlove`; on a virtual-time
   loop, exact and independent of machine load);
