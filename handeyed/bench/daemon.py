@@ -336,6 +336,50 @@ print(json.dumps(stamps))
 """
 
 
+# The same blocking loop doing, per record, the least the daemon must: the daemon's own
+# Pipeline (map, Kalman, clamp) and JSON encoder, and a Zenoh put to a subscriber. No asyncio, no
+# status, no sinks: the floor under any Python design of the daemon.
+_PIPELINE_LOOP = """
+import serial, sys, time
+import numpy as np
+from handeyed.filtering import JointKalman
+from handeyed.gloves import GLOVE_MODELS
+from handeyed.hand import JOINT_NAMES
+from handeyed.pipeline import Pipeline
+from handeyed.profile.mapper import Mapper
+from handeyed.profile.store import ProfileStore
+from handeyed.records import RawRecord
+from handeyed.transport.payloads import JointsEncoder
+from handeyed.transport.session import open_session, session_config, stream_publisher
+port, endpoint, key = sys.argv[1], sys.argv[4], sys.argv[5]
+rate, seconds = float(sys.argv[2]), float(sys.argv[3])
+sensors = tuple(GLOVE_MODELS["cg2-22"].sensors)
+profile, _ = ProfileStore(None, "cg2-22").load("generic")
+kalman = JointKalman(len(JOINT_NAMES), 1.0 / rate, 50.0, 1e-4)
+pipe = Pipeline(Mapper.from_profile(profile, sensors), kalman, "right")
+encoder = JointsEncoder("right")
+session = open_session(session_config("peer", listen=[endpoint]))
+pub = stream_publisher(session, key)
+print("ready", flush=True)
+sys.stdin.readline()  # the bench's subscriber is there
+s = serial.Serial(port, 115200, timeout=0.2)
+period = 1.0 / rate
+t0 = time.monotonic(); k = 0
+while time.monotonic() - t0 < seconds:
+    due = t0 + k * period
+    delay = due - time.monotonic()
+    if delay > 0:
+        time.sleep(delay)
+    s.write(b"G")
+    rec = s.read(24)
+    if len(rec) == 24:
+        pub.put(encoder.encode(pipe.process(RawRecord(k, time.time_ns(), tuple(rec[1:23])))))
+    k += 1
+print("done", flush=True)
+session.close()
+"""
+
+
 _IDLE_LOOP = """
 import asyncio, sys, time
 from handeyed.transport.session import open_session, session_config
@@ -404,62 +448,87 @@ def _cpu_over(pids: tuple[int, ...], seconds: float) -> tuple[float, ...]:
 
 
 def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
-    """The daemon and the bare pyserial loop, each on its own emulated glove, measured over
-    the same seconds (so a busy machine weighs on both alike)."""
+    """The daemon, the bare pyserial loop and the same loop with the daemon's pipeline and a
+    put (the floor), each on its own emulated glove, measured over the same seconds (so a busy
+    machine weighs on all alike)."""
     from handeyed.transport.session import subscribe
 
     seconds = max(4.0, LATENCY_S)
     with tempfile.TemporaryDirectory(prefix="handeyed-bench-") as tmp:
-        link, loop_link = str(Path(tmp) / "glove"), str(Path(tmp) / "glove-baseline")
-        report(f"  daemon CPU at {RATE_HZ:.0f} Hz beside a bare pyserial poll loop, each on its "
-               f"own emulated glove, over the same {seconds:.0f} s windows …")  # fmt: skip
-        emu, loop_emu = _emulator(link), _emulator(loop_link)
+        links = [str(Path(tmp) / name) for name in ("glove", "glove-baseline", "glove-floor")]
+        report(f"  daemon CPU at {RATE_HZ:.0f} Hz beside a bare pyserial poll loop and the "
+               f"floor loop, each on its own emulated glove, over the same {seconds:.0f} s "
+               "windows …")  # fmt: skip
+        emulators = [_emulator(link) for link in links]
+        procs: list[subprocess.Popen[str]] = []
         try:
             endpoint = f"tcp/127.0.0.1:{_free_port()}"
+            floor_endpoint = f"tcp/127.0.0.1:{_free_port()}"
             daemon = subprocess.Popen(
-                [sys.executable, "-m", "handeyed", "run", "--port", link, "--listen", endpoint,
-                 "--rate", str(RATE_HZ)],
+                [sys.executable, "-m", "handeyed", "run", "--port", links[0], "--listen",
+                 endpoint, "--rate", str(RATE_HZ)],
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.DEVNULL,
+                text=True,
             )  # fmt: skip
-            loop: subprocess.Popen[str] | None = None
+            procs.append(daemon)
+            run_s = str(2 * seconds + 3.0)
+            floor = subprocess.Popen(
+                [sys.executable, "-c", _PIPELINE_LOOP, links[2], str(RATE_HZ), run_s,
+                 floor_endpoint, "bench/floor/joints"],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                text=True,
+            )  # fmt: skip
+            procs.append(floor)
+            assert floor.stdout is not None and floor.stdin is not None
+            if floor.stdout.readline().strip() != "ready":
+                raise RuntimeError("the floor loop did not start")
+            session, floor_session = _client(endpoint), _client(floor_endpoint)
             try:
-                session = _client(endpoint)
-                try:
-                    _wait_running(session, "handeyed/right")
-                    loop = subprocess.Popen(
-                        [sys.executable, "-c", _PYSERIAL_LOOP, loop_link, str(RATE_HZ),
-                         str(2 * seconds + 3.0)],
-                        stdout=subprocess.PIPE,
-                        text=True,
-                    )  # fmt: skip
-                    # An engine's usual use: one subscriber, on the joints.
-                    joints = _Counter()
-                    subs = [subscribe(session, "handeyed/right/joints", joints)]
-                    daemon_cpu, loop_cpu = _cpu_over((daemon.pid, loop.pid), seconds)
-                    report("  … and with every stream subscribed (joints, raw, pose) …")
-                    others = _Counter()
-                    subs += [subscribe(session, f"handeyed/right/{k}", others)
-                             for k in ("raw", "pose")]  # fmt: skip
-                    all_cpu, loop_cpu2 = _cpu_over((daemon.pid, loop.pid), seconds)
-                    rss = _rss_mb(daemon.pid)
-                    if not (joints.n and others.n):
-                        raise RuntimeError("the bench's subscribers received nothing")
-                    for sub in subs:
-                        sub.undeclare()
-                finally:
-                    session.close()
-                out, _ = loop.communicate(timeout=30)
+                _wait_running(session, "handeyed/right")
+                floor_got = _Counter()
+                subs = [subscribe(floor_session, "bench/floor/joints", floor_got)]
+                floor.stdin.write("go\n")
+                floor.stdin.flush()
+                loop = subprocess.Popen(
+                    [sys.executable, "-c", _PYSERIAL_LOOP, links[1], str(RATE_HZ), run_s],
+                    stdout=subprocess.PIPE,
+                    text=True,
+                )  # fmt: skip
+                procs.append(loop)
+                # An engine's usual use: one subscriber, on the joints.
+                joints = _Counter()
+                subs.append(subscribe(session, "handeyed/right/joints", joints))
+                daemon_cpu, loop_cpu, floor_cpu = _cpu_over(
+                    (daemon.pid, loop.pid, floor.pid), seconds
+                )
+                report("  … and with every stream subscribed (joints, raw, pose) …")
+                others = _Counter()
+                subs += [subscribe(session, f"handeyed/right/{k}", others)
+                         for k in ("raw", "pose")]  # fmt: skip
+                all_cpu, loop_cpu2 = _cpu_over((daemon.pid, loop.pid), seconds)
+                rss = _rss_mb(daemon.pid)
+                if not (joints.n and others.n and floor_got.n):
+                    raise RuntimeError("the bench's subscribers received nothing")
+                for sub in subs:
+                    sub.undeclare()
             finally:
-                daemon.send_signal(signal.SIGTERM)
-                daemon.wait(timeout=10)
-                if loop is not None and loop.poll() is None:
-                    loop.kill()
-            stamps = np.asarray(json.loads(out))
-            loop_jitter = np.abs(np.diff(stamps) / 1e6 - 1000.0 / RATE_HZ)
+                session.close()
+                floor_session.close()
+            out, _ = loop.communicate(timeout=30)
+            floor.communicate(timeout=30)
         finally:
-            _stop(emu)
-            _stop(loop_emu)
+            daemon.send_signal(signal.SIGTERM)
+            for proc in procs:
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+            for emu in emulators:
+                _stop(emu)
+        stamps = np.asarray(json.loads(out))
+        loop_jitter = np.abs(np.diff(stamps) / 1e6 - 1000.0 / RATE_HZ)
     return {
         "daemon_cpu": Figure(
             daemon_cpu,
@@ -468,6 +537,13 @@ def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
             target="<= 3 %, <= 2x baseline",
             note="daemon with Kalman, one subscriber on the joints; baseline: a bare "
             "pyserial G-poll loop that does nothing with the records",
+        ),
+        "pipeline_loop_cpu": Figure(
+            floor_cpu,
+            "% core",
+            baseline=loop_cpu,
+            note="the floor: the bare loop plus, per record, the daemon's pipeline (map, "
+            "Kalman, clamp), its JSON encoder and a Zenoh put to a subscriber; no asyncio",
         ),
         "daemon_cpu_every_stream": Figure(
             all_cpu,
