@@ -278,3 +278,68 @@ async def test_clients_beyond_the_limit_are_turned_away_and_counted(console):
             await asyncio.sleep(0.05)
         async with http.ws_connect(f"{base}/api/stream") as ws:  # room again
             assert json.loads((await ws.receive(timeout=10)).data)["type"] == "hello"
+
+
+async def test_a_segments_animated_prompt_is_served_and_bad_requests_are_refused(console):
+    import base64
+
+    from handeyed.calibration.motion import default_script
+    from handeyed.calibration.prompts import ANIMATION_FPS, ANIMATION_SIZE
+
+    daemon, base = console
+    await wait_console(base)
+    async with aiohttp.ClientSession() as http:
+        # between sessions: the guided motion's segments, by name
+        async with http.get(f"{base}/api/animation/curl-radial") as r:
+            assert r.status == 200, await r.text()
+            first = await r.json()
+        assert {k: first[k] for k in ("segment", "view", "fps", "size")} == {
+            "segment": "curl-radial", "view": "side_radial", "fps": ANIMATION_FPS,
+            "size": list(ANIMATION_SIZE)}  # fmt: skip
+        assert len(first["frames"]) == round(first["duration_s"] * ANIMATION_FPS) + 1
+        frames = [base64.b64decode(f) for f in first["frames"]]
+        assert all(f.startswith(b"\xff\xd8") for f in frames)  # JPEG
+        assert frames[0] != frames[len(frames) // 2]  # the hand moves
+        async with http.get(f"{base}/api/animation/curl-radial") as r:
+            assert await r.json() == first  # rendered once, kept
+        for path, words in (("nope", "unknown segment 'nope'"),
+                            ("..%2F..%2Fetc%2Fpasswd", "unknown segment '../../etc/passwd'"),
+                            ("curl-radial%23again", "unknown segment 'curl-radial#again'")):  # fmt: skip
+            async with http.get(f"{base}/api/animation/{path}") as r:
+                assert r.status == 404 and words in (await r.json())["error"], path
+        # a video session's start: bad 'segments' are refused with the reason
+        subject, n = {"subject": "val"}, len(default_script())
+        many = f"'segments' must be 1..{n}"
+        for body, words in (({"video": True, "segments": 0}, many),
+                            ({"video": True, "segments": n + 1}, many),
+                            ({"video": True, "segments": "two"}, many),
+                            ({"video": True, "segments": True}, many),
+                            ({"video": True, "segments": 1.5}, many),
+                            ({"segments": 2}, "for a video session"),
+                            ({"video": True, "fps": 5}, "unknown field(s): fps")):  # fmt: skip
+            async with http.post(f"{base}/api/control/calibrate/start",
+                                 json={**subject, **body}) as r:  # fmt: skip
+                assert r.status == 409 and words in (await r.json())["error"], body
+        async with http.post(f"{base}/api/control/calibrate/start",
+                             json={**subject, "video": True, "segments": 2}) as r:  # fmt: skip
+            assert r.status == 200
+            started = await r.json()
+        try:
+            assert started["mode"] == "video"
+            assert started["remaining"] == [s.name for s in default_script()[:2]]
+            assert started["next_segment"]["prompt"].startswith("curl all four fingers")
+            assert started["used_s"] == 0 and started["budget_s"] == 60.0
+            # a capture with a still pose's fields is refused, the session stays open
+            async with http.post(f"{base}/api/control/calibrate/capture",
+                                 json={"pose": "flat"}) as r:  # fmt: skip
+                assert r.status == 409 and "unknown field(s): pose" in (await r.json())["error"]
+            # the camera between segments: the next segment's view
+            async with http.get(f"{base}/api/camera") as r:
+                shot = await r.json()
+                assert r.status == 200, shot
+            assert shot["view"] == "side_radial" and shot["segment"] == "curl-radial"
+        finally:
+            async with http.post(f"{base}/api/control/calibrate/cancel", json={}) as r:
+                assert r.status == 200
+    status = await wait_console(base)
+    assert status["state"] == "running" and status["calibration_mode"]["state"] == "idle"

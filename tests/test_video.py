@@ -26,6 +26,7 @@ from handeyed.calibration.video import (
     LiveRecorder,
     SegmentTake,
     measure_frame,
+    prompt_for,
     session_latency,
     store_take,
     video_rows,
@@ -308,8 +309,14 @@ def test_a_segment_of_bad_frames_and_camera_errors_is_recorded_and_counted(fault
     frames = [Frame(image=f.image, t_ns=1000 + i, view="back") for i, f in enumerate(order)]
     segment = next(s for s in default_script() if s.name == "spread")
     recorder = LiveRecorder(_Frames(frames, fail_every=3), workers=2)
+    assert recorder.latest() is None
     labels, counters, keys = recorder.run(segment, 1000, 1000 + len(frames), lambda: 0)
     assert [lab.t_ns for lab in labels] == [f.t_ns for f in frames]
+    # what the console's preview shows: the newest frame of the segment (the one past its end
+    # is not), with the animation's posture the vision was given for it
+    newest, prompt = recorder.latest()
+    assert newest is frames[-1]
+    assert np.array_equal(prompt, prompt_for(segment, 1000)(newest.t_ns))
     assert [lab.skipped for lab in labels] == [None, "no_hand", "no_hand", None, "no_hand",
                                                "no_hand"]  # fmt: skip
     assert counters["frames"] == 6 and counters["camera_errors"] >= 2 and counters["behind"] == 0

@@ -26,7 +26,8 @@ import numpy as np
 
 from handeyed.calibration.capture import HoldCheck, Prompter, RecordTap, prompt_and_capture
 from handeyed.calibration.guidance import Plan, sensed_joints
-from handeyed.calibration.motion import default_script
+from handeyed.calibration.motion import Segment, default_script
+from handeyed.calibration.prompts import Animation, Prompts
 from handeyed.calibration.session import Session
 from handeyed.calibration.video import LiveRecorder, SegmentTake, store_take
 from handeyed.config import valid_profile_name
@@ -35,7 +36,7 @@ from handeyed.hand import angles_vector
 from handeyed.poses import pose_set, redo_poses
 from handeyed.profile.format import Profile, save_profile
 from handeyed.profile.store import is_shipped
-from handeyed.records import CapturePose, RawRecord
+from handeyed.records import CapturePose, Frame, RawRecord
 from handeyed.sinks.base import Sink
 from handeyed.vision.intrinsics import NOMINAL, CameraSetup
 
@@ -57,6 +58,8 @@ TURN_S = 3.0
 MARGIN_NS = 300_000_000
 #: The console's camera preview closes the camera after this long without a request (s).
 PREVIEW_IDLE_S = 10.0
+#: While a segment records, the preview waits this long for its first frame (s).
+FIRST_FRAME_S = 2.0
 
 
 class CalibrationController:
@@ -130,7 +133,7 @@ class CalibrationController:
         self._preview: CameraSource | None = None  # opened for the console between sessions
         self._preview_used = 0.0  # monotonic s of the last preview frame
         self._preview_closer: asyncio.Task[None] | None = None
-        self._prompts: dict[str, bytes] = {}  # PNG per pose name
+        self.prompts = Prompts(glove.hand)  # the prompts clients show, rendered once
 
     # --- the stream side -----------------------------------------------------------------------
 
@@ -172,12 +175,13 @@ class CalibrationController:
         }
 
     async def start(self, body: dict[str, Any]) -> dict[str, Any]:
-        subject, hand_length = self._opening(body, {"quick", "resume", "video"})
+        subject, hand_length = self._opening(body, {"quick", "resume", "video", "segments"})
         video = body.get("video", False)
         if not isinstance(video, bool):
             raise ControlRefused("'video' must be true or false")
         if video and (body.get("resume") or body.get("quick")):
             raise ControlRefused("a video session is one minute: it has no 'quick' or 'resume'")
+        script = _script(body.get("segments"), video=video)
         if not _writable(self.profile_dir):
             raise ControlRefused(
                 f"calibration needs a writable calibration.profile_dir (now {self.profile_dir})"
@@ -192,7 +196,6 @@ class CalibrationController:
                 return resumed, float(resumed.meta.get("hand_length_mm", hand_length))
             directory = self._fresh_directory(subject)
             if video:
-                script = default_script()
                 made = self._new_session(directory, subject, [], hand_length,
                                          video={"script": [s.to_json() for s in script]})
                 self.plan = Plan(script, sensed=sensed_joints(self.glove.model))
@@ -542,28 +545,51 @@ class CalibrationController:
     async def prompt_png(self, name: str) -> bytes:
         """The prompt of pose ``name`` as the renderer draws it (PNG); ControlRefused for a
         pose that is not in the session or the pose set."""
-        from handeyed.vision.render import encode_png, render_prompt
-
         pose = self.pose_named(name)
         if pose is None:
             raise ControlRefused(f"unknown pose {name!r}")
-        if name not in self._prompts:
-            image = await asyncio.to_thread(render_prompt, pose.target, pose.view,
-                                            hand=self.glove.hand)  # fmt: skip
-            self._prompts[name] = await asyncio.to_thread(encode_png, image)
-        return self._prompts[name]
+        return await self.prompts.png(pose)
+
+    def segment_named(self, name: str) -> Segment | None:
+        """The segment ``name`` of the open video session (to play or played: a repeat is
+        ``NAME#again``), else of the default guided motion."""
+        session = (*self.plan.queue, *reversed(self.plan.played)) if self.plan else ()
+        return next((s for s in (*session, *default_script()) if s.name == name), None)
+
+    async def prompt_animation(self, name: str) -> Animation:
+        """The animated prompt of segment ``name`` as the renderer draws it (JPEG frames, see
+        :mod:`handeyed.calibration.prompts`); ControlRefused for a segment that is not in the
+        session or the guided motion."""
+        segment = self.segment_named(name)
+        if segment is None:
+            raise ControlRefused(f"unknown segment {name!r}")
+        return await self.prompts.animation(segment)
 
     async def preview(self) -> tuple[dict[str, Any], bytes]:
         """One camera frame with what the vision found drawn on it (JPEG), and that check
         (markers expected/found/missing, angles) for the pose to hold next (the flat back view
         between sessions). Between sessions the camera is opened for it and closed again after
-        :data:`PREVIEW_IDLE_S` without a request; a session takes it over."""
+        :data:`PREVIEW_IDLE_S` without a request; a session takes it over. In a video session
+        it is the next segment's view at its first posture; while a segment records, the
+        recorder's newest frame at the animation's posture of that moment (the preview never
+        takes a frame from the recording)."""
         from handeyed.calibration.capture import read_view
         from handeyed.vision.overlay import check_frame
         from handeyed.vision.render import encode_jpeg
 
         pose = self._next_pose() if self.session else None
         view, prompt = (pose.view, angles_vector(pose.target)) if pose else ("back", None)
+        segment = self.plan.next() if self.plan else None
+        if segment is not None:
+            view, prompt = segment.view, segment.keyframes[0]
+        frame: Frame | None = None
+        recorder = self._recorder
+        if recorder is not None:  # the camera is the recorder's
+            latest = await asyncio.to_thread(recorder.latest, FIRST_FRAME_S)
+            if latest is None:
+                raise ControlRefused("the segment's first camera frame is not in yet")
+            frame, prompt = latest
+            view = frame.view
         camera = self._camera
         if camera is None:
             if self._preview is None:
@@ -572,14 +598,16 @@ class CalibrationController:
             camera = self._preview
         self._preview_used = time.monotonic()
         try:
-            frame = await asyncio.to_thread(read_view, camera, view)
+            shot: Frame = (frame if frame is not None
+                           else await asyncio.to_thread(read_view, camera, view))  # fmt: skip
             report, image = await asyncio.to_thread(
-                check_frame, frame.image, view, prompt=prompt, hand=self.glove.hand,
+                check_frame, shot.image, view, prompt=prompt, hand=self.glove.hand,
                 hand_length_mm=self.hand_length_mm, setup=self.camera_setup,
             )  # fmt: skip
         except VisionError as err:
             raise ControlRefused(f"the camera failed: {err}") from None
         report["pose"] = pose.name if pose else None
+        report["segment"] = segment.name if segment else None
         return report, await asyncio.to_thread(encode_jpeg, image)
 
     async def _close_idle_preview(self) -> None:
@@ -625,6 +653,21 @@ class CalibrationController:
         self.poses, self.subject, self.state = [], "", "idle"
         self.plan = None
         return {"ok": True, "ended": was}
+
+
+def _script(segments: Any, *, video: bool) -> tuple[Segment, ...]:
+    """The guided motion of a start request: the default script, or its first ``segments``
+    (a short session, as ``handeyed evaluate --segments``)."""
+    script = default_script()
+    if segments is None:
+        return script
+    if not video:
+        raise ControlRefused("'segments' is for a video session ('video': true)")
+    whole = isinstance(segments, int) and not isinstance(segments, bool)
+    if not whole or not 1 <= segments <= len(script):
+        raise ControlRefused(f"'segments' must be 1..{len(script)} (the first N of the guided "
+                             f"motion), got {segments!r}")  # fmt: skip
+    return script[:segments]
 
 
 def _hand_length(body: dict[str, Any], default: float) -> float:

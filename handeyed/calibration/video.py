@@ -180,9 +180,19 @@ class LiveRecorder:
         self.queue_frames = queue_frames
         self.measure = measure
         self._stop = threading.Event()
+        self._newest: tuple[Frame, Callable[[int], np.ndarray]] | None = None
+        self._first = threading.Event()
 
     def stop(self) -> None:
         self._stop.set()
+
+    def latest(self, timeout_s: float = 0.0) -> tuple[Frame, np.ndarray] | None:
+        """The newest frame of the segment recording, and the vision's prompt for it (radians):
+        a look at what the camera sees that takes no frame from the recording. Before the
+        first frame it waits up to ``timeout_s`` for it (blocking), then None."""
+        self._first.wait(timeout_s)
+        newest = self._newest
+        return None if newest is None else (newest[0], newest[1](newest[0].t_ns))
 
     def run(self, segment: Segment, start_ns: int, end_ns: int, clock_ns: Callable[[], int],
             ) -> tuple[list[FrameLabel], dict[str, int], list[bytes]]:  # fmt: skip
@@ -213,6 +223,8 @@ class LiveRecorder:
                     if frame.t_ns > end_ns:
                         break
                     counters["frames"] += 1
+                    self._newest = (frame, prompt)
+                    self._first.set()
                     with ready:
                         if len(waiting) >= self.queue_frames:
                             waiting.popleft()  # the workers are behind: the oldest goes

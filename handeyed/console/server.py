@@ -4,8 +4,10 @@ The API (docs/console.md) is a thin adapter over the control service, like the Z
 queryables: ``GET /api/status``, ``/api/calibration``, ``/api/profiles``; ``POST
 /api/control/VERB`` (a JSON body; the same verbs and replies as ``control/VERB`` over Zenoh);
 ``WS /api/stream`` (:mod:`.stream`); ``GET /api/camera`` (a frame with what the vision found, as
-JSON with a base64 JPEG); ``GET /api/prompt/POSE`` (the prompt image, PNG). The pages are the
-package's ``static/`` files, served by name from memory: no request names a path on disk.
+JSON with a base64 JPEG); ``GET /api/prompt/POSE`` (the prompt image, PNG); ``GET
+/api/animation/SEGMENT`` (a video segment's animated prompt, JSON with base64 JPEG frames).
+The pages are the package's ``static/`` files, served by name from memory: no request names a
+path on disk.
 Every request passes :class:`~handeyed.console.security.Guard` first.
 """
 
@@ -120,6 +122,7 @@ class Console:
             web.get("/api/stream", self._websocket),
             web.get("/api/camera", self._camera),
             web.get("/api/prompt/{pose}", self._prompt),
+            web.get("/api/animation/{segment}", self._animation),
         ])  # fmt: skip
         logging.getLogger("aiohttp.server").addFilter(_BAD_REQUESTS)
         runner = web.AppRunner(app, access_log=None, handle_signals=False)
@@ -250,6 +253,19 @@ class Console:
             return _error(404, str(err))
         return web.Response(body=png, content_type="image/png",
                             headers={"Cache-Control": "max-age=3600"})  # fmt: skip
+
+    async def _animation(self, request: web.Request) -> web.Response:
+        calibration = self._calibration_mode()
+        try:
+            animation = await calibration.prompt_animation(request.match_info["segment"])
+        except ControlRefused as err:
+            return _error(404, str(err))
+        reply = {"segment": animation.segment, "view": animation.view, "fps": animation.fps,
+                 "duration_s": animation.duration_s, "lead_in_s": animation.lead_in_s,
+                 "size": list(animation.size),
+                 "frames": [base64.b64encode(f).decode() for f in animation.frames]}  # fmt: skip
+        # a repeat's name stays while its motion may differ from one session to the next
+        return web.json_response(reply, headers={"Cache-Control": "no-cache"})
 
     def _calibration_mode(self) -> Any:
         assert self.control is not None
