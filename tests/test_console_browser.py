@@ -168,6 +168,7 @@ def test_a_quick_calibration_by_clicks_ends_with_the_new_profile_active(browser,
     with Console(browser, zenoh_endpoint) as c:
         c.open("calibrate")
         c.page.fill("#cal-subject", "alice")
+        c.page.check("#cal-stills")  # the video session is the default
         c.page.check("#cal-quick")
         c.page.click("#cal-start-button")
         c.page.wait_for_selector("#cal-prompt[src^='blob:']")
@@ -217,6 +218,71 @@ def test_a_quick_calibration_by_clicks_ends_with_the_new_profile_active(browser,
         assert confirmed.is_set() and not Path(status["calibration"]["path"]).exists()
         c.screenshot("profiles")
         assert c.errors == []
+
+
+def test_a_short_video_calibration_by_clicks_follows_the_animation_to_an_active_profile(
+        browser, zenoh_endpoint):  # fmt: skip
+    with Console(browser, zenoh_endpoint) as c:
+        c.open("calibrate")
+        assert c.page.is_checked("#cal-video")  # the default
+        # a refusal from the daemon is shown in words
+        c.page.fill("#cal-subject", "vic")
+        c.page.fill("#cal-segments", "99")
+        c.page.click("#cal-start-button")
+        c.page.wait_for_function(
+            "document.getElementById('error').textContent.includes(\"'segments' must be 1..\")"
+        )
+        # the first segment of the guided motion
+        c.page.fill("#cal-segments", "1")
+        c.page.click("#cal-start-button")
+        first = wait_status(c.session, f"{PREFIX}/status",
+                            lambda s: s["calibration_mode"]["mode"] == "video")  # fmt: skip
+        segment = first["calibration_mode"]["next_segment"]
+        assert c.page.text_content("#cal-seg-words") == segment["prompt"]
+        assert "segment 1 of 1" in c.page.text_content("#cal-seg-count")
+        # the animation plays while the daemon records: the canvas moves, the time runs, the
+        # camera shows the segment's view
+        playing = "window.handeyedVideo.t0 !== null && performance.now() - window.handeyedVideo.t0"
+        wait_js(c.page, f"{playing} > 1500")
+        c.page.uncheck("#cal-auto")  # after this segment, wait (and fit with what it gave)
+        canvas = c.page.locator("#cal-anim")
+        early = canvas.screenshot()
+        wait_js(c.page, f"{playing} > 3000")
+        assert canvas.screenshot() != early, "the animated prompt did not move"
+        assert float(c.page.text_content("#cal-used")) > 1.0
+        c.page.wait_for_function(
+            "document.getElementById('cal-markers').textContent.startsWith('side radial view')"
+        )
+        c.screenshot("calibrate-video")
+        wait_js(c.page, "window.handeyedVideo.history.length >= 1", timeout_ms=60_000)
+        take = c.page.evaluate("window.handeyedVideo.history[0]")
+        assert take["segment"] == segment["name"] and take["frames"] > 0
+        line = c.page.text_content("#cal-history li")
+        assert f"{take['labelled']} of {take['frames']} frames labelled" in line
+        if take["again"]:  # the guidance repeats it: the page says why, beside its prompt
+            c.page.wait_for_selector("#cal-why:not([hidden])")
+            assert take["why"] in c.page.text_content("#cal-why")
+            assert take["why"] in line
+            assert "segment 2 of 2" in c.page.text_content("#cal-seg-count")
+            assert c.page.is_enabled("#cal-record")
+        # the labels per joint the page shows are the daemon's
+        labels = c.status()["calibration_mode"]["labels"]
+        assert labels and sum(v["count"] for v in labels.values()) > 0
+        shown = {row.get_attribute("data-joint"): int(row.locator("td").nth(1).text_content())
+                 for row in c.page.locator("#cal-labels tr[data-joint]").all()}  # fmt: skip
+        assert shown == {j: v["count"] for j, v in labels.items()}
+        c.screenshot("calibrate-video-labels")
+        c.page.click("#cal-fit")
+        c.page.wait_for_selector("#cal-table tr:nth-child(2)", timeout=60_000)
+        assert "camera latency" in c.page.text_content("#cal-fit-note")
+        c.page.click("#cal-activate")
+        status = wait_status(c.session, f"{PREFIX}/status",
+                             lambda s: s["calibration"]["name"] == "vic"
+                             and s["calibration_mode"]["state"] == "idle")  # fmt: skip
+        assert status["calibration"]["id"].startswith("vic-")
+        c.page.wait_for_selector("text=active: vic")
+        # the one refusal asked for above, and nothing else
+        assert len(c.errors) == 1 and "409" in c.errors[0], c.errors
 
 
 def test_a_wrong_token_is_refused_and_the_right_one_opens_the_console(browser, zenoh_endpoint):

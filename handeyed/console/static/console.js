@@ -20,7 +20,8 @@ let token = sessionStorage.getItem("handeyed-token") || "";
 
 class ApiError extends Error {}
 
-async function api(path, body) {
+// A request the daemon has not answered after timeoutS seconds fails (a page never hangs on one).
+async function api(path, body, timeoutS = 120) {
   const init = { headers: {} };
   if (token) init.headers.Authorization = `Bearer ${token}`;
   if (body !== undefined) {
@@ -28,11 +29,17 @@ async function api(path, body) {
     init.headers["Content-Type"] = "application/json";
     init.body = JSON.stringify(body);
   }
+  const abort = new AbortController();
+  init.signal = abort.signal;
+  const timer = setTimeout(() => abort.abort(), timeoutS * 1000);
   let response;
   try {
     response = await fetch(path, init);
   } catch (err) {
+    if (err.name === "AbortError") throw new ApiError(`${path}: the daemon did not answer in ${timeoutS} s`);
     throw new ApiError(`the daemon does not answer (${err.message}): is handeyed running?`);
+  } finally {
+    clearTimeout(timer);
   }
   if (response.status === 401) showLogin();
   const type = response.headers.get("Content-Type") || "";
@@ -40,7 +47,8 @@ async function api(path, body) {
   if (!response.ok) throw new ApiError(data.error || `${path}: HTTP ${response.status}`);
   return data;
 }
-const control = (verb, body = {}) => api(`/api/control/${verb}`, body);
+const control = (verb, body = {}, timeoutS = 120) => api(`/api/control/${verb}`, body, timeoutS);
+const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
 function showError(err) {
   const box = $("error");
@@ -209,6 +217,7 @@ function frame() {
   drawBars();
   $("drops").textContent = state.drops;
   $("cal-still").value = state.still;
+  drawAnimation();
   updateTrimAngles();
   requestAnimationFrame(frame);
 }
@@ -260,7 +269,7 @@ async function refreshCamera() {
     const src = `data:image/jpeg;base64,${shot.jpeg}`;
     $("camera").src = src;
     $("cal-camera").src = src;
-    const text = `${shot.found.length}/${shot.expected.length} markers found` +
+    const text = `${shot.view.replace("_", " ")} view: ${shot.found.length}/${shot.expected.length} markers found` +
       (shot.missing.length ? `; missing: ${shot.missing.join(", ")}` : "") +
       `; ${Object.keys(shot.angles).length} joints measured` + (shot.error ? `; ${shot.error}` : "");
     $("camera-check").textContent = text;
@@ -275,17 +284,34 @@ async function refreshCamera() {
 
 // --- calibrate -----------------------------------------------------------------------------
 const calibration = { active: false, running: false, skipped: new Set(), lastPose: null, mode: null };
+// The video session: the animation shown (frames decoded), when it started playing (null: its
+// first posture, held), the next segment's animation loading, the segments' results in order.
+const video = { anim: null, t0: null, next: null, history: [], lastLabels: {} };
+window.handeyedVideo = video;  // read by the tests
+// Seconds to read the next segment's words before its animation starts.
+const READY_S = 2;
+
+// The open session's kind, else the one chosen for the next.
+function calKind() {
+  const mode = calibration.mode;
+  if (mode && mode.state !== "idle" && mode.mode) return mode.mode;
+  return $("cal-stills").checked ? "stills" : "video";
+}
+for (const id of ["cal-video", "cal-stills"]) $(id).addEventListener("change", () => showSession(calibration.mode));
 
 function showSession(mode) {
-  calibration.mode = mode;
+  calibration.mode = mode || calibration.mode;
+  $("page-calibrate").dataset.mode = calKind();
   if (!mode) return;
   const open = mode.state !== "idle";
   $("cal-cancel").hidden = !open;
   $("cal-step").hidden = !open;
   $("cal-progress").hidden = !open;
   $("cal-start-button").disabled = open;
+  for (const id of ["cal-video", "cal-stills"]) $(id).disabled = open;
   $("cal-fit-card").hidden = !open && !mode.last_fit;
-  if (open) {
+  if (open && mode.mode === "video") showVideoProgress(mode);
+  else if (open) {
     $("cal-progress").max = mode.total;
     $("cal-progress").value = mode.captured.length;
     $("cal-state").textContent = `${mode.subject}: ${mode.captured.length} of ${mode.total} poses captured` +
@@ -294,6 +320,161 @@ function showSession(mode) {
   calibration.active = open;
 }
 
+// --- calibrate: the video session ------------------------------------------------------------
+function segmentCount(mode) {
+  const played = mode.played.length, total = played + mode.remaining.length;
+  return { played, total, current: Math.min(total, played + 1) };
+}
+
+function showVideoProgress(mode) {
+  const { played, total } = segmentCount(mode);
+  $("cal-progress").max = Math.max(1, total);
+  $("cal-progress").value = played;
+  $("cal-state").textContent = `${mode.subject}: ${played} of ${total} segments recorded, ` +
+    `${mode.used_s.toFixed(1)} of ${mode.budget_s.toFixed(0)} s used (${mode.state})`;
+  $("cal-budget").textContent = mode.budget_s.toFixed(0);
+  $("cal-budget-bar").max = mode.budget_s;
+  if (video.t0 === null) showUsed(mode.used_s);
+  showLabels(mode.labels);
+  if (video.t0 === null) {
+    showSegment(mode.next_segment, mode);
+    preload(mode.next_segment);
+  }
+}
+
+// The animation of the segment to play next, loading once (its first posture is shown as soon
+// as it is in, while the person reads the words).
+function preload(segment) {
+  if (!segment) return null;
+  const key = `${segment.name} ${segment.duration_s}`;
+  if (video.next && video.next.key === key) return video.next.promise;
+  const promise = loadAnimation(segment);
+  const next = { key, promise };
+  video.next = next;
+  promise.then((anim) => { if (video.next === next && video.t0 === null) video.anim = anim; })
+    .catch((err) => { if (video.next === next) video.next = null; showError(err); });
+  return promise;
+}
+
+function showUsed(seconds) {
+  $("cal-used").textContent = seconds.toFixed(1);
+  $("cal-budget-bar").value = Math.min(seconds, $("cal-budget-bar").max);
+}
+
+// The segment to follow: its words, why it is played again, where it is in the session.
+function showSegment(segment, mode) {
+  $("cal-seg-name").textContent = segment ? `${segment.name} · ${segment.view.replace("_", " ")} view` : "";
+  $("cal-seg-words").textContent = segment ? segment.prompt : "every segment is recorded";
+  $("cal-why").hidden = !(segment && segment.why);
+  $("cal-why").textContent = segment && segment.why ? `Again: ${segment.why}.` : "";
+  const { current, total } = segmentCount(mode);
+  $("cal-seg-count").textContent = segment ? `segment ${current} of ${total} (${segment.duration_s.toFixed(1)} s)` : "";
+  $("cal-record").disabled = !segment;
+}
+
+// Per joint: the labels collected so far and the range they cover (the guidance's coverage),
+// and how many the last segment added.
+function showLabels(labels = {}) {
+  labels = labels || {};
+  const joints = Object.keys(labels || {});
+  $("cal-labels-card").hidden = joints.length === 0 && video.history.length === 0;
+  const order = state.hello ? state.hello.joints : joints;
+  const rows = order.filter((j) => labels[j]).map((j) => {
+    const c = labels[j], added = video.lastLabels[j] || 0;
+    return el("tr", { "data-joint": j }, el("td", {}, j), el("td", {}, c.count),
+      el("td", {}, c.count ? `${c.low_deg.toFixed(0)}° to ${c.high_deg.toFixed(0)}° (${c.range_deg.toFixed(0)}°)` : "–"),
+      el("td", {}, added ? `+${added}` : ""));
+  });
+  $("cal-labels").replaceChildren(el("tr", {}, ...["joint", "labels", "range covered", "last segment"].map((h) => el("th", {}, h))), ...rows);
+  const total = joints.reduce((n, j) => n + labels[j].count, 0);
+  $("cal-labels-summary").textContent = `${joints.length} joints, ${total} labels`;
+}
+
+async function loadAnimation(segment) {
+  const data = await api(`/api/animation/${encodeURIComponent(segment.name)}`);
+  const frames = await Promise.all(data.frames.map(async (b64) => {
+    const img = new Image();
+    img.src = `data:image/jpeg;base64,${b64}`;
+    await img.decode();
+    return img;
+  }));
+  return { ...data, frames };
+}
+
+function drawAnimation() {
+  const anim = video.anim, canvas = $("cal-anim");
+  if ($("page-calibrate").hidden) return;
+  if (!anim) {  // the next segment's is loading: not the last one's end
+    const ctx = canvas.getContext("2d");
+    ctx.clearRect(0, 0, canvas.width, canvas.height);
+    if (video.next) { ctx.fillStyle = "#667085"; ctx.fillText("loading the animation…", 12, 20); }
+    return;
+  }
+  const t = video.t0 === null ? 0 : (performance.now() - video.t0) / 1000;
+  const k = Math.min(anim.frames.length - 1, Math.floor(t * anim.fps));
+  canvas.getContext("2d").drawImage(anim.frames[k], 0, 0, canvas.width, canvas.height);
+  if (video.t0 !== null) {
+    $("cal-seg-progress").value = Math.min(1, t / anim.duration_s);
+    if (calibration.mode && calibration.mode.used_s !== undefined) showUsed(calibration.mode.used_s + t);
+  }
+}
+
+function describeTake(result) {
+  const parts = [`${result.segment}: ${result.labelled} of ${result.frames} frames labelled`];
+  const skipped = Object.entries(result.skipped || {});
+  if (skipped.length) parts.push(`skipped ${skipped.map(([why, n]) => `${n} ${why.replace("_", " ")}`).join(", ")}`);
+  if (result.camera && result.camera.behind) parts.push(`${result.camera.behind} dropped (the vision was behind)`);
+  if (result.camera && result.camera.camera_errors) parts.push(`${result.camera.camera_errors} camera errors`);
+  return parts.join("; ");
+}
+
+// Play the next segment: its words, a moment to read them over its first posture, then the
+// animation while the daemon records it (the capture request lasts the segment).
+async function recordSegment() {
+  const mode = calibration.mode;
+  const segment = mode && mode.next_segment;
+  if (!segment) throw new Error("every segment is recorded: fit now");
+  showSegment(segment, mode);
+  $("cal-seg-progress").value = 0;
+  $("cal-last").textContent = `${segment.name}: loading its animation…`;
+  video.t0 = null;
+  video.anim = await preload(segment);
+  for (let s = READY_S; s > 0; s--) {
+    $("cal-last").textContent = `get ready: ${segment.name} starts in ${s} s`;
+    await sleep(1000);
+    if (!calibration.active) return null;
+  }
+  $("cal-last").textContent = `${segment.name}: follow the hand`;
+  video.t0 = performance.now();
+  let result;
+  try {
+    result = await control("calibrate/capture", {}, segment.duration_s + 60);
+  } finally {
+    video.t0 = null;
+  }
+  video.lastLabels = result.labels || {};
+  const line = describeTake(result) + (result.again ? ` — again: ${result.why}` : "");
+  video.history.push({ ...result, line });
+  $("cal-history").append(el("li", { class: result.again ? "again" : "" }, line));
+  $("cal-last").textContent = line;
+  if (result.frames === 0) showError(new Error(`${result.segment}: the camera delivered no frame` +
+    (result.camera && result.camera.camera_errors ? ` (${result.camera.camera_errors} camera errors)` : "")));
+  Object.assign(video, { anim: null, next: null });
+  showSession(result.progress);
+  return result;
+}
+
+async function runVideo() {
+  while ($("cal-auto").checked && calibration.active && calibration.mode.next_segment) {
+    if (!(await recordSegment())) return;
+  }
+  if (calibration.active && !calibration.mode.next_segment) {
+    $("cal-fit-card").hidden = false;
+    $("cal-last").textContent = "every segment is recorded: fit now";
+  }
+}
+
+// --- calibrate: still poses ----------------------------------------------------------------
 function nextPose() {
   const mode = calibration.mode;
   if (!mode || mode.state === "idle") return null;
@@ -321,19 +502,23 @@ async function captureOnce(pose) {
   return result;
 }
 
+async function runStills() {
+  while ($("cal-auto").checked && calibration.active) {
+    const pose = nextPose();
+    if (!pose) break;
+    await captureOnce(pose);
+  }
+  if (calibration.active && !nextPose()) {
+    $("cal-fit-card").hidden = false;
+    $("cal-last").textContent = "every pose is done: fit now";
+  }
+}
+
 async function runSession() {
   if (calibration.running) return;
   calibration.running = true;
   try {
-    while ($("cal-auto").checked && calibration.active) {
-      const pose = nextPose();
-      if (!pose) break;
-      await captureOnce(pose);
-    }
-    if (calibration.active && !nextPose()) {
-      $("cal-fit-card").hidden = false;
-      $("cal-last").textContent = "every pose is done: fit now";
-    }
+    if (calibration.mode && calibration.mode.mode === "video") await runVideo(); else await runStills();
   } finally {
     calibration.running = false;
   }
@@ -341,16 +526,27 @@ async function runSession() {
 
 $("cal-start").addEventListener("submit", act(async () => {
   const body = { subject: $("cal-subject").value };
-  if ($("cal-quick").checked) body.quick = true;
+  if (calKind() === "video") {
+    body.video = true;
+    if ($("cal-segments").value) body.segments = Number($("cal-segments").value);
+  } else if ($("cal-quick").checked) body.quick = true;
   calibration.skipped.clear();
+  Object.assign(video, { anim: null, t0: null, next: null, history: [], lastLabels: {} });
+  $("cal-history").replaceChildren();
+  $("cal-report").textContent = "";
+  $("cal-fit-note").textContent = "";
+  $("cal-table").replaceChildren();
+  $("cal-plot").hidden = true;
+  $("cal-activate").hidden = true;
   const started = await control("calibrate/start", body);
-  showSession(started.progress || (await api("/api/status")).calibration_mode);
+  showSession(started);
   await refreshStatus();
   runSession().catch(showError);
 }));
 $("cal-cancel").addEventListener("click", act(async () => {
   $("cal-auto").checked = false;
   await control("calibrate/cancel");
+  Object.assign(video, { anim: null, next: null });
   await refreshStatus();
   $("cal-auto").checked = true;
 }));
@@ -358,6 +554,12 @@ $("cal-capture").addEventListener("click", act(async () => {
   const pose = nextPose();
   if (!pose) throw new Error("every pose is captured or skipped: fit now");
   await captureOnce(pose);
+}));
+$("cal-record").addEventListener("click", act(async () => {
+  if (calibration.running) throw new Error("a segment is already playing");
+  calibration.running = true;
+  try { await recordSegment(); } finally { calibration.running = false; }
+  if ($("cal-auto").checked) runSession().catch(showError);
 }));
 $("cal-retake").addEventListener("click", act(async () => {
   if (!calibration.lastPose) throw new Error("nothing captured yet in this session");
@@ -373,13 +575,19 @@ $("cal-fit").addEventListener("click", act(async () => {
   $("cal-report").textContent = "fitting…";
   const fit = await control("calibrate/fit", { plot: false });
   $("cal-report").textContent = fit.report;
+  if ("latency" in fit) {
+    $("cal-fit-note").textContent = fit.latency
+      ? `camera latency ${fit.latency.latency_ms.toFixed(1)} ms, estimated from ${fit.latency.joints.join(", ")}`
+      : "camera latency not estimated (too few labels): frames paired at their stamps";
+  }
   showFitTable($("cal-table"), fit.joints);
   plotFit($("cal-plot"), fit.joints);
   $("cal-activate").hidden = false;
 }));
 $("cal-activate").addEventListener("click", act(async () => {
   const done = await control("calibrate/activate");
-  $("cal-last").textContent = `active: ${done.active.name} (${done.active.id})`;
+  // in the session card, which stays when the step below goes with the session
+  $("cal-state").textContent = `active: ${done.active.name} (${done.active.id})`;
   await control("calibrate/cancel");
   await refreshStatus();
 }));
