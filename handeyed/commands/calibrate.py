@@ -60,6 +60,14 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="also draw each prompt as a PNG into DIR (a video segment: its animation, 10 frames "
         "a second)",
     )
+    p.add_argument(
+        "--segments",
+        type=int,
+        default=None,
+        metavar="N",
+        help="the video session with only the first N segments of the guided motion (a short "
+        "try; default all)",
+    )
     p.add_argument("--no-activate", action="store_true", help="fit but do not switch to it")
     p.add_argument(
         "--timeout",
@@ -99,6 +107,11 @@ def main(args: argparse.Namespace) -> int:
     if not args.cancel and not args.subject:
         raise ConfigError("give the user's profile name (or --cancel)", source="command line",
                           key="--subject")  # fmt: skip
+    video = not (args.stills or args.quick or args.resume or args.manual)
+    if args.segments is not None and not (video and not args.redo):
+        raise ConfigError("is for the video session (not with --stills, --quick, --resume, "
+                          "--manual or --redo)", source="command line",
+                          key="--segments")  # fmt: skip
     prompts_dir = Path(args.prompts) if args.prompts else None
     if prompts_dir:
         prompts_dir.mkdir(parents=True, exist_ok=True)
@@ -115,9 +128,9 @@ def main(args: argparse.Namespace) -> int:
                 daemon.request("calibrate/cancel", {})
                 print("re-don cancelled; the profile is unchanged", file=sys.stderr)
                 return 130
-        video = not (args.stills or args.quick or args.resume or args.manual)
+        short = {} if args.segments is None else {"segments": args.segments}
         # A refused start (another session open, no camera) ends here: that session is not ours.
-        opening = {"subject": args.subject, "video": True, **_hand(args)} if video else {
+        opening = {"subject": args.subject, "video": True, **short, **_hand(args)} if video else {
             "subject": args.subject, "quick": args.quick, "resume": args.resume, **_hand(args),
         }  # fmt: skip
         started = daemon.request("calibrate/start", opening)

@@ -170,7 +170,8 @@ _CONTROL_SEEDS: dict[str, tuple[Any, ...]] = {
     "profile": ({"name": "fuzz-a"}, {"name": "generic"}, {"name": "fuzz-b"}),
     "profile/delete": ({"name": "fuzz-b"}, {"name": "nobody"}),
     "calibrate/start": ({"subject": "fuzz", "quick": True}, {"subject": "fuzz", "resume": True,
-                                                             "hand_length_mm": 190}),
+                                                             "hand_length_mm": 190},
+                        {"subject": "fuzz", "video": True, "segments": 1}),
     "calibrate/fit": ({"plot": False}, {}),
     "calibrate/activate": ({},),
     "calibrate/cancel": ({},),
@@ -257,7 +258,8 @@ def _no_default(value: Any) -> Any:
 _PATHS = ("/", "/static/console.js", "/static/nope.js", "/api/status", "/api/calibration",
           "/api/profiles", "/api/control/gain", "/api/control/reload", "/api/control/profile",
           "/api/control/status", "/api/control/nope", "/api/stream", "/api/camera",
-          "/api/prompt/flat", "/api/prompt/nope", "/api/../etc/passwd", "/%2e%2e/",
+          "/api/prompt/flat", "/api/prompt/nope", "/api/animation/nope",
+          "/api/animation/curl-radial%23again", "/api/../etc/passwd", "/%2e%2e/",
           "/api/")  # fmt: skip
 _WS_SEEDS: tuple[Any, ...] = ({"rate_hz": 10}, {"rate_hz": 100}, {"rate_hz": 0.5}, {"rate_hz": 1e9})
 #: The console's largest WebSocket message (bytes; a bigger one closes the socket, 1009).
