@@ -60,9 +60,20 @@ BAD = [
     ("start", b'{"subject": "x", "bogus": 1}', "unknown field"),
     ("start", b'{"subject": "x", "video": 1}', "'video' must be true or false"),
     ("start", b'{"subject": "x", "video": true, "quick": true}', "no 'quick' or 'resume'"),
+    ("start", b'{"subject": "x", "video": true, "segments": 0}', "'segments' must be 1.."),
+    ("start", b'{"subject": "x", "segments": 2}', "'segments' is for a video session"),
     ("start", b"[1]", "JSON object"),
     ("start", b"\xff", "not JSON"),
 ]
+
+
+@pytest.mark.parametrize("other", ["--stills", "--quick", "--redo"])
+def test_calibrate_segments_is_only_for_the_video_session(other, capsys):
+    from handeyed.cli import main
+
+    assert main(["calibrate", "--subject", "x", other, "--segments", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "--segments" in err and "video session" in err and err.count("\n") == 1
 
 
 def test_calibrate_refusals_and_resume(zenoh_endpoint, tmp_path):
