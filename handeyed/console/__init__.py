@@ -5,5 +5,7 @@
 service, as the Zenoh queryables are; the pages (``static/``: plain HTML, CSS and JavaScript,
 no build step, nothing fetched at run time) use nothing else. :mod:`.security` keeps it to
 the configured host, origin and token; :mod:`.stream` fans the stream out to WebSocket clients
-without ever slowing the daemon; :mod:`.media` draws the prompt and camera images.
+without ever slowing the daemon. The prompts it shows (a pose's picture, a segment's
+animation) come from calibration mode (:mod:`handeyed.calibration.prompts`), drawn by the one
+renderer.
 """
