@@ -337,9 +337,11 @@ print(json.dumps(stamps))
 
 
 # The same blocking loop doing, per record, the least the daemon must: the daemon's own
-# Pipeline (map, Kalman, clamp) and JSON encoder, and a Zenoh put to a subscriber. No asyncio, no
-# status, no sinks: the floor under any Python design of the daemon.
-_PIPELINE_LOOP = """
+# Pipeline (map, Kalman, clamp) and JSON encoder, and a Zenoh put to a subscriber ("pipeline");
+# or only the put, of the first record's payload again ("put"). No asyncio, no status, no sinks:
+# the floors under any Python design of the daemon, and under any design that publishes each
+# record over Zenoh from Python.
+_FLOOR_LOOP = """
 import serial, sys, time
 import numpy as np
 from handeyed.filtering import JointKalman
@@ -351,7 +353,7 @@ from handeyed.profile.store import ProfileStore
 from handeyed.records import RawRecord
 from handeyed.transport.payloads import JointsEncoder
 from handeyed.transport.session import open_session, session_config, stream_publisher
-port, endpoint, key = sys.argv[1], sys.argv[4], sys.argv[5]
+port, endpoint, key, mode = sys.argv[1], sys.argv[4], sys.argv[5], sys.argv[6]
 rate, seconds = float(sys.argv[2]), float(sys.argv[3])
 sensors = tuple(GLOVE_MODELS["cg2-22"].sensors)
 profile, _ = ProfileStore(None, "cg2-22").load("generic")
@@ -364,7 +366,7 @@ print("ready", flush=True)
 sys.stdin.readline()  # the bench's subscriber is there
 s = serial.Serial(port, 115200, timeout=0.2)
 period = 1.0 / rate
-t0 = time.monotonic(); k = 0
+t0 = time.monotonic(); k = 0; payload = None
 while time.monotonic() - t0 < seconds:
     due = t0 + k * period
     delay = due - time.monotonic()
@@ -373,7 +375,10 @@ while time.monotonic() - t0 < seconds:
     s.write(b"G")
     rec = s.read(24)
     if len(rec) == 24:
-        pub.put(encoder.encode(pipe.process(RawRecord(k, time.time_ns(), tuple(rec[1:23])))))
+        if payload is None or mode == "pipeline":
+            record = RawRecord(k, time.time_ns(), tuple(rec[1:23]))
+            payload = encoder.encode(pipe.process(record))
+        pub.put(payload)
     k += 1
 print("done", flush=True)
 session.close()
@@ -393,6 +398,24 @@ async def main():
     session.close()
 asyncio.run(main())
 """
+
+
+def _start_floor(mode: str, link: str, run_s: str) -> tuple[subprocess.Popen[str], str]:
+    """A :data:`_FLOOR_LOOP` in ``mode`` on the emulated glove at ``link``, its Zenoh session
+    listening (returned) and waiting for a line on stdin once a subscriber is there."""
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _FLOOR_LOOP, link, str(RATE_HZ), run_s, endpoint,
+         "bench/floor/joints", mode],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    assert proc.stdout is not None
+    if proc.stdout.readline().strip() != "ready":
+        proc.kill()
+        raise RuntimeError(f"the {mode} floor loop did not start")
+    return proc, endpoint
 
 
 def _idle_floor_cpu(seconds: float) -> float:
@@ -448,22 +471,22 @@ def _cpu_over(pids: tuple[int, ...], seconds: float) -> tuple[float, ...]:
 
 
 def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
-    """The daemon, the bare pyserial loop and the same loop with the daemon's pipeline and a
-    put (the floor), each on its own emulated glove, measured over the same seconds (so a busy
-    machine weighs on all alike)."""
+    """The daemon, the bare pyserial loop and the floor loops (:data:`_FLOOR_LOOP`), each on its
+    own emulated glove, measured over the same seconds (so a busy machine weighs on all
+    alike)."""
     from handeyed.transport.session import subscribe
 
     seconds = max(4.0, LATENCY_S)
     with tempfile.TemporaryDirectory(prefix="handeyed-bench-") as tmp:
-        links = [str(Path(tmp) / name) for name in ("glove", "glove-baseline", "glove-floor")]
-        report(f"  daemon CPU at {RATE_HZ:.0f} Hz beside a bare pyserial poll loop and the "
-               f"floor loop, each on its own emulated glove, over the same {seconds:.0f} s "
+        names = ("glove", "glove-baseline", "glove-floor", "glove-put")
+        links = [str(Path(tmp) / name) for name in names]
+        report(f"  daemon CPU at {RATE_HZ:.0f} Hz beside a bare pyserial poll loop and the two "
+               f"floor loops, each on its own emulated glove, over the same {seconds:.0f} s "
                "windows …")  # fmt: skip
         emulators = [_emulator(link) for link in links]
         procs: list[subprocess.Popen[str]] = []
         try:
             endpoint = f"tcp/127.0.0.1:{_free_port()}"
-            floor_endpoint = f"tcp/127.0.0.1:{_free_port()}"
             daemon = subprocess.Popen(
                 [sys.executable, "-m", "handeyed", "run", "--port", links[0], "--listen",
                  endpoint, "--rate", str(RATE_HZ)],
@@ -473,24 +496,20 @@ def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
             )  # fmt: skip
             procs.append(daemon)
             run_s = str(2 * seconds + 3.0)
-            floor = subprocess.Popen(
-                [sys.executable, "-c", _PIPELINE_LOOP, links[2], str(RATE_HZ), run_s,
-                 floor_endpoint, "bench/floor/joints"],
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                text=True,
-            )  # fmt: skip
-            procs.append(floor)
-            assert floor.stdout is not None and floor.stdin is not None
-            if floor.stdout.readline().strip() != "ready":
-                raise RuntimeError("the floor loop did not start")
-            session, floor_session = _client(endpoint), _client(floor_endpoint)
+            floors = {mode: _start_floor(mode, link, run_s)
+                      for mode, link in (("pipeline", links[2]), ("put", links[3]))}  # fmt: skip
+            procs += [proc for proc, _ in floors.values()]
+            session = _client(endpoint)
+            floor_sessions = [_client(ep) for _, ep in floors.values()]
             try:
                 _wait_running(session, "handeyed/right")
-                floor_got = _Counter()
-                subs = [subscribe(floor_session, "bench/floor/joints", floor_got)]
-                floor.stdin.write("go\n")
-                floor.stdin.flush()
+                floor_got = [_Counter() for _ in floors]
+                subs = [subscribe(fs, "bench/floor/joints", got)
+                        for fs, got in zip(floor_sessions, floor_got, strict=True)]  # fmt: skip
+                for proc, _ in floors.values():
+                    assert proc.stdin is not None
+                    proc.stdin.write("go\n")
+                    proc.stdin.flush()
                 loop = subprocess.Popen(
                     [sys.executable, "-c", _PYSERIAL_LOOP, links[1], str(RATE_HZ), run_s],
                     stdout=subprocess.PIPE,
@@ -500,8 +519,9 @@ def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
                 # An engine's usual use: one subscriber, on the joints.
                 joints = _Counter()
                 subs.append(subscribe(session, "handeyed/right/joints", joints))
-                daemon_cpu, loop_cpu, floor_cpu = _cpu_over(
-                    (daemon.pid, loop.pid, floor.pid), seconds
+                pipeline_proc, put_proc = (proc for proc, _ in floors.values())
+                daemon_cpu, loop_cpu, floor_cpu, put_cpu = _cpu_over(
+                    (daemon.pid, loop.pid, pipeline_proc.pid, put_proc.pid), seconds
                 )
                 report("  … and with every stream subscribed (joints, raw, pose) …")
                 others = _Counter()
@@ -509,15 +529,16 @@ def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
                          for k in ("raw", "pose")]  # fmt: skip
                 all_cpu, loop_cpu2 = _cpu_over((daemon.pid, loop.pid), seconds)
                 rss = _rss_mb(daemon.pid)
-                if not (joints.n and others.n and floor_got.n):
+                if not (joints.n and others.n and all(got.n for got in floor_got)):
                     raise RuntimeError("the bench's subscribers received nothing")
                 for sub in subs:
                     sub.undeclare()
             finally:
-                session.close()
-                floor_session.close()
+                for zs in (session, *floor_sessions):
+                    zs.close()
             out, _ = loop.communicate(timeout=30)
-            floor.communicate(timeout=30)
+            for proc, _ in floors.values():
+                proc.communicate(timeout=30)
         finally:
             daemon.send_signal(signal.SIGTERM)
             for proc in procs:
@@ -544,6 +565,13 @@ def _cpu_against_pyserial(report: Report) -> dict[str, Figure]:
             baseline=loop_cpu,
             note="the floor: the bare loop plus, per record, the daemon's pipeline (map, "
             "Kalman, clamp), its JSON encoder and a Zenoh put to a subscriber; no asyncio",
+        ),
+        "put_loop_cpu": Figure(
+            put_cpu,
+            "% core",
+            baseline=loop_cpu,
+            note="the bare loop plus only the Zenoh put of a joints payload per record (no "
+            "computation): the floor under publishing each record from Python",
         ),
         "daemon_cpu_every_stream": Figure(
             all_cpu,
