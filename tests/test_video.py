@@ -101,6 +101,23 @@ def test_the_script_fits_the_budget_and_sweeps_whole_ranges():
     assert short.duration_s <= 4.0 and short.why == "because" and short.name.endswith("#again")
 
 
+def test_the_back_view_sweeps_thumb_abduction_at_several_thumb_flexions():
+    """TM abduction is labelled only in the back view; swept there at one TM flexion (the
+    spread's), a map over the thumb's two sensors cannot tell the rotation sensor's part and
+    swings once the thumb flexes (seed 7: 13.6° held-out TM abduction error). The script
+    sweeps it at TM flexions ≥ 40° apart."""
+    abd, flex = JOINT_NAMES.index("thumb_tm_abd"), JOINT_NAMES.index("thumb_tm_flex")
+    levels = set()
+    for seg in default_script():
+        if seg.view != "back":
+            continue
+        keys = np.degrees(np.array(seg.keyframes))
+        for a, b in zip(keys, keys[1:], strict=False):
+            if abs(b[abd] - a[abd]) >= 30 and abs(b[flex] - a[flex]) < 1:
+                levels.add(round(float(a[flex])))
+    assert max(levels) - min(levels) >= 40, levels
+
+
 def test_a_malformed_segment_is_refused():
     flat = np.zeros(len(JOINT_NAMES))
     with pytest.raises(ValueError, match="two keyframes"):
@@ -257,6 +274,14 @@ def test_guidance_asks_for_the_range_and_stays_within_the_budget():
     roomy = Plan(script)
     again = roomy.after(curl, _frames("side_radial", 200, narrow))
     assert again is not None and "only seen between 1° and 29°" in again.why, again.why
+    # each segment takes longer than its motion (the camera's tail, storing): a repeat that
+    # would fit by the motions alone but not with what every segment to come adds, is not made
+    tail_s = 0.4
+    budget = script_duration_s(script) + MIN_REPEAT_S + tail_s * len(script) / 2
+    late = Plan(script, budget_s=budget)
+    assert late.after(curl, _frames("side_radial", 200, narrow), curl.duration_s + tail_s) is None
+    on_time = Plan(script, budget_s=budget)
+    assert on_time.after(curl, _frames("side_radial", 200, narrow), curl.duration_s) is not None
 
 
 # --- bad frames ------------------------------------------------------------------------------

@@ -185,7 +185,12 @@ class Plan:
         lacking = self.lacking(meant)
         if not lacking:
             return None
-        spare = self.budget_s - self.used_s - sum(s.duration_s for s in self.queue)
+        # every segment still to play, and the repeat, will take what each took beyond its
+        # motion so far (the camera's tail, storing): reserved, so the session ends in budget
+        overhead = max(0.0, (self.used_s - sum(s.duration_s for s in self.played))
+                       / len(self.played))  # fmt: skip
+        spare = (self.budget_s - self.used_s - sum(s.duration_s for s in self.queue)
+                 - overhead * (len(self.queue) + 1))  # fmt: skip
         if spare < MIN_REPEAT_S:
             return None
         original = next((s for s in self.script if s.name == base), segment)

@@ -127,13 +127,17 @@ def _with(base: np.ndarray, **deg: float) -> np.ndarray:
 
 
 def default_script() -> tuple[Segment, ...]:
-    """The guided motion, in order (about 48 s; the rest of :data:`BUDGET_S` is for repeats).
+    """The guided motion, in order (51 s; the rest of :data:`BUDGET_S` is for repeats).
 
     The two side views both sweep the long fingers flat → fist and back, one with MCP-only and
     one with PIP-only bends between, so that MCP and PIP are labelled apart across their whole
     range. The back view spreads and closes the fingers at MCP 0°, 20° and 40° (abduction
-    sensors feel neighbouring flexion), and cups the palm. The thumb view circles the TM joint
-    with the MCP and IP bending; the view that follows the thumb sees opposition.
+    sensors feel neighbouring flexion), swings the thumb out and in at TM flexion 0°, 25° and
+    45°, and cups the palm. TM abduction is measured only from the back: swept there at one TM
+    flexion, its map cannot tell the thumb's rotation sensor's part from the abduction sensor's
+    and swings once the thumb flexes (seed 7: 13.6° held-out error, 4.0° with the thumb swing).
+    The thumb view circles the TM joint with the MCP and IP bending; the view that follows the
+    thumb sees opposition.
     """
     flat = named_pose("flat")
     circle = []
@@ -158,10 +162,16 @@ def default_script() -> tuple[Segment, ...]:
         Segment("spread", "back", "abduction",
                 (spread_pose(1.0, 0), spread_pose(-0.6, 0), spread_pose(1.0, 20),
                  spread_pose(-0.6, 20), spread_pose(1.0, 40), spread_pose(-0.6, 40),
-                 spread_pose(0.0, 0)), 10.0,
+                 spread_pose(0.0, 0)), 8.0,
                 "back of the hand to the camera: spread the fingers and close them, three "
                 "times, bending the knuckles a little more each time"),
-        Segment("thumb-circle", "thumb", "thumb", tuple(circle), 8.0,
+        Segment("thumb-spread", "back", "thumb",
+                (thumb_pose(0, 10, 10, 10), thumb_pose(0, 55, 10, 10), thumb_pose(25, 55, 10, 10),
+                 thumb_pose(25, 10, 10, 10), thumb_pose(45, 10, 10, 10), thumb_pose(45, 55, 10, 10),
+                 thumb_pose(0, 30, 10, 10)), 6.0,
+                "back of the hand to the camera: swing the thumb out and in, straight, then "
+                "bent toward the palm, then bent further"),
+        Segment("thumb-circle", "thumb", "thumb", tuple(circle), 7.0,
                 "thumb to the camera: draw a slow circle with the thumb tip, bending it"),
         Segment("thumb-opposition", "thumb_bent", "thumb",
                 (thumb_pose(0, 10, 0, 0), thumb_pose(45, 50, 50, 60), thumb_pose(15, 60, 15, 10),
