@@ -26,6 +26,7 @@ from handeyed.calibration.video import (
     LiveRecorder,
     SegmentTake,
     measure_frame,
+    prompt_for,
     session_latency,
     store_take,
     video_rows,
@@ -98,6 +99,23 @@ def test_the_script_fits_the_budget_and_sweeps_whole_ranges():
     assert again.name == seg.name and np.allclose(again.target_at(3.3), seg.target_at(3.3))
     short = seg.repeated("because", duration_s=4.0)
     assert short.duration_s <= 4.0 and short.why == "because" and short.name.endswith("#again")
+
+
+def test_the_back_view_sweeps_thumb_abduction_at_several_thumb_flexions():
+    """TM abduction is labelled only in the back view; swept there at one TM flexion (the
+    spread's), a map over the thumb's two sensors cannot tell the rotation sensor's part and
+    swings once the thumb flexes (seed 7: 13.6° held-out TM abduction error). The script
+    sweeps it at TM flexions ≥ 40° apart."""
+    abd, flex = JOINT_NAMES.index("thumb_tm_abd"), JOINT_NAMES.index("thumb_tm_flex")
+    levels = set()
+    for seg in default_script():
+        if seg.view != "back":
+            continue
+        keys = np.degrees(np.array(seg.keyframes))
+        for a, b in zip(keys, keys[1:], strict=False):
+            if abs(b[abd] - a[abd]) >= 30 and abs(b[flex] - a[flex]) < 1:
+                levels.add(round(float(a[flex])))
+    assert max(levels) - min(levels) >= 40, levels
 
 
 def test_a_malformed_segment_is_refused():
@@ -256,6 +274,14 @@ def test_guidance_asks_for_the_range_and_stays_within_the_budget():
     roomy = Plan(script)
     again = roomy.after(curl, _frames("side_radial", 200, narrow))
     assert again is not None and "only seen between 1° and 29°" in again.why, again.why
+    # each segment takes longer than its motion (the camera's tail, storing): a repeat that
+    # would fit by the motions alone but not with what every segment to come adds, is not made
+    tail_s = 0.4
+    budget = script_duration_s(script) + MIN_REPEAT_S + tail_s * len(script) / 2
+    late = Plan(script, budget_s=budget)
+    assert late.after(curl, _frames("side_radial", 200, narrow), curl.duration_s + tail_s) is None
+    on_time = Plan(script, budget_s=budget)
+    assert on_time.after(curl, _frames("side_radial", 200, narrow), curl.duration_s) is not None
 
 
 # --- bad frames ------------------------------------------------------------------------------
@@ -308,8 +334,14 @@ def test_a_segment_of_bad_frames_and_camera_errors_is_recorded_and_counted(fault
     frames = [Frame(image=f.image, t_ns=1000 + i, view="back") for i, f in enumerate(order)]
     segment = next(s for s in default_script() if s.name == "spread")
     recorder = LiveRecorder(_Frames(frames, fail_every=3), workers=2)
+    assert recorder.latest() is None
     labels, counters, keys = recorder.run(segment, 1000, 1000 + len(frames), lambda: 0)
     assert [lab.t_ns for lab in labels] == [f.t_ns for f in frames]
+    # what the console's preview shows: the newest frame of the segment (the one past its end
+    # is not), with the animation's posture the vision was given for it
+    newest, prompt = recorder.latest()
+    assert newest is frames[-1]
+    assert np.array_equal(prompt, prompt_for(segment, 1000)(newest.t_ns))
     assert [lab.skipped for lab in labels] == [None, "no_hand", "no_hand", None, "no_hand",
                                                "no_hand"]  # fmt: skip
     assert counters["frames"] == 6 and counters["camera_errors"] >= 2 and counters["behind"] == 0
