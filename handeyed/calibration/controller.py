@@ -525,7 +525,7 @@ class CalibrationController:
                                                     new_id)  # fmt: skip
             await asyncio.to_thread(save_profile, new, path)
             self.last_fit = {"profile": subject, "id": new.id, "path": str(path), "plot": None}
-        except CalibrationError as err:
+        except (CalibrationError, SessionError) as err:  # SessionError: the directory is taken
             raise ControlRefused(f"re-don failed: {err}") from err
         finally:
             await self.cancel({})
