@@ -395,7 +395,7 @@ def test_a_segment_is_stored_durably_and_a_damaged_one_is_named(tmp_path):
     ("args", "fragment"),
     [
         (["--poses", "10"], "--poses: only with --stills"),
-        (["--segments", "0"], "--segments: must be 1..7"),
+        (["--segments", "0"], f"--segments: must be 1..{len(default_script())}"),
         (["--fps", "0"], "--fps: must be 1..60"),
     ],
 )
