@@ -18,8 +18,8 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         description=(
             "Drive a calibration session on a running daemon over Zenoh. By default it is a video "
             "session of about a minute: for each guided segment (curls from flat to a fist, "
-            "spreads at several knuckle bends, thumb circles and opposition, palm cupping, wrist "
-            "bends) follow the animated hand slowly in front of the camera, in the view it "
+            "spreads at several knuckle bends, thumb swings and circles, opposition, palm "
+            "cupping, wrist bends) follow the animated hand slowly in front of the camera, in the view it "
             "names; the daemon films it continuously, measures every frame, pairs it with the "
             "glove at the frame's exposure (the camera's latency is estimated from the data), "
             "and after each segment repeats what is still uncertain, saying why, within 60 s. "
