@@ -430,6 +430,27 @@ def test_rows_of_one_group_are_held_out_together_and_ungrouped_folds_are_unchang
     assert set(_folds(_fold_ids(6, 3, np.array([0, 0, 0, 1, 1, 1])), 5)) == {0, 1}  # 2 groups
 
 
+def test_a_richer_models_luck_in_one_second_of_video_does_not_choose_it():
+    """Frame by frame the richer map is better on 200 of 2000 frames and level elsewhere: as if
+    independent, that is many standard errors; one second of video (its frames move together)
+    out of ten is one lucky block, and the one-SE rule over blocks keeps the paper's map."""
+    from handeyed.calibration.fit import JointFit, _choose
+
+    def cand(model: str, oof_deg: np.ndarray) -> tuple[JointFit, np.ndarray]:
+        fit = JointFit(model, ("palm_arch",), "linear", 0.0, (0.0,), len(oof_deg), 0.0, 0.0, 0.0)
+        return fit, np.radians(oof_deg)
+
+    rng = np.random.default_rng(5)
+    blocks = np.repeat(np.arange(10), 200)
+    shared = rng.normal(0.0, 2.0, 10)[blocks] + rng.normal(0.0, 0.3, 2000)
+    paper, richer = shared.copy(), shared.copy()
+    richer[blocks == 3] *= 0.6  # better in one block only
+    cands = [cand("linear", paper), cand("coupled", richer)]
+    w = np.ones(2000)
+    assert _choose(cands, w) == 1  # frames as independent: the richer map "wins"
+    assert _choose(cands, w, blocks) == 0  # blocks as the unit: within one SE, the paper's
+
+
 def test_groups_must_be_one_id_per_capture():
     with pytest.raises(CalibrationError, match="groups must be one id per capture"):
         FitData(sensors=("index_mcp",), counts=np.zeros((3, 1)),

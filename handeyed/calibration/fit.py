@@ -646,8 +646,23 @@ def _fit_spec(
     return fit, np.where(used > 0, oof, np.nan), post
 
 
-def _choose(cands: list[tuple[JointFit, np.ndarray]], w: np.ndarray) -> int:
-    """Index of the model kept for a joint: the one-SE rule over paired out-of-fold errors."""
+def _se_of_mean(x: np.ndarray, clusters: np.ndarray | None) -> float:
+    """Standard error of the mean of ``x``; with ``clusters`` (an id per value), of the mean
+    over clusters: values that are not independent (a video's frames, one block a second)
+    count as one each, not as many."""
+    if clusters is None:
+        return float(np.std(x)) / np.sqrt(max(len(x) - 1, 1))
+    ids, member = np.unique(clusters, return_inverse=True)
+    means = np.bincount(member, weights=x) / np.bincount(member)
+    return float(np.std(means)) / np.sqrt(max(len(ids) - 1, 1))
+
+
+def _choose(
+    cands: list[tuple[JointFit, np.ndarray]], w: np.ndarray, clusters: np.ndarray | None = None
+) -> int:
+    """Index of the model kept for a joint: the one-SE rule over paired out-of-fold errors,
+    the SE over ``clusters`` when the captures come in dependent groups (:func:`_se_of_mean`;
+    frame by frame, a richer map's luck on a few seconds of video looks significant)."""
     ok = np.all([np.isfinite(oof) for _, oof in cands], axis=0)
     if not ok.any():
         return min(range(len(cands)), key=lambda i: _SIMPLICITY[cands[i][0].model])
@@ -659,8 +674,7 @@ def _choose(cands: list[tuple[JointFit, np.ndarray]], w: np.ndarray) -> int:
     for i in sorted(range(len(cands)), key=lambda i: _SIMPLICITY[cands[i][0].model]):
         if _SIMPLICITY[cands[i][0].model] >= _SIMPLICITY[cands[best][0].model]:
             break
-        diff = sq[i] - sq[best]
-        se = float(np.std(diff)) / np.sqrt(max(len(diff) - 1, 1))
+        se = _se_of_mean(sq[i] - sq[best], None if clusters is None else clusters[ok])
         if mse[i] - mse[best] <= se + CHOICE_TIE_FRACTION * mse[best]:
             keep = i
             break
@@ -905,7 +919,8 @@ def fit_profile(
                     if k == 0 or len(rows) >= ROWS_PER_COEF * (len(c[0].coef) + 1)
                 ]  # fmt: skip
                 few = len(rows) < CHOICE_MIN_LABELS
-                pick = cands[0][0] if few else eligible[_choose(eligible, w)][0]
+                clusters = fold_rank[rows] if data.groups is not None else None
+                pick = cands[0][0] if few else eligible[_choose(eligible, w, clusters)][0]
             elif choose == "paper":
                 pick = paper_fit or cands[0][0]
             else:
