@@ -5,11 +5,11 @@ USB), and nothing on the host can measure that offset directly. But during a gui
 joint's measured angle and its sensor's counts move together: paired at the right offset the
 angle is a smooth function of the counts; paired too early or too late it lags or leads them,
 and the residual grows with the joint's speed. So for each candidate latency ``L`` every
-well-labelled joint's labels are regressed on its sensors' counts at ``stamp - L`` (a quadratic
-per sensor, the sensors the paper's map uses), and the latency is the ``L`` with the smallest
-total residual (the Gaussian log-likelihood, so that joints whose residual changes most
-with the offset count most), refined to a fraction of a
-millisecond by a parabola through the best grid point and its neighbours.
+well-labelled joint's labels (but the thumb's: :data:`PROMPT_DEPENDENT`) are regressed on its
+sensors' counts at ``stamp - L`` (a quadratic per sensor, the sensors the paper's map uses),
+and the latency is the ``L`` with the smallest total residual (the Gaussian log-likelihood, so
+that joints whose residual changes most with the offset count most), refined to a fraction of
+a millisecond by a parabola through the best grid point and its neighbours.
 """
 
 from __future__ import annotations
@@ -29,6 +29,12 @@ STEP_S = 0.002
 #: A joint takes part with at least this many labels, over at least this range (degrees).
 MIN_LABELS = 30
 MIN_RANGE_DEG = 15.0
+#: Joints left out: the vision measures the thumb's angles through the prompted thumb pose (the
+#: view carried with the prompted TM abduction, each TM axis inverted at the other's prompted
+#: angle), and the user mirrors the prompt a reaction time late, so these labels' errors follow
+#: the motion's timing and pull the estimate (seed 21: 34.2 ms with them, 38.0 without, true
+#: 39.4).
+PROMPT_DEPENDENT = frozenset(name for name in JOINT_NAMES if name.startswith("thumb_"))
 
 
 @dataclass(frozen=True)
@@ -64,6 +70,8 @@ def estimate_latency(
     columns = {s: i for i, s in enumerate(sensors)}
     joints: list[tuple[str, np.ndarray, list[int]]] = []
     for j, name in enumerate(JOINT_NAMES):
+        if name in PROMPT_DEPENDENT:
+            continue
         rows = np.flatnonzero(np.isfinite(labels.angles[:, j]))
         use = [columns[s] for s in paper_sensors(name, model) if s in columns]
         if len(rows) < MIN_LABELS or not use:
