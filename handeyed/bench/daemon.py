@@ -26,6 +26,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import textwrap
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -316,12 +317,16 @@ def _watchfiles_latency_ms() -> float:
 # --- CPU against a plain pyserial loop ------------------------------------------------------------
 
 
-_PYSERIAL_LOOP = """
-import serial, sys, time
+def _poll_loop(setup: str, on_reply: str, finish: str) -> str:
+    """A script: a blocking pyserial G-poll loop at a fixed rate (argv: port, rate Hz,
+    seconds), running ``setup`` before the port opens, ``on_reply`` after each reply (``rec``
+    its bytes, ``k`` its slot) and ``finish`` at the end. The bench's loops differ only there."""
+    return f"""import serial, sys, time
 port, rate, seconds = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+{setup}
 s = serial.Serial(port, 115200, timeout=0.2)
 period = 1.0 / rate
-t0 = time.monotonic(); k = 0; stamps = []
+t0 = time.monotonic(); k = 0
 while time.monotonic() - t0 < seconds:
     due = t0 + k * period
     delay = due - time.monotonic()
@@ -329,22 +334,24 @@ while time.monotonic() - t0 < seconds:
         time.sleep(delay)
     s.write(b"G")
     rec = s.read(24)
-    stamps.append(time.time_ns())
+{textwrap.indent(on_reply, "    ")}
     k += 1
-import json
-print(json.dumps(stamps))
+{finish}
 """
 
 
-# The same blocking loop doing, per record, the least the daemon must: the daemon's own
-# Pipeline (map, Kalman, clamp) and JSON encoder, and a Zenoh put to a subscriber ("pipeline");
-# or only the put, of the first record's payload again ("put"). No asyncio, no status, no sinks:
-# the floors under any Python design of the daemon, and under any design that publishes each
-# record over Zenoh from Python.
-_FLOOR_LOOP = """
-import serial, sys, time
-import numpy as np
-from handeyed.filtering import JointKalman
+# The baseline: polls and reads, nothing more; prints the reply stamps (for its jitter).
+_PYSERIAL_LOOP = _poll_loop(
+    "stamps = []", "stamps.append(time.time_ns())", "import json\nprint(json.dumps(stamps))"
+)
+
+# The same loop doing, per record, the least the daemon must: the daemon's own Pipeline (map,
+# Kalman, clamp) and JSON encoder, and a Zenoh put to a subscriber ("pipeline"); or only the
+# put, of the first record's payload again ("put"). No asyncio, no status, no sinks: the floors
+# under any Python design of the daemon, and under any design that publishes each record over
+# Zenoh from Python. argv after the loop's: endpoint, key, mode.
+_FLOOR_LOOP = _poll_loop(
+    """from handeyed.filtering import JointKalman
 from handeyed.gloves import GLOVE_MODELS
 from handeyed.hand import JOINT_NAMES
 from handeyed.pipeline import Pipeline
@@ -353,8 +360,7 @@ from handeyed.profile.store import ProfileStore
 from handeyed.records import RawRecord
 from handeyed.transport.payloads import JointsEncoder
 from handeyed.transport.session import open_session, session_config, stream_publisher
-port, endpoint, key, mode = sys.argv[1], sys.argv[4], sys.argv[5], sys.argv[6]
-rate, seconds = float(sys.argv[2]), float(sys.argv[3])
+endpoint, key, mode = sys.argv[4], sys.argv[5], sys.argv[6]
 sensors = tuple(GLOVE_MODELS["cg2-22"].sensors)
 profile, _ = ProfileStore(None, "cg2-22").load("generic")
 kalman = JointKalman(len(JOINT_NAMES), 1.0 / rate, 50.0, 1e-4)
@@ -362,27 +368,16 @@ pipe = Pipeline(Mapper.from_profile(profile, sensors), kalman, "right")
 encoder = JointsEncoder("right")
 session = open_session(session_config("peer", listen=[endpoint]))
 pub = stream_publisher(session, key)
+payload = None
 print("ready", flush=True)
-sys.stdin.readline()  # the bench's subscriber is there
-s = serial.Serial(port, 115200, timeout=0.2)
-period = 1.0 / rate
-t0 = time.monotonic(); k = 0; payload = None
-while time.monotonic() - t0 < seconds:
-    due = t0 + k * period
-    delay = due - time.monotonic()
-    if delay > 0:
-        time.sleep(delay)
-    s.write(b"G")
-    rec = s.read(24)
-    if len(rec) == 24:
-        if payload is None or mode == "pipeline":
-            record = RawRecord(k, time.time_ns(), tuple(rec[1:23]))
-            payload = encoder.encode(pipe.process(record))
-        pub.put(payload)
-    k += 1
-print("done", flush=True)
-session.close()
-"""
+sys.stdin.readline()  # the bench's subscriber is there""",
+    """if len(rec) == 24:
+    if payload is None or mode == "pipeline":
+        record = RawRecord(k, time.time_ns(), tuple(rec[1:23]))
+        payload = encoder.encode(pipe.process(record))
+    pub.put(payload)""",
+    'print("done", flush=True)\nsession.close()',
+)
 
 
 _IDLE_LOOP = """
