@@ -13,8 +13,9 @@ with the true angles, in degrees:
 * ``oracle``: the same models fitted on the *true* angles of the same captures, which separates
   mapping error from vision error.
 
-The wrist is not part of the posture fit and is not scored. Held-out poses are seen through the
-subject's full sensor response with noise, quantisation and clipping.
+Groups: ``flexion``, ``abduction``, ``thumb``, ``dip``, ``wrist`` (pitch and yaw), and ``all``
+(the 23 posture joints: the wrist is scored in its own group, not in ``all``). Held-out poses
+are seen through the subject's full sensor response with noise, quantisation and clipping.
 """
 
 from __future__ import annotations
@@ -44,9 +45,10 @@ from handeyed.profile.store import ProfileStore
 from handeyed.records import CapturePose
 from handeyed.synthetic.world import SyntheticWorld
 
-GROUPS = ("flexion", "abduction", "thumb", "dip")
+GROUPS = ("flexion", "abduction", "thumb", "dip", "wrist")
 MODELS = ("generic", "paper", "ridge", "poly", "best", "oracle")
-SCORED = tuple(j.name for j in JOINT_BY_NAME.values() if j.group is not JointGroup.WRIST)
+#: The joints ``all`` is over: the 23 posture joints (the wrist has its own group).
+POSTURE = tuple(j.name for j in JOINT_BY_NAME.values() if j.group is not JointGroup.WRIST)
 _GROUP_OF = {j.name: j.group.value for j in JOINT_BY_NAME.values()}
 
 Progress = Callable[[str], None]
@@ -91,14 +93,15 @@ def _rmse(err_deg: np.ndarray) -> float:
 
 
 def score(angles: np.ndarray, truth: np.ndarray) -> dict[str, Any]:
-    """``{"rmse_deg": {group…, "all"}, "per_joint_deg": {joint: rmse}}`` of (n, 25) radians."""
+    """``{"rmse_deg": {group…, "all"}, "per_joint_deg": {joint: rmse}}`` of (n, 25) radians
+    (``all``: the posture joints)."""
     err = np.degrees(angles - truth)
-    per_joint = {j: _rmse(err[:, JOINT_NAMES.index(j)]) for j in SCORED}
+    per_joint = {j: _rmse(err[:, JOINT_NAMES.index(j)]) for j in JOINT_NAMES}
     groups: dict[str, float] = {}
     for g in GROUPS:
-        cols = [JOINT_NAMES.index(j) for j in SCORED if _GROUP_OF[j] == g]
+        cols = [JOINT_NAMES.index(j) for j in JOINT_NAMES if _GROUP_OF[j] == g]
         groups[g] = _rmse(err[:, cols])
-    groups["all"] = _rmse(err[:, [JOINT_NAMES.index(j) for j in SCORED]])
+    groups["all"] = _rmse(err[:, [JOINT_NAMES.index(j) for j in POSTURE]])
     return {"rmse_deg": groups, "per_joint_deg": per_joint}
 
 
@@ -113,7 +116,8 @@ def select_poses(n: int | None) -> list[CapturePose]:
 
 
 def vision_label_error(session: Session) -> dict[str, Any]:
-    """RMSE (degrees) of the vision labels against the synthetic truth, by group and joint."""
+    """RMSE (degrees) of the vision labels against the synthetic truth, by group and joint
+    (``all``: the posture joints' labels)."""
     errs: dict[str, list[float]] = {}
     for cap in session.captures():
         if cap.truth is None:
@@ -133,7 +137,8 @@ def vision_label_error(session: Session) -> dict[str, Any]:
     per_joint = {j: _rmse(np.asarray(v)) for j, v in sorted(errs.items())}
     groups = {}
     for g in (*GROUPS, "all"):
-        vals = [e for j, v in errs.items() if g == "all" or _GROUP_OF.get(j) == g for e in v]
+        vals = [e for j, v in errs.items()
+                if (j in POSTURE if g == "all" else _GROUP_OF.get(j) == g) for e in v]
         groups[g] = _rmse(np.asarray(vals)) if vals else float("nan")
     counts = {j: len(v) for j, v in sorted(errs.items())}
     return {"label_rmse_deg": groups, "per_joint_deg": per_joint, "labels": counts}

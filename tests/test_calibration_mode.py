@@ -153,8 +153,8 @@ def test_evaluate_small_run_writes_the_contract_json(tmp_path):
     assert data["poses"] == 16 and data["held_out"] == 60 and data["subject"]
     assert set(data["models"]) == {"generic", "paper", "ridge", "poly", "best", "oracle"}
     for m in data["models"].values():
-        assert set(m["rmse_deg"]) == {"flexion", "abduction", "thumb", "dip", "all"}
-        assert set(m["per_joint_deg"]) == set(JOINT_NAMES) - {"wrist_pitch", "wrist_yaw"}
+        assert set(m["rmse_deg"]) == {"flexion", "abduction", "thumb", "dip", "wrist", "all"}
+        assert set(m["per_joint_deg"]) == set(JOINT_NAMES)
     assert set(data["vision"]["label_rmse_deg"]) >= {"flexion", "abduction", "thumb"}
     # The oracle (fitted on the truth) maps held-out poses well; that is the mapping's floor.
     assert data["models"]["oracle"]["rmse_deg"]["all"] < data["models"]["generic"]["rmse_deg"]["all"]

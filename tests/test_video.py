@@ -427,7 +427,7 @@ def test_evaluate_video_is_deterministic_and_writes_the_video_json(tmp_path):
     assert data["mode"] == "video" and 0 < data["user_time_s"] <= BUDGET_S
     assert set(data["latency_ms"]) >= {"true", "estimated"}
     assert data["labels"]["index_mcp"]["count"] > 0 and data["labels"]["index_mcp"]["range_deg"] > 30
-    assert set(data["redo"]["rmse_deg"]) == {"flexion", "abduction", "thumb", "dip", "all"}
+    assert set(data["redo"]["rmse_deg"]) == {"flexion", "abduction", "thumb", "dip", "wrist", "all"}
     assert data["redo"]["user_time_s"] <= 10.0
     assert "latency" in run.stdout and "re-don" in run.stdout
 
