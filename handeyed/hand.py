@@ -453,6 +453,33 @@ def forward_kinematics(
     return dict(zip(POINT_NAMES, pose.points, strict=True))
 
 
+def forearm_frame(pitch: float | np.ndarray, yaw: float | np.ndarray) -> np.ndarray:
+    """The forearm's axes in the hand frame (right hand) at wrist ``pitch`` and ``yaw`` (radians,
+    scalars or arrays of one shape S): a 3×3 (S×3×3) rotation whose columns are ``x`` (the
+    wrist's flexion axis), ``y`` (along the forearm toward the hand: the elbow is at ``-y``) and
+    ``z`` (out of the back of the forearm); the identity at 0, 0.
+
+    The hand is the forearm turned about the forearm's ``x`` by ``-pitch`` (flexion bends the
+    palm toward the forearm's front, as a finger flexes), then about the hand's own ``z``
+    (the axis through the back of the hand) by ``-yaw`` (positive toward the thumb, as a
+    finger's abduction), so the forearm's frame in the hand's is ``R_z(yaw) R_x(pitch)``.
+    """
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    zero = np.zeros_like(cp)
+    rows = ((cy, -sy * cp, sy * sp), (sy, cy * cp, -cy * sp), (zero, sp, cp))
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def wrist_angles(forearm_y: np.ndarray) -> tuple[float, float]:
+    """(pitch, yaw), radians: the inverse of :func:`forearm_frame` for the forearm's axis
+    ``forearm_y`` (a unit 3-vector in the right hand's frame, pointing from the elbow to the
+    wrist). Pitch is the axis' elevation out of the back-of-hand plane, yaw its turn within it.
+    """
+    x, y, z = (float(v) for v in forearm_y)
+    return float(np.arcsin(np.clip(z, -1.0, 1.0))), float(np.arctan2(-x, y))
+
+
 def clip_to_range(angles: np.ndarray) -> np.ndarray:
     """``angles`` (radians, JOINT_NAMES order) clipped to the active range of motion."""
     return np.clip(angles, JOINT_LOWER, JOINT_UPPER)

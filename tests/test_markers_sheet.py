@@ -62,7 +62,7 @@ def test_each_colour_has_its_markers_plus_spares_at_the_true_radius(hand_length)
     for colour, n in needed.items():
         spares = per_colour[colour] - n
         assert spares >= max(2, math.ceil(0.25 * n)), colour
-    assert sum(needed.values()) == 24
+    assert sum(needed.values()) == 26  # the hand's 24 and the cuff's 2
     radius = layout.MARKER_RADIUS * hand_length
     for d in discs:
         assert float(d.get("r")) == pytest.approx(radius, abs=1e-3)
@@ -142,12 +142,23 @@ def _labels(page: ET.Element) -> dict[str, ET.Element]:
 def test_every_marker_is_drawn_at_true_size_and_labelled_with_its_name():
     page = _diagram(200.0)
     markers = _circles(page, "marker")
-    assert [m.get("data-marker") for m in markers] == list(layout.MARKER_NAMES)
+    assert [m.get("data-marker") for m in markers] == list(layout.HAND_MARKERS)
     for m in markers:
         assert float(m.get("r")) == pytest.approx(layout.MARKER_RADIUS * 200.0, abs=1e-3)
     labels = _labels(page)
-    assert set(labels) == set(layout.MARKER_NAMES)
+    assert set(labels) == set(layout.HAND_MARKERS)
     assert all(t.get("data-marker") == name for name, t in labels.items())
+
+
+@pytest.mark.parametrize("hand_length", [150.0, 230.0])
+def test_page_one_says_where_the_cuff_markers_go_for_the_hand_length(hand_length):
+    """The diagram stops at the wrist (a large hand's cuff would leave A4): page 1 places the
+    cuff's two green markers in millimetres behind the wrist crease."""
+    texts = " ".join(t.text or "" for t in _pages(hand_length)[0].iter(SVG + "text"))
+    near, far = (round(at * hand_length) for at in layout.CUFF_MARKER_AT)
+    assert f"{near} mm and {far} mm" in texts and "behind the wrist crease" in texts
+    assert "toward the thumb" in texts
+    assert not set(_marker_centres(_diagram(hand_length))) & set(layout.CUFF_MARKERS)
 
 
 @pytest.mark.parametrize("hand_length", [140.0, 210.0])
@@ -155,7 +166,7 @@ def test_diagram_is_the_flat_hand_from_the_back_at_true_scale(hand_length):
     centres = _marker_centres(_diagram(hand_length))
     geo = layout.hand_geometry(np.zeros(len(hand.JOINT_NAMES)), hand_length=hand_length)
     true_xy = dict(zip(layout.MARKER_NAMES, geo.marker_pos[:, :2], strict=True))
-    names = list(layout.MARKER_NAMES)
+    names = list(layout.HAND_MARKERS)
     for a, b in zip(names, names[1:], strict=False):
         drawn = math.dist(centres[a], centres[b])
         assert drawn == pytest.approx(float(np.linalg.norm(true_xy[a] - true_xy[b])), abs=1e-2)

@@ -18,6 +18,10 @@ marker          colour  where
 ``F_dip``       blue    dorsal knuckle of each DIP joint
 ``thumb_meta``  blue    back of the thumb metacarpal, 60% along (the thumb has no DIP)
 ``F_nail``      yellow  the nail: back of each distal phalanx, 55% of the way to the tip
+``cuff_distal``  green  the glove's cuff, on its back but 40° round toward the thumb
+                        (halfway to the thumb's side of the forearm), 0.10 hand lengths
+                        behind the wrist crease
+``cuff_proximal`` green the same line along the forearm, 0.30 hand lengths behind it
 ==============  ======  =================================================================
 
 Knuckle markers sit on the dorsal surface over the joint, along the bisector of the two links
@@ -26,6 +30,16 @@ that meet there (where a sticker on a knuckle ends up when the joint bends); ``m
 finger's flexion plane. Yellow is used twice (metacarpals, nails): the two are far apart in
 every view, so layout tells them apart. The fingertip itself carries no marker (paper §6.4: a
 marker there would hang off the finger); it is found from the edge map.
+
+The two cuff markers give the forearm's axis (the line through them is parallel to it), so the
+wrist's pitch and yaw are the turn of that line against the hand's metacarpals. They sit on the
+back of the cuff turned toward the thumb so that both the back view (yaw turns them about the
+back of the hand: they keep facing it) and the thumb-side view (pitch turns them about the
+axis that view looks along, 40° off: they keep facing it from full extension to full
+flexion; straight on the back they turned away from it past 40° of flexion) see them. They
+are green like the PIP knuckles, which are always most of a hand length away. The hand frame
+moves with the hand, so a bent wrist turns the cuff (and the forearm behind it) in that frame
+(:func:`handeyed.hand.forearm_frame`), never the hand.
 """
 
 from __future__ import annotations
@@ -57,9 +71,14 @@ MARKERS: Mapping[str, str] = MappingProxyType(
             for lvl, colour in (("meta", "yellow"), ("mcp", "red"), ("pip", "green"),
                                 ("dip", "blue"), ("nail", "yellow"))
         },
+        "cuff_distal": "green",
+        "cuff_proximal": "green",
     }
 )  # fmt: skip
 MARKER_NAMES: tuple[str, ...] = tuple(MARKERS)
+#: The forearm's two markers on the back of the cuff, wrist side first; the rest are the hand's.
+CUFF_MARKERS: tuple[str, ...] = ("cuff_distal", "cuff_proximal")
+HAND_MARKERS: tuple[str, ...] = tuple(n for n in MARKER_NAMES if n not in CUFF_MARKERS)
 
 #: The marker chain of each finger, proximal first; the chain's fingertip follows it.
 FINGER_MARKERS: Mapping[str, tuple[str, ...]] = MappingProxyType(
@@ -84,6 +103,14 @@ METACARPAL_SCALE = 1.15
 #: Glove cuff (forearm) radius and length, fractions of hand length.
 CUFF_RADIUS = 0.15
 CUFF_LENGTH = 0.45
+#: Where the cuff markers sit along the forearm behind the wrist centre, fractions of hand
+#: length (:data:`CUFF_MARKERS` order): far enough apart for a line, both in the side views
+#: and the ``back_wrist`` view.
+CUFF_MARKER_AT = (0.10, 0.30)
+#: And how far round the cuff from its back toward the thumb, radians.
+CUFF_MARKER_TURN = float(np.radians(40.0))
+#: The cuff's round end reaches this far past the wrist centre onto the hand (hand lengths).
+CUFF_OVERLAP = 0.02
 
 
 def metacarpal_radius(finger: str) -> float:
@@ -133,6 +160,24 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
+def cuff_markers(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cuff markers' positions and outward normals (right-hand frame, hand lengths, about
+    the wrist centre) for forearm ``frames`` (:func:`handeyed.hand.forearm_frame`, 3×3 or
+    N×3×3): arrays (…, 2, 3) in :data:`CUFF_MARKERS` order, on the cuff's surface."""
+    f = np.asarray(frames, float)
+    along = -np.asarray(CUFF_MARKER_AT)[:, None] * f[..., None, :, 1]
+    out = f @ np.array([np.sin(CUFF_MARKER_TURN), 0.0, np.cos(CUFF_MARKER_TURN)])
+    normal = np.broadcast_to(out[..., None, :], along.shape)
+    return along + CUFF_RADIUS * normal, normal.copy()
+
+
+def wrist_frame(angles: np.ndarray) -> np.ndarray:
+    """The forearm's frame (:func:`handeyed.hand.forearm_frame`) at the wrist angles of
+    ``angles`` (25, radians)."""
+    return hand.forearm_frame(float(angles[hand.JOINT_INDEX["wrist_pitch"]]),
+                              float(angles[hand.JOINT_INDEX["wrist_yaw"]]))  # fmt: skip
+
+
 def hand_geometry(
     angles: Mapping[str, float] | np.ndarray,
     *,
@@ -172,12 +217,17 @@ def hand_geometry(
             marker[name] = (chain[k] + r * b, b)
         nail = chain[-2] + NAIL_AT * (chain[-1] - chain[-2])
         marker[names[-1]] = (nail + r_f * normals[-1], normals[-1])
-    # The cuff: the glove's wrist band over the forearm, behind the wrist.
+    # The cuff: the glove's wrist band over the forearm, behind the wrist, turned by the
+    # wrist's pitch and yaw (the hand frame moves with the hand).
     wrist = pts["wrist"]
-    cap_a.append(wrist + np.array([0.0, 0.02, 0.0]))
-    cap_b.append(wrist - np.array([0.0, CUFF_LENGTH, 0.0]))
+    forearm = wrist_frame(a)
+    cap_a.append(wrist + CUFF_OVERLAP * forearm[:, 1])
+    cap_b.append(wrist - CUFF_LENGTH * forearm[:, 1])
     cap_r.append(CUFF_RADIUS * radius_scale)
     parts.append("cuff")
+    for name, pos, nrm in zip(CUFF_MARKERS, *cuff_markers(forearm), strict=True):
+        # On the thinner prompt skeleton the markers stay on its surface.
+        marker[name] = (wrist + pos - CUFF_RADIUS * (1.0 - radius_scale) * nrm, nrm)
     # A transverse capsule across the carpus closes the palm between thumb and pinky.
     cap_a.append(pts["thumb_cmc"] * np.array([1.0, 1.0, 0.0]))
     cap_b.append(pts["pinky_cmc"])

@@ -5,8 +5,9 @@ check that the printer did not scale the page) and the marker discs grouped by c
 marker of :data:`~handeyed.vision.layout.MARKERS` plus spares, each at the true diameter
 ``2 * MARKER_RADIUS * hand_length`` and filled with the colour the pipeline's filter expects.
 Page 2 is the placement diagram: the flat hand of :func:`~handeyed.vision.layout.hand_geometry`
-projected orthographically onto the back-of-hand plane at true scale, every marker drawn at its
-``marker_pos`` and labelled with its name, and a legend of what each colour marks.
+projected orthographically onto the back-of-hand plane at true scale, every marker of the hand
+drawn at its ``marker_pos`` and labelled with its name, and a legend of what each colour marks;
+the cuff's two markers are placed by page 1's instructions instead.
 
 This module is only the layout: :func:`sheet_pages` turns all that into A4 pages of drawing
 items (:mod:`handeyed.vision.drawing`: millimetres, origin at the page's top left, ``y`` down),
@@ -67,7 +68,7 @@ COLOUR_ROLES: Mapping[str, str] = MappingProxyType(
     {
         "yellow": "metacarpal (60% along the bone) and nail",
         "red": "MCP knuckle",
-        "green": "PIP knuckle (thumb: IP)",
+        "green": "PIP knuckle (thumb: IP), and two on the cuff",
         "blue": "DIP knuckle (thumb: metacarpal)",
     }
 )
@@ -187,6 +188,7 @@ def _disc_page(hand_length_mm: float, hand: str) -> list[Item]:
         "2. Cut along the thin grey rings (scissors or a craft punch of the disc's size).",
         "3. Glove on, hand flat: stick each disc where page 2 shows, centred on the finger's "
         "midline.",
+        *cuff_step(hand_length_mm),
         "4. Check under your lights: handeyed camera check --source 0 --view back -o check.png",
         "Full guide: docs/markers.md in the handeyed sources.",
     )
@@ -195,6 +197,18 @@ def _disc_page(hand_length_mm: float, hand: str) -> list[Item]:
         items.append(Text(x, y, line, 3.0, kind="step"))
         y += 4.6
     return items
+
+
+def cuff_step(hand_length_mm: float) -> tuple[str, str]:
+    """The sheet's instruction for the two cuff markers (page 2's diagram stops at the wrist):
+    where along the forearm and how far round the cuff, for a hand ``hand_length_mm`` long."""
+    near, far = (at * hand_length_mm for at in layout.CUFF_MARKER_AT)
+    turn = math.degrees(layout.CUFF_MARKER_TURN)
+    return (
+        f"   Cuff: two green discs on one line along the forearm, {near:.0f} mm and {far:.0f} mm",
+        f"   behind the wrist crease, {turn:.0f} deg round from the back of the cuff toward the "
+        "thumb.",
+    )
 
 
 # --- page 2: the placement diagram --------------------------------------------------------------
@@ -319,7 +333,8 @@ def _placement_header(hand_length_mm: float, hand: str, side: float) -> list[Ite
 
 def _placement_page(hand_length_mm: float, hand: str) -> list[Item]:
     """The flat hand from the back at true scale, its markers and their labels. The glove's
-    cuff is left out: it carries no marker, and drawing it would push a large hand off A4."""
+    cuff is left out (drawing it would push a large hand off A4): page 1 says where its two
+    markers go (:func:`cuff_step`)."""
     geo = _flat_geometry(hand_length_mm, hand)
     keep = [i for i, part in enumerate(geo.cap_part) if part != "cuff"]
     x0, y0 = _diagram_origin(geo, keep)
@@ -331,7 +346,9 @@ def _placement_page(hand_length_mm: float, hand: str) -> list[Item]:
     header = _placement_header(hand_length_mm, hand, side)
     r = layout.MARKER_RADIUS * hand_length_mm
     markers = [
-        (n, *point(to_page(p))) for n, p in zip(layout.MARKER_NAMES, geo.marker_pos, strict=True)
+        (n, *point(to_page(p)))
+        for n, p in zip(layout.MARKER_NAMES, geo.marker_pos, strict=True)
+        if n in layout.HAND_MARKERS
     ]
     discs: list[Item] = [
         Circle(
