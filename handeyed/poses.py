@@ -361,7 +361,9 @@ def well_presented(view: str, rng: np.random.Generator) -> np.ndarray:
     Side views: the long fingers flexed alike (MCP 0–50°, PIP 0–60°, DIP 0–40°, each finger
     within ±8° of the others) so none hides behind its neighbour. Back view: fingers nearly
     straight (≤ 20°) and spread anywhere in 70% of their abduction range. Thumb view: thumb MCP
-    0–40°, IP 0–45°, TM flexion 0–30°, long fingers nearly straight.
+    0–40°, IP 0–45°, TM flexion 0–30°, long fingers nearly straight. Wrist views: the hand
+    flat, the wrist anywhere in its range along the view's angle (``side_wrist`` pitch −65…55°,
+    ``back_wrist`` yaw −15…25°) and within ±5° across it.
     """
     a = np.zeros(len(JOINT_NAMES))
     idx = JOINT_INDEX
@@ -388,6 +390,13 @@ def well_presented(view: str, rng: np.random.Generator) -> np.ndarray:
         a[idx["thumb_tm_abd"]] = deg(rng.uniform(10, 40))
         for f in LONG_FINGERS:
             a[idx[f"{f}_mcp"]] = deg(rng.uniform(0, 15))
+    elif view in ("side_wrist", "back_wrist"):
+        along, across = ("wrist_pitch", "wrist_yaw")
+        if view == "back_wrist":
+            along, across = across, along
+        j = JOINT_BY_NAME[along]
+        a[idx[along]] = rng.uniform(j.lower + deg(5.0), j.upper - deg(5.0))
+        a[idx[across]] = deg(rng.uniform(-5, 5))
     else:
         raise KeyError(f"unknown view {view!r}")
     return clip_to_range(a)

@@ -268,16 +268,17 @@ def capture_png(tmp_path_factory):
 
 
 def test_camera_check_finds_the_markers_of_a_saved_capture(capture_png, tmp_path, capsys):
+    # 25: the hand's 24 and the cuff's wrist-side marker, at the frame's bottom edge
     overlay = tmp_path / "check.png"
     assert cli.main(["camera", "check", "--source", str(capture_png), "-o", str(overlay)]) == 0
     text = capsys.readouterr().out
-    assert "markers: 24 of 24 expected in sight found" in text and "index_abd" in text
+    assert "markers: 25 of 25 expected in sight found" in text and "index_abd" in text
     drawn = cv2.imread(str(overlay))
     assert drawn.shape == (480, 640, 3) and (drawn != cv2.imread(str(capture_png))).any()
     assert cli.main(["camera", "check", "--source", str(capture_png), "--json",
                      "-o", str(overlay)]) == 0  # fmt: skip
     report = json.loads(capsys.readouterr().out)
-    assert len(report["found"]) == 24 and report["missing"] == [] and report["error"] is None
+    assert len(report["found"]) == 25 and report["missing"] == [] and report["error"] is None
     assert set(report["angles"]) == {"index_abd", "middle_abd", "ring_abd", "pinky_abd",
                                      "thumb_tm_abd"}  # fmt: skip
 
@@ -295,7 +296,7 @@ def test_camera_check_names_what_it_cannot_see(capture_png, tmp_path, capsys):
     cv2.imwrite(str(blank), np.full((480, 640, 3), 90, np.uint8))
     assert cli.main(["camera", "check", "--source", str(blank), "-o", str(overlay)]) == 1
     out = capsys.readouterr().out
-    assert "markers: 0 of 24" in out and "no marker found" in out
+    assert "markers: 0 of 25" in out and "no marker found" in out
     assert overlay.exists()
 
 
@@ -312,7 +313,7 @@ def test_camera_check_live_rewrites_the_overlay_every_frame(capture_png, tmp_pat
             "-o", str(overlay)]  # fmt: skip
     assert cli.main(argv) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 3 and all("/24 markers" in line for line in lines)
+    assert len(lines) == 3 and all("25/25 markers" in line for line in lines)
     assert overlay.exists() and not list(tmp_path.glob(".live.png.*"))  # no temporary left
 
 

@@ -128,6 +128,7 @@ def run(report: Report) -> dict[str, Figure]:
         "dip": [j for j in errors if j.endswith("_dip")],
         "abduction": [j for j in errors if j.endswith("_abd") and j[:5] != "thumb"],
         "thumb": [j for j in errors if j.startswith("thumb")],
+        "wrist": [j for j in errors if j.startswith("wrist")],
     }
     for group, joints in groups.items():
         e = [x for j in joints for x in errors[j]]

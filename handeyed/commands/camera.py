@@ -97,7 +97,8 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     k.add_argument("--source", help="camera index or /dev/videoN, URL, video or image file "
                                     "(default: [camera] source)")  # fmt: skip
     k.add_argument("--view", default="back", help="camera view (back, side_radial, side_ulnar, "
-                                                  "thumb, thumb_bent; default back)")  # fmt: skip
+                                                  "thumb, thumb_bent, side_wrist, back_wrist; "
+                                                  "default back)")  # fmt: skip
     k.add_argument("--pose", default="flat",
                    help="the posture held: a named pose (flat, fist, …) or a calibration pose "
                         "name (it sets the view too); default flat")  # fmt: skip

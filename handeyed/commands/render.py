@@ -38,7 +38,8 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         k = kinds.add_parser(kind, help=text, description=f"Render {text}.")
         k.add_argument("--pose", required=True, help="named pose (flat, fist, spread, …)")
         k.add_argument("--view", required=True,
-                       help="camera view: back, side_radial, side_ulnar, thumb")  # fmt: skip
+                       help="camera view: back, side_radial, side_ulnar, thumb, thumb_bent, "
+                            "side_wrist, back_wrist")  # fmt: skip
         k.add_argument("--hand", choices=("right", "left"), default="right")
         k.add_argument("--size", default="640x480", metavar="WxH", help="image size (640x480)")
         k.add_argument("-o", "--output", type=Path, required=True, metavar="FILE.png")

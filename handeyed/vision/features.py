@@ -12,11 +12,13 @@ the LoG edge map: the longest ray to an edge ends at the tip's edge (paper §6.4
 distally until the end edge of the finger is intersected").
 
 What each view measures: ``side_radial``/``side_ulnar`` the MCP, PIP and DIP flexion of every
-long finger whose markers show, the links whose markers are hidden from their outlines
-(:mod:`~handeyed.vision.links`), and the palm arch (index CMC from the radial side, ring and
-pinky CMC from the ulnar side, against the middle metacarpal); ``back`` the abduction of each
-long finger (phalanx line against its own metacarpal line) and the thumb's TM abduction;
-``thumb`` the thumb's MCP and IP flexion (outlines too) and TM flexion.
+long finger whose markers show, the links whose markers are hidden from their
+outlines (:mod:`~handeyed.vision.links`), and the palm arch (index CMC from the radial side,
+ring and pinky CMC from the ulnar side, against the middle metacarpal); ``back`` the abduction
+of each long finger (phalanx line against its own metacarpal line) and the thumb's TM
+abduction; ``thumb`` the thumb's MCP and IP flexion (outlines too) and TM flexion. The wrist
+views measure ``wrist_pitch`` (``side_wrist``) and ``wrist_yaw`` (``back_wrist``) from the
+cuff's markers against the metacarpals (:mod:`~handeyed.vision.wrist`).
 """
 
 from __future__ import annotations
@@ -27,10 +29,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from handeyed import hand as hand_model
-from handeyed.vision import links
+from handeyed.vision import links, wrist
 from handeyed.vision.edges import edge_map
 from handeyed.vision.identify import ExpectedLayout, Identification
-from handeyed.vision.layout import FINGER_MARKERS, MARKER_NAMES, metacarpal_radius
+from handeyed.vision.layout import (
+    CUFF_MARKER_TURN,
+    CUFF_MARKERS,
+    CUFF_RADIUS,
+    FINGER_MARKERS,
+    HAND_MARKERS,
+    MARKER_NAMES,
+    metacarpal_radius,
+)
 from handeyed.vision.views import VIEWS
 
 _MIRROR = np.array([-1.0, 1.0, 1.0])
@@ -41,13 +51,18 @@ TIP_FAN_NAIL = float(np.radians(25.0))
 TIP_RAYS = 33
 #: Fixed-point passes moving marker positions onto joint centres.
 OFFSET_PASSES = 3
+#: The views that measure the long fingers' flexion chains.
+SIDE_VIEWS = ("side_radial", "side_ulnar")
 #: The CMC joints (palm arch) each side view measures, against the middle metacarpal.
 SIDE_CMC = {v: tuple(j for j in VIEWS[v].measures if j.endswith("_cmc"))
-            for v in ("side_radial", "side_ulnar")}  # fmt: skip
+            for v in SIDE_VIEWS}  # fmt: skip
 #: CMC labels rest on two short marker lines (≈ 20 mm): their confidence is scaled by this.
 ARCH_CONFIDENCE = 0.8
 #: A CMC angle farther than this (rad) outside the joint's range of motion is not a label.
 ARCH_MARGIN = float(np.radians(8.0))
+#: A blob this many times a marker's expected area (foreshortened) is two markers merged: its
+#: centroid is not the marker's, so the wrist's palm reference leaves it out.
+MERGED_AREA = 1.6
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -338,7 +353,9 @@ class FeatureExtractor:
 
     def _marker_shift(self) -> np.ndarray:
         """Median displacement (pixels) of the identified markers from their prediction."""
-        names = list(self.ident.points)
+        names = [n for n in self.ident.points if n in HAND_MARKERS]  # the cuff turns apart
+        if not names:
+            return np.zeros(2)
         k = [MARKER_NAMES.index(n) for n in names]
         return np.median(self._uv(tuple(names)) - self.layout.uv[k], axis=0)
 
@@ -503,6 +520,73 @@ class FeatureExtractor:
             return
         view_factor = abs(float(self._from_right(axis) @ self.cam.axis))
         self._set(joint, value, self._quality(names) * view_factor * ARCH_CONFIDENCE)
+
+    # --- the wrist: the cuff's line against the middle metacarpal (wrist.py) ---------------
+
+    def wrist(self) -> None:
+        """The wrist angles this view measures."""
+        measures = VIEWS[self.layout.view].measures
+        if "wrist_pitch" in measures:
+            self._wrist_pitch()
+        if "wrist_yaw" in measures:
+            self._wrist_yaw()
+
+    def _prompted_wrist(self) -> tuple[float, float]:
+        p = self.layout.prompt
+        return (float(p[hand_model.JOINT_INDEX["wrist_pitch"]]),
+                float(p[hand_model.JOINT_INDEX["wrist_yaw"]]))  # fmt: skip
+
+    def _wrist_angle(self, joint: str, plane: tuple[np.ndarray, np.ndarray, np.ndarray],
+                     cuff_through: list[np.ndarray]) -> None:  # fmt: skip
+        """``joint`` from the cuff's line against the palm's turn, both on planes with the
+        normal ``plane[0]`` (in-plane axes ``plane[1]`` at 0, ``plane[2]`` at +π/2; right
+        frame), the cuff markers' through the points ``cuff_through`` (this camera's frame)."""
+        reason = self._missing_reason(CUFF_MARKERS)
+        if reason:
+            self._skip(joint, reason)
+            return
+        normal, e, f = plane
+        wanted = wrist.PALM_MARKERS[joint]
+        area = dict(zip(MARKER_NAMES, self.layout.area_px, strict=True))
+        palm = [n for n in wanted if n in self.ident.points and n not in self.ident.ambiguous
+                and self.ident.points[n].area_px < MERGED_AREA * area[n]]  # fmt: skip
+        if len(palm) < wrist.MIN_PALM_MARKERS[joint]:
+            why = self._missing_reason(wanted) or "merged with or as near as a neighbour's blob"
+            self._skip(joint, f"{len(palm)} of the hand's reference markers ({', '.join(wanted)})"
+                              f" found whole: {why}")  # fmt: skip
+            return
+        cuff = np.vstack([self._on_plane(self._uv((n,)), normal, p)
+                          for n, p in zip(CUFF_MARKERS, cuff_through, strict=True)])  # fmt: skip
+        predicted = self._to_right(np.array([self._marker_expected(n) for n in palm]))
+        observed = np.vstack([self._on_plane(self._uv((n,)), normal, self._marker_expected(n))
+                              for n in palm])  # fmt: skip
+        quality = np.array([self.ident.quality[n] for n in palm])
+        turn = wrist.palm_turn(observed, predicted, e, f, quality)
+        value = wrist.wrist_angle(_unit(cuff[0] - cuff[1]), turn, e, f)
+        if not wrist.within_range(joint, value):
+            self._skip(joint, f"cuff line gives {np.degrees(value):.0f}°, outside the joint's "
+                              "range (a blob taken for a cuff marker?)")  # fmt: skip
+            return
+        view_factor = abs(float(self._from_right(normal) @ self.cam.axis))
+        conf = self._quality(CUFF_MARKERS) * float(quality.mean()) * view_factor
+        self._set(joint, value, conf * len(palm) / len(wanted))
+
+    def _wrist_pitch(self) -> None:
+        """Pitch: the cuff line on the forearm's pitch plane at the prompted yaw."""
+        _, yaw = self._prompted_wrist()
+        plane = wrist.pitch_plane(yaw)
+        # The markers sit CUFF_RADIUS from the axis, turned toward the thumb: their line is
+        # off the axis' plane by this much along its normal.
+        offset = CUFF_RADIUS * math.sin(CUFF_MARKER_TURN) * self.length
+        centre = self._to_right(self.layout.geometry.points["wrist"])
+        through = self._from_right(centre + offset * plane[0])
+        self._wrist_angle("wrist_pitch", plane, [through, through])
+
+    def _wrist_yaw(self) -> None:
+        """Yaw: the cuff line on planes parallel to the back of the hand, each marker's at its
+        predicted depth."""
+        through = [self._marker_expected(n) for n in CUFF_MARKERS]
+        self._wrist_angle("wrist_yaw", wrist.YAW_PLANE, through)
 
     def thumb(self) -> None:
         self.chain("thumb")
@@ -681,10 +765,11 @@ def extract(image: np.ndarray, layout: ExpectedLayout, ident: Identification, *,
     """Measure every joint ``layout.view`` can measure (see the module docstring);
     ``outlines`` False leaves joints without markers unmeasured (no outline search)."""
     fx = FeatureExtractor(image, layout, ident, outlines=outlines)
-    if layout.view in ("side_radial", "side_ulnar"):
+    if layout.view in SIDE_VIEWS:
         fx.side()
     elif layout.view in ("thumb", "thumb_bent"):
         fx.thumb()
     elif layout.view == "back":
         fx.back()
+    fx.wrist()
     return fx.out

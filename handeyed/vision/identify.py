@@ -7,6 +7,11 @@ view's camera, with an occlusion test against the capsules), aligns that predict
 blobs with a 2-D similarity (the user's hand is never exactly where the prompt put it), then
 assigns blobs to predicted markers colour by colour (Hungarian, gated). A marker whose blob is
 missing, too far from its prediction, or in a tie with another blob is reported, not guessed.
+
+The cuff's two markers are not part of that alignment: the wrist is what they measure, and it
+may be far from the prompt (a person mirroring a wrist bend lags it by tens of degrees). They
+are found after the hand, among the blobs of their colour the hand left over
+(:func:`handeyed.vision.cuff.find_cuff`).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import numpy as np
 
 from handeyed import hand as hand_model
 from handeyed.vision.camera import PinholeCamera
+from handeyed.vision.cuff import CUFF_INDEX, find_cuff
 from handeyed.vision.intrinsics import NOMINAL, CameraSetup
 from handeyed.vision.layout import (
     COLOUR_NAMES,
@@ -29,7 +35,7 @@ from handeyed.vision.layout import (
     hand_geometry,
 )
 from handeyed.vision.result import Marker
-from handeyed.vision.views import camera_for
+from handeyed.vision.views import VIEWS, camera_for
 
 #: Gate (pixels at 640 px width): a blob farther than this from its aligned prediction is not it.
 GATE_PX = 22.0
@@ -37,6 +43,8 @@ GATE_PX = 22.0
 AMBIGUITY_RATIO = 1.35
 #: Cost added for predicting a marker the occlusion test hid (it may still show).
 OCCLUDED_PENALTY_PX = 8.0
+WRIST_JOINTS = frozenset({"wrist_pitch", "wrist_yaw"})
+_HAND = np.array([k for k in range(len(MARKER_NAMES)) if k not in CUFF_INDEX])
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -53,6 +61,9 @@ class ExpectedLayout:
     visible: np.ndarray
     marker_px: float  # expected marker radius, pixels
     axes: dict[str, tuple[np.ndarray, np.ndarray]]  # finger_axes(prompt), right-hand frame
+    #: Each marker's expected blob area (pixels): its disc at its depth, foreshortened by how
+    #: obliquely it faces the camera.
+    area_px: np.ndarray
 
 
 def _occluded(geom: HandGeometry, cam: PinholeCamera) -> np.ndarray:
@@ -88,8 +99,12 @@ def _cached_layout(
     visible = ~_occluded(geom, cam)
     visible &= (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
     marker_px = float(cam.fx * MARKER_RADIUS * hand_length / np.median(z))
+    to_eye = cam.centre - geom.marker_pos
+    facing = np.abs(np.einsum("ij,ij->i", geom.marker_normal, to_eye))
+    area = np.pi * (cam.fx * MARKER_RADIUS * hand_length / z) ** 2 * facing
+    area /= np.linalg.norm(to_eye, axis=1)
     return ExpectedLayout(view, hand, prompt, hand_length, cam, geom, uv, visible, marker_px,
-                          finger_axes(prompt))  # fmt: skip
+                          finger_axes(prompt), area)  # fmt: skip
 
 
 def expected_layout(
@@ -115,12 +130,14 @@ def expected_layout(
 @dataclass(frozen=True, slots=True)
 class Identification:
     """Blobs identified as markers: ``points`` name → Marker, ``quality`` name → 0..1,
-    ``missing`` name → reason, ``notes`` for the frame."""
+    ``missing`` name → reason, ``notes`` for the frame, ``ambiguous`` the markers with two
+    blobs about equally near (their quality halved)."""
 
     points: dict[str, Marker]
     quality: dict[str, float]
     missing: dict[str, str]
     notes: list[str]
+    ambiguous: frozenset[str] = frozenset()
 
 
 def _similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -148,7 +165,7 @@ def identify(markers: list[Marker], layout: ExpectedLayout) -> Identification:
     penalty = np.where(layout.visible, 0.0, OCCLUDED_PENALTY_PX)
     groups = []  # per colour: predicted marker indices, blob indices
     for colour in COLOUR_NAMES:
-        ei = np.array([k for k, c in enumerate(colours) if c == colour])
+        ei = np.array([k for k, c in enumerate(colours) if c == colour and k in _HAND])
         oi = np.array([k for k, c in enumerate(obs_colour) if c == colour], int)
         if len(ei) and len(oi):
             groups.append((ei, oi))
@@ -173,21 +190,34 @@ def identify(markers: list[Marker], layout: ExpectedLayout) -> Identification:
     # the real gate around the aligned prediction.
     match, _ = assign(layout.uv, 2.5 * gate)
     pred = layout.uv
+    similarity = (np.eye(2), np.zeros(2))
     if len(match) >= 2:
         e_idx = np.array(list(match))
         o_idx = np.array([match[k][0] for k in e_idx])
         s, rot, t = _similarity(layout.uv[e_idx], obs[o_idx])
-        pred = layout.uv @ (s * rot).T + t
+        similarity = (s * rot, t)
+        pred = layout.uv @ similarity[0].T + t
     match, dists = assign(pred, gate)
+    used = {match[k][0] for k in match}
+    # Only a view that measures the wrist searches its angles for the cuff (≈ 0.7 ms); the
+    # others take the cuff's markers at their prompted places, as the hand's.
+    search = bool(WRIST_JOINTS & set(VIEWS[layout.view].measures))
+    cuff = find_cuff(layout, obs, obs_colour, used, similarity, gate, search=search)
+    for k, (blob, dist, row) in cuff.items():
+        match[k] = (blob, dist)
+        dists[k] = row
 
     points: dict[str, Marker] = {}
     quality: dict[str, float] = {}
     missing: dict[str, str] = {}
     notes: list[str] = []
+    ambiguous: set[str] = set()
     expected_area = np.pi * layout.marker_px**2
     for k, name in enumerate(MARKER_NAMES):
         if k not in match:
             why = "predicted hidden" if not layout.visible[k] else "no blob near its place"
+            if k in CUFF_INDEX and layout.visible[k]:
+                why = "no pair of blobs along the forearm at any wrist angle"
             missing[name] = f"marker {name} ({colours[k]}) not found: {why}"
             continue
         blob, dist = match[k]
@@ -196,6 +226,7 @@ def identify(markers: list[Marker], layout: ExpectedLayout) -> Identification:
         others = np.sort(dists[k])
         if len(others) > 1 and others[1] <= max(AMBIGUITY_RATIO * others[0], others[0] + 3.0):
             notes.append(f"marker {name}: two {colours[k]} blobs about equally near")
+            ambiguous.add(name)
             q *= 0.5
         if m.area_px < 0.3 * expected_area:
             q *= 0.6  # partly hidden: its centroid is pulled toward the visible part
@@ -207,4 +238,4 @@ def identify(markers: list[Marker], layout: ExpectedLayout) -> Identification:
     if stray:
         where = ", ".join(f"{m.colour}@({m.x_px:.0f},{m.y_px:.0f})" for m in stray[:5])
         notes.append(f"{len(stray)} blob(s) match no marker: {where}")
-    return Identification(points, quality, missing, notes)
+    return Identification(points, quality, missing, notes, frozenset(ambiguous))

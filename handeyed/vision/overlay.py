@@ -48,6 +48,8 @@ def _marker_of_joint(joint: str) -> str:
     """The marker a joint's angle is written beside."""
     if joint.startswith("thumb_tm"):
         return "thumb_mcp"
+    if joint.startswith("wrist"):
+        return "cuff_distal"
     if joint.endswith("_abd"):
         return joint.replace("_abd", "_mcp")
     return joint

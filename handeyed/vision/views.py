@@ -78,6 +78,20 @@ _Y, _Z = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
 # error, 40° → 2.7°, with 3° joint deviations).
 _RADIAL = _oblique(np.array([1.0, 0.0, 0.0]), _Z, _Y, 40.0)
 _ULNAR = _oblique(np.array([-1.0, 0.0, 0.0]), _Z, _Y, 40.0)
+# The wrist's side view leans toward the back of the hand and the elbow: leaning toward the
+# tips as well (the fingers' side views) turns the cuff's markers away from it once the wrist
+# flexes past ≈ 40°. Measured on 80 held synthetic frames over the range (pitch median, max,
+# RMS, frames labelled): 40° toward the back 1.4°, 9.0°, 2.3°, 73; 25° 0.6°, 12.9°, 2.2°, 60
+# (nearer the hand's side its metacarpal markers crowd and are taken for one another); 25°
+# and 20° toward the elbow 0.8°, 4.2°, 1.4°, 78 (the crowded markers spread along the hand).
+# Leaning toward the back makes a sideways-turned forearm (yaw) look like pitch, × tan(lean).
+_WRIST_SIDE = np.array([np.cos(np.radians(25.0)), -np.sin(np.radians(20.0)),
+                        np.sin(np.radians(25.0))])  # fmt: skip
+_SIDE_WRIST = (
+    float(_WRIST_SIDE[0] / np.linalg.norm(_WRIST_SIDE)),
+    float(_WRIST_SIDE[1] / np.linalg.norm(_WRIST_SIDE)),
+    float(_WRIST_SIDE[2] / np.linalg.norm(_WRIST_SIDE)),
+)
 
 VIEWS: Mapping[str, View] = MappingProxyType(
     {
@@ -107,6 +121,18 @@ VIEWS: Mapping[str, View] = MappingProxyType(
             "the thumb view carried with the prompted TM abduction: bent thumb MCP and IP "
             "(TM flexion less accurate than in 'thumb')",
             "thumb",
+        ),
+        "side_wrist": View(
+            "side_wrist", _SIDE_WRIST, (0.0, 0.0, 1.0), 1.65, (0.0, 0.05, 0.0),
+            ("wrist_pitch",),
+            "from the thumb side, 25° toward the back and 20° toward the elbow, framed on the "
+            "wrist: the wrist's pitch (the cuff's markers face it at every pitch)",
+        ),
+        "back_wrist": View(
+            "back_wrist", (0.0, 0.0, 1.0), (0.0, 1.0, 0.0), 1.6, (0.0, 0.12, 0.0),
+            ("wrist_yaw",),
+            "the back view framed on the wrist (the metacarpals and the cuff; the fingertips "
+            "leave the picture): the wrist's yaw",
         ),
     }
 )  # fmt: skip
