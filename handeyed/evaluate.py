@@ -137,8 +137,12 @@ def vision_label_error(session: Session) -> dict[str, Any]:
     per_joint = {j: _rmse(np.asarray(v)) for j, v in sorted(errs.items())}
     groups = {}
     for g in (*GROUPS, "all"):
-        vals = [e for j, v in errs.items()
-                if (j in POSTURE if g == "all" else _GROUP_OF.get(j) == g) for e in v]
+        vals = [
+            e
+            for j, v in errs.items()
+            if (j in POSTURE if g == "all" else _GROUP_OF.get(j) == g)
+            for e in v
+        ]
         groups[g] = _rmse(np.asarray(vals)) if vals else float("nan")
     counts = {j: len(v) for j, v in sorted(errs.items())}
     return {"label_rmse_deg": groups, "per_joint_deg": per_joint, "labels": counts}

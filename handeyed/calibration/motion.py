@@ -137,7 +137,14 @@ def default_script() -> tuple[Segment, ...]:
     flexion, its map cannot tell the thumb's rotation sensor's part from the abduction sensor's
     and swings once the thumb flexes (seed 7: 13.6° held-out error, 4.0° with the thumb swing).
     The thumb view circles the TM joint with the MCP and IP bending; the view that follows the
-    thumb sees opposition.
+    thumb sees opposition. The wrist bends from extension to flexion seen from the thumb's side
+    (``side_wrist``), then swings from the little finger's side to the thumb's seen from the
+    back (``back_wrist``), the forearm's cuff in the picture: one move each, 2 s with the
+    lead-in (the 4 s a single wrist segment took before). Longer wrist segments (5 s and 3.5 s,
+    three moves each) labelled the wrist better (seeds 7 and 21, ``evaluate --fps 15``, at
+    59cbd1d: held-out wrist 0.44° and 0.47° against 0.68° and 0.59°), but the 4.5 s they took
+    from the repeats cost subject 21 its little-finger-side curl repeat (ring CMC 3.2° → 6.1°,
+    all posture joints 2.35° → 2.67°).
     """
     flat = named_pose("flat")
     circle = []
@@ -180,10 +187,14 @@ def default_script() -> tuple[Segment, ...]:
         Segment("palm-cup", "back", "arch", (flat, cupped, flat, cupped, flat), 4.0,
                 "back of the hand to the camera: cup the palm (little finger toward the thumb) "
                 "and flatten it, twice"),
-        Segment("wrist", "side_radial", "wrist",
-                (flat, _with(flat, wrist_pitch=-40), _with(flat, wrist_pitch=40),
-                 _with(flat, wrist_yaw=-20), _with(flat, wrist_yaw=20), flat), 4.0,
-                "flat hand: bend the wrist down and up, then side to side"),
+        Segment("wrist-pitch", "side_wrist", "wrist",
+                (_with(flat, wrist_pitch=-60), _with(flat, wrist_pitch=50)), 2.0,
+                "thumb side and forearm to the camera, hand flat: bend the wrist back, then "
+                "all the way down"),
+        Segment("wrist-yaw", "back_wrist", "wrist",
+                (_with(flat, wrist_yaw=-20), _with(flat, wrist_yaw=30)), 2.0,
+                "back of the hand and the forearm to the camera: swing the hand toward the "
+                "little finger, then toward the thumb"),
     )  # fmt: skip
 
 
