@@ -33,6 +33,7 @@ import numpy as np
 
 from handeyed.calibration.capture import RecordTap, prompt_and_capture
 from handeyed.calibration.fit import profile_for_model
+from handeyed.calibration.latency import LatencyEstimate
 from handeyed.calibration.refit import DEFAULT_MODELS, fit_session, with_fallback
 from handeyed.calibration.session import Session
 from handeyed.glove import GloveDriver
@@ -234,12 +235,15 @@ def evaluate(
             run = _video_calibration(subject, model, seed, session, progress, script=script,
                                      fps=fps)  # fmt: skip
             n_caps = sum(t["labelled"] for t in run.takes)
-            extras = _video_extras(run, session)
         progress("fitting (vision labels, and the true angles for the oracle) …")
         fit = fit_session(session)
-        oracle = fit_session(session, use_truth=True)
+        # the same frames, paired at the same latency (estimated once, from the vision labels)
+        oracle = fit_session(session, use_truth=True, latency=fit.latency)
         # every model, for their one-model-for-all rows (a video fit's candidates are fewer)
-        every = fit if stills else fit_session(session, models=DEFAULT_MODELS)
+        every = fit if stills else fit_session(session, models=DEFAULT_MODELS,
+                                               latency=fit.latency)  # fmt: skip
+        if not stills:
+            extras = _video_extras(run, fit.latency)
         generic, _ = ProfileStore(None, model).load("generic")
 
         def one_model(result_model: str, result: Any) -> Profile:
@@ -257,7 +261,7 @@ def evaluate(
         models = {name: held_out_score(p, subject, glove, held_out, seed)
                   for name, p in profiles.items()}  # fmt: skip
         if not stills and redo:
-            extras["redo"] = _redo_block(subject, model, seed, fit.profile, session, held_out,
+            extras["redo"] = _redo_block(subject, model, seed, fit.profile, fit.latency, held_out,
                                          Path(directory), progress, fps)  # fmt: skip
         vision = vision_label_error(session)
         return Evaluation(
@@ -318,11 +322,9 @@ def _video_calibration(subject: Any, model: str, seed: int, session: Session,
                                  timing=CameraTiming.drawn(seed, fps=fps))  # fmt: skip
 
 
-def _video_extras(run: Any, session: Session) -> dict[str, Any]:
-    """The JSON a video evaluation adds: user time, labels per joint, latency, segments."""
-    from handeyed.calibration.video import session_latency
-
-    estimate = session_latency(session)
+def _video_extras(run: Any, estimate: LatencyEstimate | None) -> dict[str, Any]:
+    """The JSON a video evaluation adds: user time, labels per joint, the latency (``estimate``,
+    the calibration fit's), segments."""
     # The glove stamps its records a few ms after sampling them; what pairing needs is the
     # camera's delay relative to that, so the truth is the difference.
     true_s = run.timing.latency_s - run.glove_delay_s
@@ -339,15 +341,14 @@ def _video_extras(run: Any, session: Session) -> dict[str, Any]:
     }
 
 
-def _redo_block(subject: Any, model: str, seed: int, profile: Profile, calibration: Session,
-                held_out: int, directory: Path, progress: Progress,
-                fps: float = 30.0) -> dict[str, Any]:  # fmt: skip
+def _redo_block(subject: Any, model: str, seed: int, profile: Profile,
+                latency: LatencyEstimate | None, held_out: int, directory: Path,
+                progress: Progress, fps: float = 30.0) -> dict[str, Any]:  # fmt: skip
     """The subject re-dons the glove (offsets redrawn within the real spread), the video
-    re-don runs, and its offsets-only refit is scored against the truth (with the stale
-    profile, not refitted, for comparison)."""
+    re-don runs, and its offsets-only refit (paired at the calibration's ``latency``) is scored
+    against the truth (with the stale profile, not refitted, for comparison)."""
     from handeyed.calibration.guidance import redo_plan
     from handeyed.calibration.redo import refit_offsets_video
-    from handeyed.calibration.video import session_latency
     from handeyed.synthetic.redon import redonned
 
     again = redonned(subject, np.random.default_rng([seed, 0x4ED0]))
@@ -356,7 +357,7 @@ def _redo_block(subject: Any, model: str, seed: int, profile: Profile, calibrati
     run = _video_calibration(again, model, seed + 1, session, progress, plan=redo_plan(model),
                              fps=fps)  # fmt: skip
     redo = refit_offsets_video(profile, session, new_id=f"{profile.id}-redo",
-                               latency=session_latency(calibration))  # fmt: skip
+                               latency=latency)  # fmt: skip
     new, shifts = redo.profile, redo.shifts_deg
     glove = GLOVE_MODELS[model]
     scored = held_out_score(new, again, glove, held_out, seed)

@@ -474,11 +474,8 @@ class CalibrationController:
         joints = {j: {"model": m, "cv_rmse_deg": fit.result.fit_of(j).cv_rmse_deg}
                   for j, m in fit.result.chosen.items()}  # fmt: skip
         video: dict[str, Any] = {}
-        if session.is_video:
-            from handeyed.calibration.video import session_latency
-
-            estimate = await asyncio.to_thread(session_latency, session)
-            video = {"latency": estimate.to_json() if estimate else None,
+        if session.is_video:  # the latency the fit paired the frames at
+            video = {"latency": fit.latency.to_json() if fit.latency else None,
                      "labels": self.plan.labels_json() if self.plan else {}}  # fmt: skip
         return {**self.last_fit, "report": report, "joints": joints, **video}
 

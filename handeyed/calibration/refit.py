@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from handeyed.calibration.fit import FitData, FitResult, fit_profile
+from handeyed.calibration.latency import LatencyEstimate
 from handeyed.calibration.session import Session
 from handeyed.errors import CalibrationError
 from handeyed.profile.format import Profile, save_profile
@@ -34,16 +35,22 @@ VIDEO_GROUP_NS = 1_000_000_000
 
 @dataclass(frozen=True)
 class SessionFit:
-    """A fit of one session: the data it saw, the result, and the profile built from it."""
+    """A fit of one session: the data it saw, the result, and the profile built from it;
+    of a video session, the camera latency its frames were paired at (None: too little motion
+    to estimate it, paired at 0)."""
 
     data: FitData
     result: FitResult
     profile: Profile
+    latency: LatencyEstimate | None = None
 
 
-def session_fit_data(session: Session, *, use_truth: bool = False) -> FitData:
+def session_fit_data(
+    session: Session, *, use_truth: bool = False, latency_s: float | None = None
+) -> FitData:
     """The fitter's input from a session: mean counts of each hold and the vision labels; of a
-    video session, each usable frame's labels with the counts at its exposure.
+    video session, each usable frame's labels with the counts at its exposure, paired at
+    ``latency_s`` (default: estimated from the session).
 
     ``use_truth`` takes the synthetic truth instead of the vision labels (the ``oracle``).
     """
@@ -52,7 +59,7 @@ def session_fit_data(session: Session, *, use_truth: bool = False) -> FitData:
     if session.is_video:  # every usable frame of the video, paired at its exposure time
         from handeyed.calibration.video import video_rows
 
-        rows, _ = video_rows(session)
+        rows, _ = video_rows(session, latency_s=latency_s)
         if use_truth:
             ok = np.isfinite(rows.truth).all(axis=1)
             v_angles, v_conf = rows.truth[ok], np.ones_like(rows.truth[ok])
@@ -89,6 +96,7 @@ def fit_session(
     use_truth: bool = False,
     progress: Callable[[int, int, str], None] | None = None,
     fallback: Profile | str | None = "generic",
+    latency: LatencyEstimate | None = None,
 ) -> SessionFit:
     """Fit every joint of ``session``; the profile is validated before it is returned.
 
@@ -98,11 +106,20 @@ def fit_session(
     keep the map of ``fallback`` (default: the shipped generic profile of this glove), marked
     ``"fit": {"source": "generic"}``, unless that map reads a sensor the fit found faulty.
     ``fallback=None`` leaves them out. ``models`` defaults to :data:`DEFAULT_MODELS`, for a
-    video session :data:`VIDEO_MODELS`.
+    video session :data:`VIDEO_MODELS`. A video session's frames are paired at ``latency``
+    (another fit of the same session's :attr:`SessionFit.latency`), else at the latency
+    estimated from it.
     """
     if models is None:
         models = VIDEO_MODELS if session.is_video else DEFAULT_MODELS
-    data = session_fit_data(session, use_truth=use_truth)
+    latency_s = None
+    if session.is_video:
+        if latency is None:
+            from handeyed.calibration.video import session_latency
+
+            latency = session_latency(session)
+        latency_s = latency.latency_s if latency is not None else 0.0
+    data = session_fit_data(session, use_truth=use_truth, latency_s=latency_s)
     result = fit_profile(data, models=tuple(models), progress=progress)
     draft: dict[str, Any] = dict(result.profile)
     if profile_id:
@@ -119,7 +136,7 @@ def fit_session(
         fallback_profile = fallback
     if fallback_profile is not None:
         profile = with_fallback(profile, fallback_profile)
-    return SessionFit(data, result, profile)
+    return SessionFit(data, result, profile, latency)
 
 
 def _shipped_generic(glove_model: str, bits: int) -> Profile | None:
