@@ -9,12 +9,13 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from handeyed.transport.session import Session, get, open_client, subscribe
 
-__all__ = ["Collector", "DaemonProcess", "client", "copy_profile", "gap_free", "query",
-           "subscribe", "wait_status"]
+__all__ = ["CalibrationRun", "Collector", "DaemonProcess", "calibrate_on_daemon", "client",
+           "copy_profile", "gap_free", "query", "subscribe", "wait_status"]
 
 
 class Collector:
@@ -124,3 +125,36 @@ def copy_profile(src: Path, dst: Path, **changes: object) -> dict:
     tmp.write_text(json.dumps(data))
     os.replace(tmp, dst)
     return data
+
+
+@dataclass
+class CalibrationRun:
+    """What :func:`calibrate_on_daemon` saw: the ``calibrate`` command's result, every joints
+    sample until the subject's new profile streamed, and the daemon's status then."""
+
+    run: subprocess.CompletedProcess[str]
+    samples: list[dict]
+    status: dict
+
+
+def calibrate_on_daemon(endpoint: str, profile_dir: Path, subject: str, *args: str,
+                        prefix: str = "handeyed/right", timeout: float = 300) -> CalibrationRun:  # fmt: skip
+    """``handeyed calibrate --subject SUBJECT *args`` against a ``handeyed run --emulate`` on
+    ``endpoint`` keeping its profiles in ``profile_dir``, with a subscriber on the joints
+    throughout; the command must succeed and the daemon stop cleanly (asserted)."""
+    joints = Collector()
+    with DaemonProcess(endpoint, "--emulate", "--profile-dir", str(profile_dir)) as daemon:
+        with client(endpoint) as session:
+            wait_status(session, f"{prefix}/status", lambda s: s["state"] == "running")
+            subscribe(session, f"{prefix}/joints", joints)
+            run = subprocess.run(
+                [sys.executable, "-m", "handeyed", "calibrate", "--subject", subject, *args,
+                 "--connect", endpoint],
+                capture_output=True, text=True, timeout=timeout,
+            )  # fmt: skip
+            assert run.returncode == 0, run.stdout + run.stderr
+            samples = joints.wait_for(lambda s: s[-1]["calibration"].startswith(f"{subject}-"))
+            status = query(session, f"{prefix}/status")[0][1]
+        code, err = daemon.stop()
+    assert code == 0, err
+    return CalibrationRun(run, samples, status)

@@ -9,7 +9,16 @@ import sys
 
 import numpy as np
 import pytest
-from daemon_harness import Collector, DaemonProcess, client, gap_free, query, subscribe, wait_status
+from daemon_harness import (
+    Collector,
+    DaemonProcess,
+    calibrate_on_daemon,
+    client,
+    gap_free,
+    query,
+    subscribe,
+    wait_status,
+)
 
 from handeyed.calibration.session import Session
 from handeyed.hand import JOINT_NAMES
@@ -20,21 +29,9 @@ PREFIX = "handeyed/right"
 
 
 def test_calibrate_fit_activate_while_streaming(zenoh_endpoint, tmp_path):
-    joints = Collector()
-    with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path)) as daemon:
-        with client(zenoh_endpoint) as session:
-            wait_status(session, f"{PREFIX}/status", lambda s: s["state"] == "running")
-            subscribe(session, f"{PREFIX}/joints", joints)
-            run = subprocess.run(
-                [sys.executable, "-m", "handeyed", "calibrate", "--subject", "carol", "--quick",
-                 "--connect", zenoh_endpoint, "--prompts", str(tmp_path / "prompts")],
-                capture_output=True, text=True, timeout=240,
-            )  # fmt: skip
-            assert run.returncode == 0, run.stdout + run.stderr
-            samples = joints.wait_for(lambda s: s[-1]["calibration"].startswith("carol-"))
-            status = query(session, f"{PREFIX}/status")[0][1]
-        code, err = daemon.stop()
-    assert code == 0, err
+    cal = calibrate_on_daemon(zenoh_endpoint, tmp_path, "carol", "--quick", "--prompts",
+                              str(tmp_path / "prompts"), timeout=240)  # fmt: skip
+    run, samples, status = cal.run, cal.samples, cal.status
     assert "profile carol-" in run.stdout and "active calibration: carol-" in run.stdout
     profile = Profile.load(tmp_path / "carol.json")
     assert status["calibration"]["id"] == profile.id

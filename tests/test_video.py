@@ -435,34 +435,12 @@ def test_evaluate_video_is_deterministic_and_writes_the_video_json(tmp_path):
 @pytest.mark.slow
 def test_a_video_calibration_on_a_running_daemon_keeps_the_stream_gap_free(zenoh_endpoint,
                                                                           tmp_path):  # fmt: skip
-    from daemon_harness import (
-        Collector,
-        DaemonProcess,
-        client,
-        gap_free,
-        query,
-        subscribe,
-        wait_status,
-    )
+    from daemon_harness import calibrate_on_daemon, gap_free
 
     from handeyed.profile.format import Profile
 
-    prefix = "handeyed/right"
-    joints = Collector()
-    with DaemonProcess(zenoh_endpoint, "--emulate", "--profile-dir", str(tmp_path)) as daemon:
-        with client(zenoh_endpoint) as session:
-            wait_status(session, f"{prefix}/status", lambda s: s["state"] == "running")
-            subscribe(session, f"{prefix}/joints", joints)
-            run = subprocess.run(
-                [sys.executable, "-m", "handeyed", "calibrate", "--subject", "vera",
-                 "--connect", zenoh_endpoint],
-                capture_output=True, text=True, timeout=300,
-            )  # fmt: skip
-            assert run.returncode == 0, run.stdout + run.stderr
-            samples = joints.wait_for(lambda s: s[-1]["calibration"].startswith("vera-"))
-            status = query(session, f"{prefix}/status")[0][1]
-        code, err = daemon.stop()
-    assert code == 0, err
+    cal = calibrate_on_daemon(zenoh_endpoint, tmp_path, "vera")
+    run, samples, status = cal.run, cal.samples, cal.status
     out = run.stdout
     assert "video calibration" in out and "frames labelled" in out and "camera latency:" in out
     profile = Profile.load(tmp_path / "vera.json")
