@@ -342,3 +342,20 @@ def test_bad_frames_are_skipped_with_a_reason(kind, image, prompt):
             assert result.unmeasured[joint]
     for joint, value in result.angles.items():
         assert np.isfinite(value) and 0.0 <= result.confidence[joint] <= 1.0, (kind, joint)
+
+
+def test_the_outline_maps_near_edge_pixels_are_the_distance_transforms_within_on_edge_px() -> None:
+    """The pixels near an edge (a dilation, for speed) are exactly those a distance transform
+    puts within ON_EDGE_PX of one, on a rendered frame and on scattered specks."""
+    import cv2
+
+    camera = SyntheticCamera(5)
+    frame = camera.capture(named_pose("fist"), "side_ulnar")
+    h, w = frame.image.shape[:2]
+    outline = links.outline_map(frame.image, (0, 0, w, h))
+    specks = np.random.default_rng(5).random((120, 160)) < 0.02
+    speck_map = links.outline_map(np.dstack([specks.astype(np.uint8) * 200] * 3), (0, 0, 160, 120))
+    assert outline.edges.sum() > 500
+    for om in (outline, speck_map):
+        distance = cv2.distanceTransform((~om.edges).astype(np.uint8), cv2.DIST_L2, 5)
+        assert np.array_equal(om.near, distance <= links.ON_EDGE_PX)

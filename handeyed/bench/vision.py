@@ -29,6 +29,10 @@ CAPTURES_PER_VIEW = 75
 #: Labels at or above this confidence are the ones a fit should use (and are scored per joint).
 CONFIDENT = 0.3
 TIMING_REPEATS = 40
+#: Poses timed per view (each ``SPEED_REPEATS`` times, its median taken): one frame alone
+#: says more about its pose than about the view (which fingers need the outline stage).
+SPEED_POSES = 6
+SPEED_REPEATS = 12
 
 
 def _time_ms(fn: Callable[[], object], repeats: int) -> float:
@@ -63,18 +67,15 @@ def run(report: Report) -> dict[str, Figure]:
         cv2.Laplacian(cv2.GaussianBlur(grey, (9, 9), 9 / 7), cv2.CV_32F)
 
     baseline = _time_ms(opencv_log, TIMING_REPEATS)
-    per_view = []
-    for f in frames:
-
-        def measure_frame(f: Frame = f) -> object:
-            return measure(f.image, f.view, prompt=f.prompt)
-
-        per_view.append(_time_ms(measure_frame, TIMING_REPEATS))
+    # Its own camera and poses: the label error below stays on the same captures.
+    full, markers_only = _view_speed(SyntheticCamera(2028), np.random.default_rng(2028))
+    slowest = max(full, key=lambda v: full[v])
     figures["markers_features_ms"] = Figure(
-        max(per_view), "ms", baseline, "<= 5 ms",
-        "slowest view; median per view " + ", ".join(
-            f"{v} {t:.2f}" for v, t in zip(VIEWS, per_view, strict=True)
-        ) + "; baseline: cv2 GaussianBlur+Laplacian",
+        full[slowest], "ms", baseline, "<= 5 ms",
+        f"slowest view, median over {SPEED_POSES} poses; per view " + ", ".join(
+            f"{v} {full[v]:.2f}" for v in VIEWS
+        ) + f"; without the outline stage {markers_only[slowest]:.2f} ms in {slowest}"
+        "; baseline: cv2 GaussianBlur+Laplacian",
     )  # fmt: skip
     figures.update(_curled_speed(camera, baseline))
     figures["log_edges_ms"] = Figure(
@@ -86,7 +87,9 @@ def run(report: Report) -> dict[str, Figure]:
         _time_ms(lambda: log_response(frames[0].image, kernel), TIMING_REPEATS), "ms", baseline,
         None, "the paper's kernel via cv2.filter2D alone",
     )  # fmt: skip
-    report(f"  speed: measure {max(per_view):.2f} ms, cv2 LoG baseline {baseline:.2f} ms")
+    report(
+        f"  speed: measure {full[slowest]:.2f} ms ({slowest}), cv2 LoG baseline {baseline:.2f} ms"
+    )
 
     # --- label error ---
     errors: dict[str, list[float]] = {}
@@ -152,6 +155,30 @@ CURLED = ((45, 55), (60, 70), (75, 85), (90, 100), (60, 0), (90, 0), (0, 60), (0
 CURLED_REPEATS = 3
 
 
+def _view_speed(camera: SyntheticCamera, rng: np.random.Generator,
+                ) -> tuple[dict[str, float], dict[str, float]]:  # fmt: skip
+    """Per view, the median ``measure`` time (ms) over :data:`SPEED_POSES` well-presented
+    poses, with the outline stage and without it."""
+    from handeyed.poses import well_presented
+    from handeyed.vision.pipeline import measure
+    from handeyed.vision.views import VIEWS
+
+    full: dict[str, float] = {}
+    markers_only: dict[str, float] = {}
+    for view in VIEWS:
+        times: dict[bool, list[float]] = {True: [], False: []}
+        for _ in range(SPEED_POSES):
+            f = camera.capture(well_presented(view, rng), view)
+            for outlines in (True, False):
+
+                def measure_frame(f: Frame = f, outlines: bool = outlines) -> object:
+                    return measure(f.image, f.view, prompt=f.prompt, outlines=outlines)
+
+                times[outlines].append(_time_ms(measure_frame, SPEED_REPEATS))
+        full[view], markers_only[view] = median(times[True]), median(times[False])
+    return full, markers_only
+
+
 def _curled_frames(camera: SyntheticCamera, repeats: int) -> list[Frame]:
     from handeyed.poses import flexion_pose, named_pose
 
@@ -194,8 +221,8 @@ def _curled_speed(camera: SyntheticCamera, baseline: float) -> dict[str, Figure]
         ),
         "outline_edges_ms": Figure(
             median(edges), "ms", baseline, "<= 15 ms",
-            "outline edge map (LoG at the outline thresholds + distance transform), full frame; "
-            "the pipeline computes it on the hand's box only",
+            "outline edge map (LoG at the outline thresholds + the pixels near an edge), full "
+            "frame; the pipeline computes it on the chained fingers' box only",
         ),
     }  # fmt: skip
 
@@ -225,9 +252,7 @@ def _curled_labels(report: Report) -> dict[str, Figure]:
                 i = hand.JOINT_INDEX[joint]
                 err.setdefault((outlines, group), []).append(float(np.degrees(value - truth[i])))
                 if outlines:
-                    prompt_err.setdefault(group, []).append(
-                        float(np.degrees(prompt[i] - truth[i]))
-                    )
+                    prompt_err.setdefault(group, []).append(float(np.degrees(prompt[i] - truth[i])))
     report(f"  curled: {len(frames)} side-view captures done")
     out: dict[str, Figure] = {}
     n_frames = len(frames)
@@ -243,7 +268,10 @@ def _curled_labels(report: Report) -> dict[str, Figure]:
             f"{np.sqrt(np.mean(np.square(prompt_err[group]))):.2f}°",
         )  # fmt: skip
         out[f"curled_labels.{group}"] = Figure(
-            float(len(after)), "labels", float(len(before)), None,
+            float(len(after)),
+            "labels",
+            float(len(before)),
+            None,
             "confidence >= 0.3, with outlines; baseline: markers alone",
         )
     return out

@@ -113,7 +113,7 @@ class FeatureExtractor:
         self.outlines = outlines
         #: finger → (metacarpal point, MCP joint centre), right frame, from its chain's markers.
         self._metacarpals: dict[str, tuple[np.ndarray | None, np.ndarray | None]] = {}
-        self._outline: links.OutlineMap | None = None
+        self._outline: dict[tuple[str, ...], links.OutlineMap] = {}
 
     # --- geometry helpers ------------------------------------------------------------------
 
@@ -235,7 +235,11 @@ class FeatureExtractor:
         iy = np.clip(np.round(ys).astype(int) - y0, 0, y1 - y0 - 1)
         hit = edges[iy, ix]
         for centre, radius in skip:
-            hit &= np.hypot(xs - centre[0], ys - centre[1]) > radius
+            # A disc that does not reach the rays' box cannot hide any of their samples.
+            if (x0 - radius <= centre[0] <= x1 + radius) and (
+                y0 - radius <= centre[1] <= y1 + radius
+            ):
+                hit &= np.hypot(xs - centre[0], ys - centre[1]) > radius
         any_hit = hit.any(axis=1)
         if not any_hit.any():
             return None
@@ -359,18 +363,23 @@ class FeatureExtractor:
         k = [MARKER_NAMES.index(n) for n in names]
         return np.median(self._uv(tuple(names)) - self.layout.uv[k], axis=0)
 
-    def _outline_map(self) -> links.OutlineMap:
-        """The outline edge map around the hand (computed once a frame, when needed)."""
-        if self._outline is None:
+    def _outline_map(self, finger: str) -> links.OutlineMap:
+        """The outline edge map around the fingers chained with ``finger`` (the thumb alone, or
+        the four long fingers), computed once a frame when first needed: only where their
+        links can be, not the whole hand (in the thumb view the hand's box was 2.5× the
+        thumb's)."""
+        group = ("thumb",) if finger == "thumb" else hand_model.LONG_FINGERS
+        if group not in self._outline:
             h, w = self.image.shape[:2]
-            pts = np.array(list(self.layout.geometry.points.values()))
-            uv, _ = self.cam.project(pts)
+            pts = self.layout.geometry.points
+            chain = np.array([pts[p] for f in group for p in hand_model.CHAIN_POINTS[f]])
+            uv, _ = self.cam.project(chain)
             uv = uv + self._marker_shift()
             pad = 40.0 * w / 640.0
             x0, y0 = (max(0, int(v)) for v in uv.min(axis=0) - pad)
             x1, y1 = int(min(w, uv[:, 0].max() + pad)), int(min(h, uv[:, 1].max() + pad))
-            self._outline = links.outline_map(self.image, (x0, y0, x1, y1))
-        return self._outline
+            self._outline[group] = links.outline_map(self.image, (x0, y0, x1, y1))
+        return self._outline[group]
 
     def _predicted_joint(self, finger: str, k: int, axis: np.ndarray,
                          through: np.ndarray) -> np.ndarray:  # fmt: skip
@@ -437,7 +446,7 @@ class FeatureExtractor:
                 continue
             flex = float(self.layout.prompt[hand_model.JOINT_INDEX[joints[k - 1]]])
             found = links.follow_link(
-                self._outline_map(), start, prev, flex, lengths[k], r_f, axis,
+                self._outline_map(finger), start, prev, flex, lengths[k], r_f, axis,
                 lambda p: self.cam.project(self._from_right(np.atleast_2d(p))),
                 lambda uv: self._on_plane(uv, axis, through), self.cam.fx,
             )  # fmt: skip

@@ -62,6 +62,12 @@ LINE_PX = 2.5
 REFIT_PX = 1.2
 #: A sample of a candidate line counts as on an edge within this distance (pixels).
 ON_EDGE_PX = 1.5
+#: The pixel offsets within ON_EDGE_PX (a 3×3 square for 1.5): the edges dilated by it are the
+#: pixels near an edge.
+_REACH = int(ON_EDGE_PX)
+_NEIGHBOURS = (
+    np.hypot(*np.mgrid[-_REACH : _REACH + 1, -_REACH : _REACH + 1]) <= ON_EDGE_PX
+).astype(np.uint8)
 #: Samples along each candidate line.
 LINE_SAMPLES = 12
 #: The middle part of a link whose outline is searched (fractions of its length from each end,
@@ -108,25 +114,27 @@ class LinkEdges:
 class OutlineMap:
     """The outline edge map of a region of the frame.
 
-    ``edges`` (bool h×w) and ``distance`` (float32 h×w: pixels to the nearest edge pixel)
-    cover the box whose top-left corner is ``origin`` (x, y) in the frame; ``points`` (E×2)
-    are the edge pixels in frame coordinates.
+    ``edges`` (bool h×w) and ``near`` (bool h×w: within :data:`ON_EDGE_PX` of an edge pixel,
+    i.e. one of its 8 neighbours or itself) cover the box whose top-left corner is ``origin``
+    (x, y) in the frame; ``points`` (E×2) are the edge pixels in frame coordinates.
     """
 
     edges: np.ndarray
-    distance: np.ndarray
+    near: np.ndarray
     origin: np.ndarray
     points: np.ndarray
 
     @classmethod
     def empty(cls) -> OutlineMap:
         z = np.zeros((1, 1), bool)
-        return cls(z, np.full((1, 1), 1e6, np.float32), np.zeros(2), np.zeros((0, 2)))
+        return cls(z, z, np.zeros(2), np.zeros((0, 2)))
 
 
 def outline_map(image: np.ndarray, box: tuple[int, int, int, int]) -> OutlineMap:
     """The outline edge map (LoG, :data:`OUTLINE_LOW`/:data:`OUTLINE_HIGH`) inside ``box`` =
-    (x0, y0, x1, y1) of ``image``, with its distance transform."""
+    (x0, y0, x1, y1) of ``image``, with the pixels near an edge (the edges dilated by the
+    offsets within :data:`ON_EDGE_PX`: what a distance transform thresholded there gives, at
+    a fraction of its cost)."""
     import cv2
 
     from handeyed.vision.edges import edge_map
@@ -135,10 +143,10 @@ def outline_map(image: np.ndarray, box: tuple[int, int, int, int]) -> OutlineMap
     if x1 - x0 < 16 or y1 - y0 < 16:
         return OutlineMap.empty()
     edges = edge_map(image[y0:y1, x0:x1], low=OUTLINE_LOW, high=OUTLINE_HIGH).edges
-    distance = cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
+    near = cv2.dilate(edges.view(np.uint8), _NEIGHBOURS).view(bool)
     ys, xs = np.nonzero(edges)
     points = np.column_stack([xs + float(x0), ys + float(y0)])
-    return OutlineMap(edges, distance, np.array([float(x0), float(y0)]), points)
+    return OutlineMap(edges, near, np.array([float(x0), float(y0)]), points)
 
 
 def _coverage(outline: OutlineMap, lines_a: np.ndarray, lines_u: np.ndarray,
@@ -148,10 +156,10 @@ def _coverage(outline: OutlineMap, lines_a: np.ndarray, lines_u: np.ndarray,
     t = np.linspace(0.0, 1.0, LINE_SAMPLES)
     pts = lines_a[..., None, :] + (span[..., None, None] * t[:, None]) * lines_u[..., None, :]
     ij = np.round(pts - outline.origin).astype(np.intp)
-    h, w = outline.distance.shape
+    h, w = outline.near.shape
     inside = (ij[..., 0] >= 0) & (ij[..., 0] < w) & (ij[..., 1] >= 0) & (ij[..., 1] < h)
-    d = outline.distance[np.clip(ij[..., 1], 0, h - 1), np.clip(ij[..., 0], 0, w - 1)]
-    return ((d <= ON_EDGE_PX) & inside).mean(axis=-1)
+    near = outline.near[np.clip(ij[..., 1], 0, h - 1), np.clip(ij[..., 0], 0, w - 1)]
+    return (near & inside).mean(axis=-1)
 
 
 def _fit_side(outline: OutlineMap, a: np.ndarray, u: np.ndarray, n: np.ndarray, offset: float,
