@@ -118,6 +118,38 @@ def test_the_back_view_sweeps_thumb_abduction_at_several_thumb_flexions():
     assert max(levels) - min(levels) >= 40, levels
 
 
+def test_the_radial_curl_bends_the_index_pip_where_the_radial_view_can_label_it():
+    """The index finger's PIP is labelled only from the radial side (from the ulnar side the
+    other fingers hide it once it bends). Curled into a fist, its middle-phalanx and DIP markers
+    turn away from that camera: a radial sweep through the fist left the PIP labelled over
+    0-45° of its 100° (seed 13, 18-sensor glove: its map extrapolated, held-out index PIP 5.2°,
+    and the DIP that follows it 7.0°). Bent with the knuckle straight (a hook) they stay in
+    view. Rendered and measured by the real vision along the radial segment, every 0.2 s where
+    the prompt bends the index PIP 60° or more, two camera seeds (measured: 10 of 14 frames
+    labelled, 6 of them past 80°; through the fist 3 of 16, 1 past 80°)."""
+    from handeyed.vision.pipeline import measure
+    from handeyed.vision.synthetic import SyntheticCamera
+
+    pip = JOINT_INDEX["index_pip"]
+    bent, labelled = 0, []
+    for seed in (3, 4):
+        camera = SyntheticCamera(seed=seed)
+        for seg in default_script():
+            if seg.view != "side_radial":
+                continue
+            for target in seg.targets(np.arange(seg.lead_in_s, seg.duration_s, 0.2)):
+                if target[pip] < np.radians(60.0):
+                    continue
+                bent += 1
+                frame = camera.capture(target, seg.view)
+                result = measure(frame.image, seg.view, prompt=frame.prompt)
+                if "index_pip" in result.angles:
+                    labelled.append(float(np.degrees(frame.truth[pip])))
+    assert bent >= 8
+    assert len(labelled) >= bent / 2, (bent, labelled)
+    assert sum(v >= 80.0 for v in labelled) >= 3, labelled
+
+
 def test_a_malformed_segment_is_refused():
     flat = np.zeros(len(JOINT_NAMES))
     with pytest.raises(ValueError, match="two keyframes"):
@@ -426,7 +458,9 @@ def test_evaluate_video_is_deterministic_and_writes_the_video_json(tmp_path):
     data = json.loads(outs[0])
     assert data["mode"] == "video" and 0 < data["user_time_s"] <= BUDGET_S
     assert set(data["latency_ms"]) >= {"true", "estimated"}
-    assert data["labels"]["index_mcp"]["count"] > 0 and data["labels"]["index_mcp"]["range_deg"] > 30
+    assert (
+        data["labels"]["index_mcp"]["count"] > 0 and data["labels"]["index_mcp"]["range_deg"] > 30
+    )
     assert set(data["redo"]["rmse_deg"]) == {"flexion", "abduction", "thumb", "dip", "wrist", "all"}
     assert data["redo"]["user_time_s"] <= 10.0
     assert "latency" in run.stdout and "re-don" in run.stdout

@@ -129,22 +129,27 @@ def _with(base: np.ndarray, **deg: float) -> np.ndarray:
 def default_script() -> tuple[Segment, ...]:
     """The guided motion, in order (51 s; the rest of :data:`BUDGET_S` is for repeats).
 
-    The two side views both sweep the long fingers flat → fist and back, one with MCP-only and
-    one with PIP-only bends between, so that MCP and PIP are labelled apart across their whole
-    range. The back view spreads and closes the fingers at MCP 0°, 20° and 40° (abduction
-    sensors feel neighbouring flexion), swings the thumb out and in at TM flexion 0°, 25° and
-    45°, and cups the palm. TM abduction is measured only from the back: swept there at one TM
-    flexion, its map cannot tell the thumb's rotation sensor's part from the abduction sensor's
-    and swings once the thumb flexes (seed 7: 13.6° held-out error, 4.0° with the thumb swing).
-    The thumb view circles the TM joint with the MCP and IP bending; the view that follows the
-    thumb sees opposition. The wrist bends from extension to flexion seen from the thumb's side
-    (``side_wrist``), then swings from the little finger's side to the thumb's seen from the
-    back (``back_wrist``), the forearm's cuff in the picture: one move each, 2 s with the
-    lead-in (the 4 s a single wrist segment took before). Longer wrist segments (5 s and 3.5 s,
-    three moves each) labelled the wrist better (seeds 7 and 21, ``evaluate --fps 15``, at
-    59cbd1d: held-out wrist 0.44° and 0.47° against 0.68° and 0.59°), but the 4.5 s they took
-    from the repeats cost subject 21 its little-finger-side curl repeat (ring CMC 3.2° → 6.1°,
-    all posture joints 2.35° → 2.67°).
+    The radial side view hooks the long fingers (PIP only) and bends only the knuckles (MCP
+    only); the ulnar side view hooks them, half-curls them and curls them into a fist: MCP and
+    PIP are labelled apart across their whole range. The radial view has no fist: the index
+    finger's PIP is labelled only from that side (from the other, the other fingers hide it),
+    and in a fist its middle-phalanx and DIP markers turn away from the camera, so the PIP was
+    labelled over 0–45° of its 100° and its map extrapolated (seed 13, 18-sensor glove,
+    ``evaluate --fps 15``: held-out index PIP 5.18°, the DIP that follows it 6.97°, all 2.51°;
+    with the hook 1.94°, 2.70°, 1.89°). The back view spreads and closes the fingers at MCP 0°,
+    20° and 40° (abduction sensors feel neighbouring flexion), swings the thumb out and in at TM
+    flexion 0°, 25° and 45°, and cups the palm. TM abduction is measured only from the back:
+    swept there at one TM flexion, its map cannot tell the thumb's rotation sensor's part from
+    the abduction sensor's and swings once the thumb flexes (seed 7: 13.6° held-out error, 4.0°
+    with the thumb swing). The thumb view circles the TM joint with the MCP and IP bending; the
+    view that follows the thumb sees opposition. The wrist bends from extension to flexion seen
+    from the thumb's side (``side_wrist``), then swings from the little finger's side to the
+    thumb's seen from the back (``back_wrist``), the forearm's cuff in the picture: one move
+    each, 2 s with the lead-in (the 4 s a single wrist segment took before). Longer wrist
+    segments (5 s and 3.5 s, three moves each) labelled the wrist better (seeds 7 and 21,
+    ``evaluate --fps 15``, at 59cbd1d: held-out wrist 0.44° and 0.47° against 0.68° and 0.59°),
+    but the 4.5 s they took from the repeats cost subject 21 its little-finger-side curl repeat
+    (ring CMC 3.2° → 6.1°, all posture joints 2.35° → 2.67°).
     """
     flat = named_pose("flat")
     circle = []
@@ -157,10 +162,10 @@ def default_script() -> tuple[Segment, ...]:
                    thumb_tm_abd=40, thumb_mcp=15)  # fmt: skip
     return (
         Segment("curl-radial", "side_radial", "flexion",
-                (flexion_pose(0, 0), flexion_pose(90, 100), flexion_pose(0, 0),
+                (flexion_pose(0, 0), flexion_pose(5, 95), flexion_pose(0, 0),
                  flexion_pose(90, 5), flexion_pose(0, 0)), 8.0,
-                "curl all four fingers slowly into a fist and open them; then bend only the "
-                "knuckles (a table top) and straighten"),
+                "hook all four fingers slowly (middle joints only) and open them; then bend "
+                "only the knuckles (a table top) and straighten"),
         Segment("curl-ulnar", "side_ulnar", "flexion",
                 (flexion_pose(0, 0), flexion_pose(5, 95), flexion_pose(0, 0),
                  flexion_pose(45, 55), flexion_pose(90, 100), flexion_pose(0, 0)), 8.0,
