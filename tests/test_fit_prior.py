@@ -20,6 +20,7 @@ from handeyed.calibration.fit_prior import (
     GAIN_SD_LOG,
     Prior,
     build_prior,
+    design_effect,
     posterior,
     sensor_scales,
     to_raw,
@@ -102,6 +103,45 @@ def test_posterior_sd_shrinks_as_labels_add_up():
         sds.append(float(np.degrees(post.sd(prior.design(np.array([[130.0]])))[0])))
     assert all(a > b for a, b in zip(sds, sds[1:], strict=False)), sds
     assert sds[-1] < 0.1
+
+
+def test_the_design_effect_is_one_for_independent_labels_and_the_cluster_size_for_copies():
+    rng = np.random.default_rng(11)
+    clusters = np.repeat(np.arange(40), 15)
+    assert design_effect(rng.normal(0.0, 1.0, 600), clusters) == pytest.approx(1.0, abs=0.35)
+    copies = np.repeat(rng.normal(0.0, 1.0, 40), 15)  # every label of a block repeats one error
+    assert design_effect(copies, clusters) == pytest.approx(15.0)
+    # half shared, half own: rho = 0.5
+    shared = copies + rng.normal(0.0, 1.0, 600)
+    assert design_effect(shared, clusters) == pytest.approx(1.0 + 14 * 0.5, rel=0.3)
+    assert design_effect(copies, np.zeros(600)) == 1.0  # one cluster: nothing to compare
+    assert design_effect(copies[:40], np.arange(40)) == 1.0  # a label per cluster
+
+
+def test_labels_whose_errors_repeat_in_blocks_move_the_map_as_far_as_the_blocks_warrant():
+    # A video's 1 s blocks: 30 blocks of 15 frames, each block sweeping a stretch of the
+    # sensor's range with one label bias shared by its frames. Counted as 450 independent
+    # labels the posterior is sure of a slope the block biases bent; weighed by their design
+    # effect it is as sure as 30 blocks allow, and stays nearer the population's slope.
+    own = GENERIC.joints["index_mcp"]
+    rng = np.random.default_rng(12)
+    blocks = np.repeat(np.arange(30), 15)
+    start = rng.uniform(60.0, 170.0, 30)
+    counts = (start[blocks] + np.tile(np.linspace(0.0, 30.0, 15), 30))[:, None]
+    bias = np.radians(4.0) * (counts[:, 0] - 130.0) / 70.0  # labels read steeper up the range
+    bias += np.radians(2.0) * rng.normal(0.0, 1.0, 30)[blocks]
+    y = own.intercept + own.coef[0] * counts[:, 0] + bias + rng.normal(0.0, np.radians(0.5), 450)
+    prior = _index_mcp_prior(counts.mean(axis=0))
+    design, w = prior.design(counts), np.ones(450)
+    alone = posterior(design, y, w, prior, robust=False)
+    blocked = posterior(design, y, w, prior, robust=False, clusters=blocks)
+    assert alone.design_effect == 1.0
+    assert blocked.design_effect > 5.0
+    slope = [to_raw(prior, p.theta)[1][0] for p in (alone, blocked)]
+    assert abs(slope[1] - own.coef[0]) < abs(slope[0] - own.coef[0])
+    # its uncertainty grows with the design effect (the same noise level, fewer labels' worth)
+    at = prior.design(np.array([[200.0]]))
+    assert blocked.sd(at)[0] > 1.8 * alone.sd(at)[0]
 
 
 def test_per_row_weights_are_honoured():
@@ -233,11 +273,15 @@ def test_a_stuck_sensor_is_detected_and_its_joint_is_implied_not_fitted_on_a_con
     assert "ring_mcp" in fit.sensors  # the finger it follows
     entry = result.profile["joints"]["middle_mcp"]
     assert entry["model"] == "ridge" and entry["fit"]["fitter_model"] == "implied"
-    assert result.profile["faulty_sensors"] == {"middle_mcp": dict(result.dead_sensors)["middle_mcp"]}
+    assert result.profile["faulty_sensors"] == {
+        "middle_mcp": dict(result.dead_sensors)["middle_mcp"]
+    }
     # no joint reads the stuck sensor
     assert all("middle_mcp" not in e["sensors"] for e in result.profile["joints"].values())
     text = format_report(result)
-    assert "middle_mcp: did not move" in text and "middle_mcp: paper sensor middle_mcp faulty" in text
+    assert (
+        "middle_mcp: did not move" in text and "middle_mcp: paper sensor middle_mcp faulty" in text
+    )
     # these synthetic fingers move independently, so the rest of the hand implies little: the
     # implied map must then be no worse than the joint's mean, never a swing on a constant
     profile = Profile.from_dict(result.profile, "fit")

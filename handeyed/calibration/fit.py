@@ -569,9 +569,9 @@ class _PriorContext:
         if own is not None and spec.proxy_factor != 1.0:
             own = dataclasses.replace(own, gain=own.gain * spec.proxy_factor)
         centre = self.centre[[col[s] for s in spec.sensors]]
-        near = frozenset(
-            (*paper_sensors_of_joint(joint), *POLY_SENSORS.get(joint, ()))
-        ) | (frozenset(spec.sensors) if spec.model == "implied" else frozenset())
+        near = frozenset((*paper_sensors_of_joint(joint), *POLY_SENSORS.get(joint, ()))) | (
+            frozenset(spec.sensors) if spec.model == "implied" else frozenset()
+        )
         mine = frozenset(s for s in spec.sensors if joint in SENSOR_PRIMARY[s])
         prior = build_prior(
             spec.sensors, spec.features, centre, own, self.scales, self.bits,
@@ -614,6 +614,7 @@ def _fit_spec(
     spec: _Spec, prior: Prior, x_all: np.ndarray, rows: np.ndarray, col: dict[str, int],
     y: np.ndarray, w: np.ndarray, fold: np.ndarray, folds: int, robust: bool = True,
     robust_weights: np.ndarray | None = None, prior_scale: float | None = None,
+    clusters: np.ndarray | None = None,
 ) -> tuple[JointFit, np.ndarray, Posterior]:  # fmt: skip
     """Posterior fit plus cross-validation of one candidate on the labelled ``rows`` of one
     joint (``robust_weights`` and ``prior_scale``: the joint's robust weights and prior
@@ -623,7 +624,7 @@ def _fit_spec(
     x_model = x_all[:, [col[s] for s in spec.sensors]]
     design = prior.design(x_model[rows])
     post = posterior(design, y, w, prior, robust=robust, robust_weights=robust_weights,
-                     prior_scale=prior_scale)  # fmt: skip
+                     prior_scale=prior_scale, clusters=clusters)  # fmt: skip
     intercept, coef = to_raw(prior, post.theta)
     used = w * post.robust
     if len(y):
@@ -761,7 +762,10 @@ def _fit_ratio(
 
 
 def _profile_dict(
-    data: FitData, joints: dict[str, JointFit], dip_ratio: dict[str, float], ident: str,
+    data: FitData,
+    joints: dict[str, JointFit],
+    dip_ratio: dict[str, float],
+    ident: str,
     faulty: list[tuple[str, str]],
 ) -> dict[str, Any]:
     created = datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
@@ -893,11 +897,15 @@ def fit_profile(
             # flexible candidate (the last: poly where there is one), and every candidate
             # uses them: the models are compared on the same labels, at the same cost as one.
             priors = [context.prior(joint, sp, col) for sp in specs]
-            judge = _fit_spec(specs[-1], priors[-1], x_all, rows, col, y, w, fold, folds, robust)
+            # a video's labels come in 1 s blocks whose errors repeat (fit_prior, "Dependent
+            # labels"): each candidate's posterior weighs them by the blocks' design effect
+            clusters = fold_rank[rows] if data.groups is not None else None
+            judge = _fit_spec(specs[-1], priors[-1], x_all, rows, col, y, w, fold, folds, robust,
+                              clusters=clusters)  # fmt: skip
             rw = judge[2].robust if robust and len(rows) else np.ones(len(rows))
             cands = [
                 _fit_spec(sp, pr, x_all, rows, col, y, w, fold, folds, robust, rw,
-                          judge[2].prior_scale)[:2]
+                          judge[2].prior_scale, clusters)[:2]
                 for sp, pr in zip(specs[:-1], priors[:-1], strict=True)
             ] + [judge[:2]]  # fmt: skip
             for (fit, _), spec in zip(cands, specs, strict=True):
@@ -919,7 +927,6 @@ def fit_profile(
                     if k == 0 or len(rows) >= ROWS_PER_COEF * (len(c[0].coef) + 1)
                 ]  # fmt: skip
                 few = len(rows) < CHOICE_MIN_LABELS
-                clusters = fold_rank[rows] if data.groups is not None else None
                 pick = cands[0][0] if few else eligible[_choose(eligible, w, clusters)][0]
             elif choose == "paper":
                 pick = paper_fit or cands[0][0]

@@ -25,6 +25,17 @@ gives a gross label weight 0: it does not move the fit at all.
 
 Per-row weights (vision confidence) multiply the precision of each label: a label of weight
 ``w`` has noise variance ``σ² / w``.
+
+Dependent labels. A video's frames are not independent labels: neighbouring frames show the
+same pose through the same partly hidden markers, so their errors repeat. Counted as
+independent, hundreds of frames outweigh the prior far more than their information warrants
+(a label bias over one stretch of motion looks like a confident slope). When the labels come
+in ``clusters`` (a video's 1 s blocks), the noise variance is multiplied by the clusters'
+*design effect* ``1 + (m − 1)·ρ`` (:func:`design_effect`: ``m`` the mean cluster size, ``ρ``
+the residuals' intraclass correlation) once the noise is chosen: the posterior then weighs
+the labels as the independent information they hold. The evidence still chooses the noise
+and widening as before (a constant factor on every label's precision would only be absorbed
+by the noise level).
 """
 
 from __future__ import annotations
@@ -226,7 +237,8 @@ class Posterior:
     (radians); ``robust`` the final Tukey weight of each label (1 = kept in full, 0 = gross);
     ``log_evidence`` the log marginal likelihood of the labels under this model and prior (up
     to a constant shared by every model of the same labels and weights); ``prior_scale`` the
-    factor the evidence widened the prior's sds by (1: the population's spread).
+    factor the evidence widened the prior's sds by (1: the population's spread);
+    ``design_effect`` the factor on the noise variance for dependent labels (1: independent).
     """
 
     theta: np.ndarray
@@ -236,6 +248,7 @@ class Posterior:
     robust: np.ndarray
     log_evidence: float = 0.0
     prior_scale: float = 1.0
+    design_effect: float = 1.0
 
     def predict(self, design: np.ndarray) -> np.ndarray:
         return design @ self.theta
@@ -306,6 +319,27 @@ def _weighted_mad(res: np.ndarray, w: np.ndarray) -> float:
     return max(MAD_TO_SIGMA * float(np.median(np.abs(r - centre))), ROBUST_SCALE_FLOOR_RAD)
 
 
+def design_effect(residuals: np.ndarray, clusters: np.ndarray) -> float:
+    """``1 + (m − 1)·ρ`` of ``residuals`` grouped by ``clusters`` (same length): ``m`` the
+    clusters' mean size as a label sees it (Σ mᵢ² / n) and ``ρ`` the intraclass correlation
+    (one-way ANOVA estimate, clipped to 0..1). 1 with fewer than two clusters or one label
+    each."""
+    res = np.asarray(residuals, dtype=float)
+    n = len(res)
+    ids, member, sizes = np.unique(np.asarray(clusters), return_inverse=True, return_counts=True)
+    k = len(ids)
+    if k < 2 or n <= k:
+        return 1.0
+    means = np.bincount(member, weights=res, minlength=k) / sizes
+    between = float(np.sum(sizes * (means - res.mean()) ** 2)) / (k - 1)
+    within = float(np.sum((res - means[member]) ** 2)) / (n - k)
+    m0 = (n - float(np.sum(sizes**2)) / n) / (k - 1)
+    denom = between + (m0 - 1.0) * within
+    rho = float(np.clip((between - within) / denom, 0.0, 1.0)) if denom > 0 else 0.0
+    m_seen = float(np.sum(sizes**2)) / n
+    return 1.0 + (m_seen - 1.0) * rho
+
+
 def posterior(
     design: np.ndarray,
     y: np.ndarray,
@@ -315,6 +349,7 @@ def posterior(
     robust: bool = True,
     robust_weights: np.ndarray | None = None,
     prior_scale: float | None = None,
+    clusters: np.ndarray | None = None,
 ) -> Posterior:
     """The posterior of ``prior`` given labels ``y`` (radians) at ``design`` rows, weights ``w``.
 
@@ -322,8 +357,9 @@ def posterior(
     :data:`ROBUST_MIN_N` labels or more) the labels are reweighted by Huber, then Tukey, with
     the noise and widening held during the reweighting and chosen again for the final weights.
     ``robust_weights`` gives those weights instead (another model's, so that every candidate
-    of a joint sees the same labels), ``prior_scale`` the widening. With no labels the result
-    is the prior.
+    of a joint sees the same labels), ``prior_scale`` the widening. ``clusters`` (one id per
+    label) marks labels whose errors may repeat within a cluster: the noise variance then
+    takes their :func:`design_effect`. With no labels the result is the prior.
     """
     n = len(y)
     sd = prior.sd
@@ -358,15 +394,21 @@ def posterior(
     scale = np.where(widens, tau, 1.0)
     zs = z * scale
     weights = w * rw
+    deff = 1.0
+    if clusters is not None:
+        kept = weights > 0
+        deff = design_effect((r - zs @ u)[kept], np.asarray(clusters)[kept])
+        if deff > 1.0:
+            u, cov_u = _solve_u(e, s2 * deff)
     res = r - zs @ u
-    inv = 1.0 / (e.evals + s2)
+    inv = 1.0 / (e.evals + s2 * deff)
     lev = weights * (((zs @ e.evecs) ** 2) @ inv)
     loo = res / np.maximum(1.0 - lev, 1e-12)
     sd_used = sd * scale
     theta = prior.mean + sd_used * u
     cov = cov_u * np.outer(sd_used, sd_used)
     evidence = float(_log_evidence(e, np.array([s2]))[0])
-    return Posterior(theta, cov, float(np.sqrt(s2)), loo, rw, evidence, tau)
+    return Posterior(theta, cov, float(np.sqrt(s2)), loo, rw, evidence, tau, deff)
 
 
 def cross_validate(
@@ -375,7 +417,8 @@ def cross_validate(
 ) -> np.ndarray:  # fmt: skip
     """Out-of-fold errors (radians) of every label; NaN where a fold left too little to train.
 
-    Each fold's training fit uses the full fit's robust weights, noise and widening; its Gram
+    Each fold's training fit uses the full fit's robust weights, noise (with its design
+    effect) and widening; its Gram
     matrix is the full one minus the held-out rows', so the folds cost one small
     eigendecomposition each instead of a pass over the data.
     """
@@ -388,7 +431,7 @@ def cross_validate(
     widens = np.ones(len(sd), dtype=bool) if prior.widens is None else prior.widens
     weights = w * post.robust
     full = _gram(z, r, weights)
-    s2 = post.noise_rad**2
+    s2 = post.noise_rad**2 * post.design_effect
     scale = np.where(widens, post.prior_scale, 1.0)
     for f in range(folds):
         test = fold == f
