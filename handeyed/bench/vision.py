@@ -74,7 +74,8 @@ def run(report: Report) -> dict[str, Figure]:
         full[slowest], "ms", baseline, "<= 5 ms",
         f"slowest view, median over {SPEED_POSES} poses; per view " + ", ".join(
             f"{v} {full[v]:.2f}" for v in VIEWS
-        ) + f"; without the outline stage {markers_only[slowest]:.2f} ms in {slowest}"
+        ) + f"; without the outline stage {markers_only[slowest]:.2f} ms in {slowest}, at most "
+        f"{max(markers_only.values()):.2f} ms ({max(markers_only, key=lambda v: markers_only[v])})"
         "; baseline: cv2 GaussianBlur+Laplacian",
     )  # fmt: skip
     figures.update(_curled_speed(camera, baseline))
