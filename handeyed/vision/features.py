@@ -113,7 +113,7 @@ class FeatureExtractor:
         self.outlines = outlines
         #: finger → (metacarpal point, MCP joint centre), right frame, from its chain's markers.
         self._metacarpals: dict[str, tuple[np.ndarray | None, np.ndarray | None]] = {}
-        self._outline: dict[tuple[str, ...], links.OutlineMap] = {}
+        self._outline: dict[str, links.OutlineMap] = {}
 
     # --- geometry helpers ------------------------------------------------------------------
 
@@ -364,22 +364,20 @@ class FeatureExtractor:
         return np.median(self._uv(tuple(names)) - self.layout.uv[k], axis=0)
 
     def _outline_map(self, finger: str) -> links.OutlineMap:
-        """The outline edge map around the fingers chained with ``finger`` (the thumb alone, or
-        the four long fingers), computed once a frame when first needed: only where their
-        links can be, not the whole hand (in the thumb view the hand's box was 2.5× the
-        thumb's)."""
-        group = ("thumb",) if finger == "thumb" else hand_model.LONG_FINGERS
-        if group not in self._outline:
+        """The outline edge map around ``finger``'s chain, computed once a frame when first
+        needed: only where its links can be, not the whole hand (the map costs in proportion
+        to its area; in the thumb view the hand's box was 2.5× the thumb's)."""
+        if finger not in self._outline:
             h, w = self.image.shape[:2]
             pts = self.layout.geometry.points
-            chain = np.array([pts[p] for f in group for p in hand_model.CHAIN_POINTS[f]])
+            chain = np.array([pts[p] for p in hand_model.CHAIN_POINTS[finger]])
             uv, _ = self.cam.project(chain)
             uv = uv + self._marker_shift()
             pad = 40.0 * w / 640.0
             x0, y0 = (max(0, int(v)) for v in uv.min(axis=0) - pad)
             x1, y1 = int(min(w, uv[:, 0].max() + pad)), int(min(h, uv[:, 1].max() + pad))
-            self._outline[group] = links.outline_map(self.image, (x0, y0, x1, y1))
-        return self._outline[group]
+            self._outline[finger] = links.outline_map(self.image, (x0, y0, x1, y1))
+        return self._outline[finger]
 
     def _predicted_joint(self, finger: str, k: int, axis: np.ndarray,
                          through: np.ndarray) -> np.ndarray:  # fmt: skip
