@@ -23,6 +23,7 @@ cuff's markers against the metacarpals (:mod:`~handeyed.vision.wrist`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -69,6 +70,14 @@ def _unit(v: np.ndarray) -> np.ndarray:
     """``v`` (a 2- or 3-vector) scaled to unit length (unchanged if zero)."""
     n = math.sqrt(float(v @ v))
     return v / n if n > 0 else v
+
+
+@functools.lru_cache(maxsize=8)
+def _fan_offsets(fan: float) -> np.ndarray:
+    """The fingertip rays' angles about the search direction, ±``fan`` radians (read-only)."""
+    offsets = np.linspace(-fan, fan, TIP_RAYS)
+    offsets.flags.writeable = False
+    return offsets
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -221,7 +230,7 @@ class FeatureExtractor:
         rays end on the tip's round end; the middle of that run is returned.
         """
         h, w = self.image.shape[:2]
-        ang = float(np.arctan2(direction_uv[1], direction_uv[0])) + np.linspace(-fan, fan, TIP_RAYS)
+        ang = float(np.arctan2(direction_uv[1], direction_uv[0])) + _fan_offsets(fan)
         steps = np.arange(2.0, reach_px, 0.7)
         xs = start_uv[0] + np.cos(ang)[:, None] * steps[None, :]
         ys = start_uv[1] + np.sin(ang)[:, None] * steps[None, :]
@@ -247,7 +256,8 @@ class FeatureExtractor:
         # A ray slipping through a gap in the tip's edge runs on to something farther: a
         # 3-ray median ignores such lone spikes before taking the longest.
         padded = np.concatenate([dist[:1], dist, dist[-1:]])
-        smooth = np.median(np.stack([padded[:-2], padded[1:-1], padded[2:]]), axis=0)
+        a, b, c = padded[:-2], padded[1:-1], padded[2:]
+        smooth = np.maximum(np.minimum(a, b), np.minimum(np.maximum(a, b), c))  # median of 3
         best = int(np.argmax(smooth))
         # The tip's round end gives a flat-topped run of near-longest rays: its middle ray
         # points along the finger's axis.
