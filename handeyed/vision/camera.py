@@ -86,11 +86,12 @@ class PinholeCamera:
     def rays(self, uv: np.ndarray) -> np.ndarray:
         """Unit viewing rays (N×3, hand frame) through pixels ``uv`` (N×2)."""
         uv = np.atleast_2d(np.asarray(uv, float))
-        d = np.column_stack(
-            [(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy, np.ones(len(uv))]
-        )
+        d = np.empty((len(uv), 3))
+        d[:, 0] = (uv[:, 0] - self.cx) / self.fx
+        d[:, 1] = (uv[:, 1] - self.cy) / self.fy
+        d[:, 2] = 1.0
         d = d @ self.R  # camera → hand frame (R is orthonormal: R.T @ d per row)
-        return d / np.linalg.norm(d, axis=1, keepdims=True)
+        return d / np.sqrt(np.einsum("ij,ij->i", d, d))[:, None]
 
     def backproject_to_plane(
         self, uv: np.ndarray, normal: np.ndarray, point: np.ndarray
@@ -104,6 +105,8 @@ class PinholeCamera:
         c = self.centre
         n = np.asarray(normal, float)
         denom = d @ n
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.where(np.abs(denom) > 1e-9, (np.asarray(point, float) - c) @ n / denom, np.nan)
+        s = np.full(len(d), np.nan)
+        meets = np.abs(denom) > 1e-9
+        along = (np.asarray(point, float) - c) @ n  # a number, or one per row (a plane each)
+        s[meets] = (along[meets] if np.ndim(along) else along) / denom[meets]
         return c + d * s[:, None]
