@@ -411,8 +411,12 @@ def test_report_says_what_the_stream_does_with_unfitted_joints():
     result = fit_profile(data, models=("linear2",))
     assert "pinky_cmc" in dict(result.unfitted)
     bare = format_report(result)
-    assert "pinky_cmc: " in bare and "published as 0.0" in bare.split("pinky_cmc: ")[1].splitlines()[0]
-    profile = with_fallback(Profile.from_dict(result.profile, "fit"), load_generic_profile("cg2-22"))
+    assert (
+        "pinky_cmc: " in bare and "published as 0.0" in bare.split("pinky_cmc: ")[1].splitlines()[0]
+    )
+    profile = with_fallback(
+        Profile.from_dict(result.profile, "fit"), load_generic_profile("cg2-22")
+    )
     line = format_report(result, profile).split("pinky_cmc: ")[1].splitlines()[0]
     assert "keeps the map of generic-cg2-22" in line and "published as 0" not in line
 
@@ -468,3 +472,26 @@ def test_a_richer_model_needs_its_labels_to_move_every_sensor_it_reads():
     assert not _identifiable(spec, x, np.arange(50), col)
     assert _identifiable(spec, x, np.arange(50, 100), col)
     assert _identifiable(_Spec("linear", ("a",), "linear", ridge=False), x, np.arange(50), col)
+
+
+def test_a_cmc_joint_seen_over_little_of_the_arch_keeps_the_arch_sensors_slope():
+    # The index CMC moves with the palm arch (0.2 of the pinky CMC): labels over a narrow band
+    # of the arch sensor that do not follow it (a label bias the size of that motion) must not
+    # flatten its slope to nothing: the arch sensor measures the CMC joints (the synergy), so
+    # its slope varies between users as a gain does, not as a cross-coupling, which may be 0.
+    from handeyed.profile import load_generic_profile
+
+    data, _ = synthetic_fit_data(400, seed=14)
+    arch = data.counts[:, data.sensors.index("palm_arch")]
+    lo, hi = np.percentile(arch, [40, 55])
+    angles = data.angles.copy()
+    j = JOINT_INDEX["index_cmc"]
+    band = (arch >= lo) & (arch <= hi)
+    rng = np.random.default_rng(14)
+    angles[:, j] = np.where(band, np.radians(1.0) + rng.normal(0.0, np.radians(1.0), len(arch)),
+                            np.nan)  # fmt: skip
+    result = fit_profile(FitData(data.sensors, data.counts, angles), models=("linear",))
+    fit = result.fit_of("index_cmc", "linear")
+    generic = load_generic_profile("cg2-22").joints["index_cmc"]
+    assert band.sum() >= 40 and fit.sensors == generic.sensors == ("palm_arch",)
+    assert 0.5 < fit.coef[0] / generic.coef[0] < 1.5

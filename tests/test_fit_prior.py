@@ -144,6 +144,33 @@ def test_labels_whose_errors_repeat_in_blocks_move_the_map_as_far_as_the_blocks_
     assert blocked.sd(at)[0] > 1.8 * alone.sd(at)[0]
 
 
+def test_labels_repeated_within_their_blocks_weigh_as_one_label_each():
+    # Each of 8 labels copied 60 times in its own block: the blocks' design effect is 60 and
+    # the evidence is that of 8 labels (the likelihood tempered by 1/60), so the noise, the
+    # prior's widening and the posterior are the 8 labels' own, exactly. (Counted as 480
+    # labels, the evidence chose a noise 1.2x smaller: the noise prior's pseudo-label weighed
+    # against 480 labels instead of 8.) The user is outside the population (offset 6°, slope
+    # x1.6), so the widening is chosen, not merely kept at 1.
+    own = GENERIC.joints["index_mcp"]
+    counts, y = _line(8, seed=13, slope=1.6 * own.coef[0],
+                      intercept=own.intercept + np.radians(6.0), noise_deg=2.0)  # fmt: skip
+    prior = _index_mcp_prior(counts.mean(axis=0))
+    once = posterior(prior.design(counts), y, np.ones(8), prior, robust=False)
+    blocks = np.repeat(np.arange(8), 60)
+    copies = posterior(prior.design(counts[blocks]), y[blocks], np.ones(480), prior,
+                       robust=False, clusters=blocks)  # fmt: skip
+    assert once.prior_scale > 1.0
+    assert copies.design_effect == pytest.approx(60.0)
+    assert copies.prior_scale == once.prior_scale
+    assert copies.noise_rad == pytest.approx(once.noise_rad, rel=1e-12)
+    assert copies.theta == pytest.approx(once.theta, rel=1e-9, abs=1e-12)
+    assert copies.cov == pytest.approx(once.cov, rel=1e-9, abs=1e-15)
+    # counted as 480 independent labels they would claim far more certainty
+    alone = posterior(prior.design(counts[blocks]), y[blocks], np.ones(480), prior, robust=False)
+    at = prior.design(np.array([[130.0]]))
+    assert alone.sd(at)[0] < 0.5 * once.sd(at)[0]
+
+
 def test_per_row_weights_are_honoured():
     counts, y = _line(400, seed=4)
     y = y.copy()

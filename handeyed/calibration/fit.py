@@ -55,6 +55,7 @@ from handeyed.calibration.sensor_faults import find_sensor_faults
 from handeyed.errors import CalibrationError
 from handeyed.gloves import GLOVE_MODELS
 from handeyed.hand import (
+    ARCH_WEIGHTS,
     DEFAULT_DIP_RATIO,
     DIP_OF_PIP,
     JOINT_BY_NAME,
@@ -552,6 +553,16 @@ def _implied_spec(
     return _Spec("implied", sensors, "linear", True, note, proxy, factor)
 
 
+def _measures(sensor: str, joint: str) -> bool:
+    """Whether ``sensor`` measures ``joint`` itself, so that the population's slope on it
+    varies between users as a gain does: the joint is under the sensor, or it is a CMC joint
+    and the sensor is the palm arch's, which moves the three CMC joints together (the arch
+    synergy, :data:`~handeyed.hand.ARCH_WEIGHTS`; the paper maps all three from that sensor).
+    A slope on any other sensor is a cross-coupling, known only to be small."""
+    primary = SENSOR_PRIMARY[sensor]
+    return joint in primary or (joint in ARCH_WEIGHTS and any(j in ARCH_WEIGHTS for j in primary))
+
+
 @dataclass(frozen=True)
 class _PriorContext:
     """What every joint's prior is built from: the population's maps (``generic``, empty when
@@ -572,7 +583,7 @@ class _PriorContext:
         near = frozenset((*paper_sensors_of_joint(joint), *POLY_SENSORS.get(joint, ()))) | (
             frozenset(spec.sensors) if spec.model == "implied" else frozenset()
         )
-        mine = frozenset(s for s in spec.sensors if joint in SENSOR_PRIMARY[s])
+        mine = frozenset(s for s in spec.sensors if _measures(s, joint))
         prior = build_prior(
             spec.sensors, spec.features, centre, own, self.scales, self.bits,
             near=near, own_sensors=mine, proxy=bool(spec.proxy),

@@ -399,6 +399,11 @@ def posterior(
         kept = weights > 0
         deff = design_effect((r - zs @ u)[kept], np.asarray(clusters)[kept])
         if deff > 1.0:
+            # the noise and the widening again, from the evidence of as many independent
+            # labels as the clusters hold
+            tau, s2, e = _choose_noise_and_widening(_gram(z, r, weights), widens, taus, deff)
+            scale = np.where(widens, tau, 1.0)
+            zs = z * scale
             u, cov_u = _solve_u(e, s2 * deff)
     res = r - zs @ u
     inv = 1.0 / (e.evals + s2 * deff)
@@ -452,17 +457,21 @@ _LOG_PRIOR_NOISE = -(NOISE_PRIOR_DOF / 2 + 1) * np.log(_NOISE_GRID_VAR) \
 
 
 def _choose_noise_and_widening(
-    g: _Gram, widens: np.ndarray, taus: np.ndarray
+    g: _Gram, widens: np.ndarray, taus: np.ndarray, deff: float = 1.0
 ) -> tuple[float, float, _Eig]:
     """``(widening among taus, noise variance, eigensystem at that widening)`` maximising the
-    evidence plus their weak priors."""
+    evidence plus their weak priors. With a design effect ``deff`` > 1 the evidence is that of
+    the likelihood tempered by ``1/deff`` (as many independent labels as the clusters hold): a
+    Gaussian of variance ``σ²·deff`` whose normalisation counts ``n/deff`` labels."""
     grid = _NOISE_GRID_VAR
     best: tuple[float, float, float, _Eig] | None = None
     for tau in taus:
         e = _eig_scaled(g, np.where(widens, tau, 1.0))
         if g.n == 0:
             return float(tau), float(grid[-1]), e
-        score = _log_evidence(e, grid) + _LOG_PRIOR_NOISE \
+        tempered = 0.5 * e.n * (np.log(grid * deff) - np.log(grid) / deff) if deff != 1.0 \
+            else 0.0  # fmt: skip
+        score = _log_evidence(e, grid * deff) + tempered + _LOG_PRIOR_NOISE \
             - PRIOR_SCALE_PENALTY * np.log2(tau) ** 2  # fmt: skip
         k = int(np.argmax(score))
         if best is None or score[k] > best[0]:
