@@ -107,15 +107,35 @@ def test_posterior_sd_shrinks_as_labels_add_up():
 
 def test_the_design_effect_is_one_for_independent_labels_and_the_cluster_size_for_copies():
     rng = np.random.default_rng(11)
-    clusters = np.repeat(np.arange(40), 15)
-    assert design_effect(rng.normal(0.0, 1.0, 600), clusters) == pytest.approx(1.0, abs=0.35)
-    copies = np.repeat(rng.normal(0.0, 1.0, 40), 15)  # every label of a block repeats one error
+    clusters = np.repeat(np.arange(400), 15)
+    assert design_effect(rng.normal(0.0, 1.0, 6000), clusters) < 1.3
+    copies = np.repeat(rng.normal(0.0, 1.0, 400), 15)  # every label of a block repeats one error
     assert design_effect(copies, clusters) == pytest.approx(15.0)
     # half shared, half own: rho = 0.5
-    shared = copies + rng.normal(0.0, 1.0, 600)
-    assert design_effect(shared, clusters) == pytest.approx(1.0 + 14 * 0.5, rel=0.3)
-    assert design_effect(copies, np.zeros(600)) == 1.0  # one cluster: nothing to compare
-    assert design_effect(copies[:40], np.arange(40)) == 1.0  # a label per cluster
+    shared = copies + rng.normal(0.0, 1.0, 6000)
+    assert design_effect(shared, clusters) == pytest.approx(1.0 + 14 * 0.5, rel=0.15)
+    assert design_effect(copies, np.zeros(6000)) == 1.0  # one cluster: nothing to compare
+    assert design_effect(copies[:400], np.arange(400)) == 1.0  # a label per cluster
+    assert design_effect(np.array([0.1, np.nan, 0.2, 0.3]), np.array([0, 0, 1, 1])) == 1.0
+
+
+def test_low_confidence_labels_errors_do_not_pass_for_shared_ones():
+    # Independent label errors, but in a quarter of the blocks a third of the labels are 15°
+    # off at weight 0.01 (the vision was unsure of them): taken at face value those blocks'
+    # means move together, as if their errors were shared; standardised by their weights (an
+    # error's sd is σ/√w) they are what they are, independent.
+    own = GENERIC.joints["index_mcp"]
+    rng = np.random.default_rng(15)
+    blocks = np.repeat(np.arange(40), 15)
+    unsure = (blocks % 4 == 0) & (np.tile(np.arange(15), 40) < 5)
+    w = np.where(unsure, 0.01, 1.0)
+    counts = rng.uniform(60.0, 200.0, (600, 1))
+    errors = rng.normal(0.0, np.radians(1.0), 600) + np.where(unsure, np.radians(15.0), 0.0)
+    y = own.intercept + own.coef[0] * counts[:, 0] + errors
+    prior = _index_mcp_prior(counts.mean(axis=0))
+    post = posterior(prior.design(counts), y, w, prior, robust=False, clusters=blocks)
+    assert design_effect(errors, blocks) > 3.0
+    assert post.design_effect < 1.5
 
 
 def test_labels_whose_errors_repeat_in_blocks_move_the_map_as_far_as_the_blocks_warrant():

@@ -355,7 +355,7 @@ def test_the_outline_maps_near_edge_pixels_are_the_distance_transforms_within_on
     outline = links.outline_map(frame.image, (0, 0, w, h))
     specks = np.random.default_rng(5).random((120, 160)) < 0.02
     speck_map = links.outline_map(np.dstack([specks.astype(np.uint8) * 200] * 3), (0, 0, 160, 120))
-    assert outline.edges.sum() > 500
+    assert outline.edges.sum() > 500 and speck_map.edges.sum() > 50
     for om in (outline, speck_map):
         distance = cv2.distanceTransform((~om.edges).astype(np.uint8), cv2.DIST_L2, 5)
         assert np.array_equal(om.near, distance <= links.ON_EDGE_PX)

@@ -69,13 +69,13 @@ def run(report: Report) -> dict[str, Figure]:
     baseline = _time_ms(opencv_log, TIMING_REPEATS)
     # Its own camera and poses: the label error below stays on the same captures.
     full, markers_only = _view_speed(SyntheticCamera(2028), np.random.default_rng(2028))
-    slowest = max(full, key=lambda v: full[v])
+    slowest = max(full, key=full.__getitem__)
     figures["markers_features_ms"] = Figure(
         full[slowest], "ms", baseline, "<= 5 ms",
         f"slowest view, median over {SPEED_POSES} poses; per view " + ", ".join(
             f"{v} {full[v]:.2f}" for v in VIEWS
         ) + f"; without the outline stage {markers_only[slowest]:.2f} ms in {slowest}, at most "
-        f"{max(markers_only.values()):.2f} ms ({max(markers_only, key=lambda v: markers_only[v])})"
+        f"{max(markers_only.values()):.2f} ms ({max(markers_only, key=markers_only.__getitem__)})"
         "; baseline: cv2 GaussianBlur+Laplacian",
     )  # fmt: skip
     figures.update(_curled_speed(camera, baseline))

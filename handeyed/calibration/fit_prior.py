@@ -33,9 +33,11 @@ independent, hundreds of frames outweigh the prior far more than their informati
 in ``clusters`` (a video's 1 s blocks), the noise variance is multiplied by the clusters'
 *design effect* ``1 + (m − 1)·ρ`` (:func:`design_effect`: ``m`` the mean cluster size, ``ρ``
 the residuals' intraclass correlation) once the noise is chosen: the posterior then weighs
-the labels as the independent information they hold. The evidence still chooses the noise
-and widening as before (a constant factor on every label's precision would only be absorbed
-by the noise level).
+the labels as the independent information they hold, and the noise and widening are chosen
+again from the evidence of the likelihood tempered by ``1/deff`` (a constant factor on every
+label's precision alone would only be absorbed by the noise level; the tempered likelihood's
+normalisation counts ``n/deff`` labels). The factor is one for all the labels of a fit: a fit
+mixing independent captures with a video's blocks discounts them all alike.
 """
 
 from __future__ import annotations
@@ -233,9 +235,10 @@ class Posterior:
 
     ``theta`` ``(1 + p,)`` posterior mean in the prior's centred coordinates; ``cov``
     its covariance; ``noise_rad`` the label noise sd (radians) at unit weight, from the
-    evidence maximum (0 without labels); ``loo`` exact leave-one-out errors of the labels
-    (radians); ``robust`` the final Tukey weight of each label (1 = kept in full, 0 = gross);
-    ``log_evidence`` the log marginal likelihood of the labels under this model and prior (up
+    evidence maximum (the tempered evidence's for dependent labels; 0 without labels);
+    ``loo`` exact leave-one-out errors of the labels (radians); ``robust`` the final Tukey
+    weight of each label (1 = kept in full, 0 = gross); ``log_evidence`` the log marginal
+    likelihood of the labels (tempered for dependent labels) under this model and prior (up
     to a constant shared by every model of the same labels and weights); ``prior_scale`` the
     factor the evidence widened the prior's sds by (1: the population's spread);
     ``design_effect`` the factor on the noise variance for dependent labels (1: independent).
@@ -322,13 +325,14 @@ def _weighted_mad(res: np.ndarray, w: np.ndarray) -> float:
 def design_effect(residuals: np.ndarray, clusters: np.ndarray) -> float:
     """``1 + (m − 1)·ρ`` of ``residuals`` grouped by ``clusters`` (same length): ``m`` the
     clusters' mean size as a label sees it (Σ mᵢ² / n) and ``ρ`` the intraclass correlation
-    (one-way ANOVA estimate, clipped to 0..1). 1 with fewer than two clusters or one label
-    each."""
+    (one-way ANOVA estimate, clipped to 0..1). The residuals are standardised (each × √its
+    weight: a low-confidence label's larger error is not a shared one). 1 with fewer than two
+    clusters, one label each, or residuals that are not all finite."""
     res = np.asarray(residuals, dtype=float)
     n = len(res)
     ids, member, sizes = np.unique(np.asarray(clusters), return_inverse=True, return_counts=True)
     k = len(ids)
-    if k < 2 or n <= k:
+    if k < 2 or n <= k or not np.isfinite(res).all():
         return 1.0
     means = np.bincount(member, weights=res, minlength=k) / sizes
     between = float(np.sum(sizes * (means - res.mean()) ** 2)) / (k - 1)
@@ -359,7 +363,9 @@ def posterior(
     ``robust_weights`` gives those weights instead (another model's, so that every candidate
     of a joint sees the same labels), ``prior_scale`` the widening. ``clusters`` (one id per
     label) marks labels whose errors may repeat within a cluster: the noise variance then
-    takes their :func:`design_effect`. With no labels the result is the prior.
+    takes their :func:`design_effect`, and the noise (and the widening, unless given) are
+    chosen again from the tempered evidence (see the module docstring). With no labels the
+    result is the prior.
     """
     n = len(y)
     sd = prior.sd
@@ -397,7 +403,7 @@ def posterior(
     deff = 1.0
     if clusters is not None:
         kept = weights > 0
-        deff = design_effect((r - zs @ u)[kept], np.asarray(clusters)[kept])
+        deff = design_effect(((r - zs @ u) * np.sqrt(weights))[kept], np.asarray(clusters)[kept])
         if deff > 1.0:
             # the noise and the widening again, from the evidence of as many independent
             # labels as the clusters hold
@@ -412,7 +418,7 @@ def posterior(
     sd_used = sd * scale
     theta = prior.mean + sd_used * u
     cov = cov_u * np.outer(sd_used, sd_used)
-    evidence = float(_log_evidence(e, np.array([s2]))[0])
+    evidence = float(_tempered_log_evidence(e, np.array([s2]), deff)[0])
     return Posterior(theta, cov, float(np.sqrt(s2)), loo, rw, evidence, tau, deff)
 
 
@@ -469,15 +475,22 @@ def _choose_noise_and_widening(
         e = _eig_scaled(g, np.where(widens, tau, 1.0))
         if g.n == 0:
             return float(tau), float(grid[-1]), e
-        tempered = 0.5 * e.n * (np.log(grid * deff) - np.log(grid) / deff) if deff != 1.0 \
-            else 0.0  # fmt: skip
-        score = _log_evidence(e, grid * deff) + tempered + _LOG_PRIOR_NOISE \
+        score = _tempered_log_evidence(e, grid, deff) + _LOG_PRIOR_NOISE \
             - PRIOR_SCALE_PENALTY * np.log2(tau) ** 2  # fmt: skip
         k = int(np.argmax(score))
         if best is None or score[k] > best[0]:
             best = (float(score[k]), float(tau), float(grid[k]), e)
     assert best is not None
     return best[1], best[2], best[3]
+
+
+def _tempered_log_evidence(e: _Eig, s2: np.ndarray, deff: float) -> np.ndarray:
+    """Log marginal likelihood at noise variances ``s2`` of the labels' likelihood tempered by
+    ``1/deff``: a Gaussian of variance ``s2·deff`` whose normalisation counts ``n/deff``
+    labels (``deff`` = 1: the plain evidence)."""
+    if deff == 1.0:
+        return _log_evidence(e, s2)
+    return _log_evidence(e, s2 * deff) + 0.5 * e.n * (np.log(s2 * deff) - np.log(s2) / deff)
 
 
 def _solve_at(

@@ -98,8 +98,8 @@ class PinholeCamera:
     ) -> np.ndarray:
         """Hand-frame points (N×3, mm) where the rays through ``uv`` meet a plane.
 
-        The plane passes through ``point`` with ``normal`` (hand frame). Rays parallel to the
-        plane give NaN.
+        The plane passes through ``point`` with ``normal`` (hand frame); ``point`` may also be
+        one point per pixel (N×3 or 1×3), a plane each. Rays parallel to the plane give NaN.
         """
         d = self.rays(uv)
         c = self.centre
@@ -108,5 +108,6 @@ class PinholeCamera:
         s = np.full(len(d), np.nan)
         meets = np.abs(denom) > 1e-9
         along = (np.asarray(point, float) - c) @ n  # a number, or one per row (a plane each)
-        s[meets] = (along[meets] if np.ndim(along) else along) / denom[meets]
+        s[meets] = (np.broadcast_to(along, denom.shape)[meets] if np.ndim(along) else along) \
+            / denom[meets]  # fmt: skip
         return c + d * s[:, None]

@@ -243,10 +243,11 @@ class FeatureExtractor:
         ix = np.clip(np.round(xs).astype(int) - x0, 0, x1 - x0 - 1)
         iy = np.clip(np.round(ys).astype(int) - y0, 0, y1 - y0 - 1)
         hit = edges[iy, ix]
+        reach = (xs.min(), xs.max(), ys.min(), ys.max())  # the samples, unclipped
         for centre, radius in skip:
-            # A disc that does not reach the rays' box cannot hide any of their samples.
-            if (x0 - radius <= centre[0] <= x1 + radius) and (
-                y0 - radius <= centre[1] <= y1 + radius
+            # A disc that does not reach the samples' box cannot hide any of them.
+            if (reach[0] - radius <= centre[0] <= reach[1] + radius) and (
+                reach[2] - radius <= centre[1] <= reach[3] + radius
             ):
                 hit &= np.hypot(xs - centre[0], ys - centre[1]) > radius
         any_hit = hit.any(axis=1)

@@ -114,8 +114,8 @@ class LinkEdges:
 class OutlineMap:
     """The outline edge map of a region of the frame.
 
-    ``edges`` (bool h×w) and ``near`` (bool h×w: within :data:`ON_EDGE_PX` of an edge pixel,
-    i.e. one of its 8 neighbours or itself) cover the box whose top-left corner is ``origin``
+    ``edges`` (bool h×w) and ``near`` (bool h×w: within :data:`ON_EDGE_PX` of an edge pixel;
+    for 1.5 px, one of its 8 neighbours or itself) cover the box whose top-left corner is ``origin``
     (x, y) in the frame; ``points`` (E×2) are the edge pixels in frame coordinates.
     """
 
@@ -126,8 +126,7 @@ class OutlineMap:
 
     @classmethod
     def empty(cls) -> OutlineMap:
-        z = np.zeros((1, 1), bool)
-        return cls(z, z, np.zeros(2), np.zeros((0, 2)))
+        return cls(np.zeros((1, 1), bool), np.zeros((1, 1), bool), np.zeros(2), np.zeros((0, 2)))
 
 
 def outline_map(image: np.ndarray, box: tuple[int, int, int, int]) -> OutlineMap:
