@@ -223,7 +223,7 @@ def _curled_speed(camera: SyntheticCamera, baseline: float) -> dict[str, Figure]
         "outline_edges_ms": Figure(
             median(edges), "ms", baseline, "<= 15 ms",
             "outline edge map (LoG at the outline thresholds + the pixels near an edge), full "
-            "frame; the pipeline computes it on the chained fingers' box only",
+            "frame; the pipeline computes it on each chained finger's box only",
         ),
     }  # fmt: skip
 
