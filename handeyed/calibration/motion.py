@@ -138,10 +138,7 @@ def default_script() -> tuple[Segment, ...]:
     ``evaluate --fps 15``: held-out index PIP 5.18°, the DIP that follows it 6.97°, all 2.51°;
     with the hook 1.94°, 2.70°, 1.89°). The back view spreads and closes the fingers at MCP 0°,
     20° and 40° (abduction sensors feel neighbouring flexion), swings the thumb out and in at TM
-    flexion 0°, 25° and 45°. The palm is cupped seen from the little finger's side, where the
-    arch (ring and pinky CMC) is measured; from the back it labelled no CMC joint (seeds 7 and
-    21, ``evaluate --fps 15``: all 1.75° → 1.71° and 2.11° → 2.07°, ring CMC 1.36° → 1.06° and
-    3.28° → 1.71°; subject 21's thumb 1.35° → 1.65°). TM abduction is measured only from the back:
+    flexion 0°, 25° and 45°, and cups the palm. TM abduction is measured only from the back:
     swept there at one TM flexion, its map cannot tell the thumb's rotation sensor's part from
     the abduction sensor's and swings once the thumb flexes (seed 7: 13.6° held-out error, 4.0°
     with the thumb swing). The thumb view circles the TM joint with the MCP and IP bending; the
@@ -192,8 +189,8 @@ def default_script() -> tuple[Segment, ...]:
                 (thumb_pose(0, 10, 0, 0), thumb_pose(45, 50, 50, 60), thumb_pose(15, 60, 15, 10),
                  thumb_pose(40, 30, 45, 70), thumb_pose(0, 10, 0, 0)), 6.0,
                 "touch the thumb tip to the little finger's base, open wide, bend it in, open"),
-        Segment("palm-cup", "side_ulnar", "arch", (flat, cupped, flat, cupped, flat), 4.0,
-                "little finger to the camera: cup the palm (little finger toward the thumb) "
+        Segment("palm-cup", "back", "arch", (flat, cupped, flat, cupped, flat), 4.0,
+                "back of the hand to the camera: cup the palm (little finger toward the thumb) "
                 "and flatten it, twice"),
         Segment("wrist-pitch", "side_wrist", "wrist",
                 (_with(flat, wrist_pitch=-60), _with(flat, wrist_pitch=50)), 2.0,
