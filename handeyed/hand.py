@@ -483,3 +483,10 @@ def wrist_angles(forearm_y: np.ndarray) -> tuple[float, float]:
 def clip_to_range(angles: np.ndarray) -> np.ndarray:
     """``angles`` (radians, JOINT_NAMES order) clipped to the active range of motion."""
     return np.clip(angles, JOINT_LOWER, JOINT_UPPER)
+
+
+def within_range(joint: str, value: float, margin: float = 0.0) -> bool:
+    """Whether ``value`` (radians) lies within ``margin`` (radians) of ``joint``'s range of
+    motion."""
+    j = JOINT_BY_NAME[joint]
+    return j.lower - margin <= value <= j.upper + margin

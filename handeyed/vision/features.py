@@ -531,8 +531,7 @@ class FeatureExtractor:
         axis = self._metacarpal_axis(finger)
         d_own, d_ref = _unit(own[1] - own[0]), _unit(ref[1] - ref[0])
         value = flex_angle(d_ref, d_own, axis) - _rest_arch(finger, self.layout.prompt)
-        j = hand_model.JOINT_BY_NAME[joint]
-        if not j.lower - ARCH_MARGIN <= value <= j.upper + ARCH_MARGIN:
+        if not hand_model.within_range(joint, value, ARCH_MARGIN):
             self._skip(joint, f"metacarpal lines give {np.degrees(value):.0f}°, outside the "
                               "joint's range (a marker taken for another?)")  # fmt: skip
             return
@@ -581,7 +580,7 @@ class FeatureExtractor:
         quality = np.array([self.ident.quality[n] for n in palm])
         turn = wrist.palm_turn(observed, predicted, e, f, quality)
         value = wrist.wrist_angle(_unit(cuff[0] - cuff[1]), turn, e, f)
-        if not wrist.within_range(joint, value):
+        if not hand_model.within_range(joint, value, wrist.WRIST_MARGIN):
             self._skip(joint, f"cuff line gives {np.degrees(value):.0f}°, outside the joint's "
                               "range (a blob taken for a cuff marker?)")  # fmt: skip
             return

@@ -84,9 +84,3 @@ def wrist_angle(forearm: np.ndarray, turn: float, e: np.ndarray, f: np.ndarray) 
     """The wrist angle (rad): the forearm's direction ``forearm`` (elbow → wrist, unit, on the
     plane spanned by ``e`` at 0 and ``f`` at +π/2) less the palm's ``turn`` in that plane."""
     return _turn(forearm, e, f) - turn
-
-
-def within_range(joint: str, value: float) -> bool:
-    """Whether ``value`` (rad) is within :data:`WRIST_MARGIN` of ``joint``'s range of motion."""
-    j = hand_model.JOINT_BY_NAME[joint]
-    return j.lower - WRIST_MARGIN <= value <= j.upper + WRIST_MARGIN
