@@ -189,6 +189,13 @@ async def run_captures(
     return done
 
 
+#: Kept beside a session by ``evaluate --session DIR`` so that ``--rescore DIR`` can score the
+#: same frames again: how the session was made (seed, glove model, fps) and what it gave.
+RUN_FILE = "evaluation.json"
+#: The subject the session was made with, as ``handeyed subject new`` writes it.
+SUBJECT_FILE = "subject.toml"
+
+
 def evaluate(
     subject_path: str | None,
     *,
@@ -209,12 +216,12 @@ def evaluate(
     on virtual time: the same seed gives the same JSON) followed by a re-don (``redo``);
     ``stills`` runs the still-prompt session instead (``poses`` prompts, on a pty glove in real
     time). ``segments`` plays only the script's first N segments and ``fps`` sets the
-    synthetic camera's frame rate (quick runs).
+    synthetic camera's frame rate (quick runs). With ``session_dir`` the session is kept there,
+    with :data:`RUN_FILE` and :data:`SUBJECT_FILE` for :func:`rescore`.
     """
     from handeyed.emulator.subject import Subject
 
     subject = Subject.load(subject_path) if subject_path else Subject.default()
-    glove = GLOVE_MODELS[model]
     prompts = select_poses(poses) if stills else []
     with contextlib.ExitStack() as stack:
         directory = session_dir or stack.enter_context(
@@ -235,47 +242,120 @@ def evaluate(
             run = _video_calibration(subject, model, seed, session, progress, script=script,
                                      fps=fps)  # fmt: skip
             n_caps = sum(t["labelled"] for t in run.takes)
-        progress("fitting (vision labels, and the true angles for the oracle) …")
-        fit = fit_session(session)
-        # the same frames, paired at the same latency (estimated once, from the vision labels)
-        oracle = fit_session(session, use_truth=True, latency=fit.latency)
-        # every model, for their one-model-for-all rows (a video fit's candidates are fewer)
-        every = fit if stills else fit_session(session, models=DEFAULT_MODELS,
-                                               latency=fit.latency)  # fmt: skip
+        fit, models = _fit_and_score(session, subject, model, seed, held_out, stills, progress)
         if not stills:
             extras = _video_extras(run, fit.latency)
-        generic, _ = ProfileStore(None, model).load("generic")
-
-        def one_model(result_model: str, result: Any) -> Profile:
-            return with_fallback(profile_for_model(result, result_model), generic)
-
-        profiles = {
-            "generic": generic,
-            "paper": one_model("paper", fit.result),
-            "ridge": one_model("ridge", every.result),
-            "poly": one_model("poly", every.result),
-            "best": fit.profile,
-            "oracle": oracle.profile,
-        }
-        progress(f"scoring {held_out} held-out poses …")
-        models = {name: held_out_score(p, subject, glove, held_out, seed)
-                  for name, p in profiles.items()}  # fmt: skip
-        if not stills and redo:
-            extras["redo"] = _redo_block(subject, model, seed, fit.profile, fit.latency, held_out,
-                                         Path(directory), progress, fps)  # fmt: skip
-        vision = vision_label_error(session)
-        return Evaluation(
+            if redo:
+                extras["redo"] = _redo_block(subject, model, seed, fit.profile, fit.latency,
+                                             held_out, Path(directory), progress, fps)  # fmt: skip
+        ev = Evaluation(
             subject=subject.name,
             glove_model=model,
             poses=len(prompts) if stills else len(extras.get("segments", [])),
             captures=n_caps,
             held_out=held_out,
             models=models,
-            vision=vision,
+            vision=vision_label_error(session),
             chosen=dict(fit.result.chosen),
             session_dir=str(session.directory) if session_dir else "",
             video=extras,
         )
+        if session_dir:
+            (root / SUBJECT_FILE).write_text(subject.to_toml())
+            run_info = {"seed": seed, "model": model, "fps": fps, "stills": stills}
+            (root / RUN_FILE).write_text(json.dumps({"run": run_info, "result": ev.as_json()},
+                                                    indent=2, allow_nan=True) + "\n")  # fmt: skip
+        return ev
+
+
+def rescore(directory: str | Path, *, held_out: int | None = None,
+            progress: Progress = lambda _: None) -> Evaluation:  # fmt: skip
+    """Score a session kept by ``evaluate --session DIR`` again, with this version's fitter:
+    the same frames and labels, fitted and scored on the same held-out poses (``held_out``,
+    default the run's count), the re-don refitted from its stored frames too. What the session
+    itself measured (user time, labels per joint, the true latency, the segments) is the
+    stored run's; the fit's parts (every model's scores, the chosen maps, the latency
+    estimate, the re-don's scores) are new. The same code gives the run's JSON exactly."""
+    from handeyed.emulator.subject import Subject
+    from handeyed.errors import ConfigError
+
+    root = Path(directory)
+    run_path = root / RUN_FILE
+    if not run_path.is_file():
+        raise ConfigError(f"not found: {root} is not a session kept by 'handeyed evaluate "
+                          f"--session DIR'", source=str(run_path))  # fmt: skip
+    try:
+        kept = json.loads(run_path.read_text())
+        run, before = kept["run"], kept["result"]
+        seed, model, stills = int(run["seed"]), str(run["model"]), bool(run["stills"])
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ConfigError(f"unreadable run record: {exc!r}", source=str(run_path)) from exc
+    if model not in GLOVE_MODELS:
+        raise ConfigError(f"unknown glove model {model!r}", source=str(run_path), key="run.model")
+    subject = Subject.load(root / SUBJECT_FILE)
+    session = Session.open(root)
+    n = int(before["held_out"]) if held_out is None else held_out
+    fit, models = _fit_and_score(session, subject, model, seed, n, stills, progress)
+    extras: dict[str, Any] = {}
+    if not stills:
+        extras = {k: before[k] for k in ("user_time_s", "labels", "latency_ms", "segments")}
+        extras["latency_ms"] = {**before["latency_ms"], "estimated": (
+            round(fit.latency.latency_s * 1e3, 2) if fit.latency else None)}  # fmt: skip
+        if "redo" in before and (root / "redo").is_dir():
+            progress("re-don: refitting the offsets from the stored re-don session")
+            again = _redonned(subject, seed)
+            extras["redo"] = {"user_time_s": before["redo"]["user_time_s"],
+                              **_redo_score(again, model, seed, fit.profile, fit.latency, n,
+                                            Session.open(root / "redo"))}  # fmt: skip
+    return Evaluation(
+        subject=subject.name,
+        glove_model=model,
+        poses=int(before["poses"]),
+        captures=int(before["captures"]),
+        held_out=n,
+        models=models,
+        vision=vision_label_error(session),
+        chosen=dict(fit.result.chosen),
+        session_dir=str(session.directory),
+        video=extras,
+    )
+
+
+def _fit_and_score(
+    session: Session,
+    subject: Any,
+    model: str,
+    seed: int,
+    held_out: int,
+    stills: bool,
+    progress: Progress,
+) -> tuple[Any, dict[str, dict[str, Any]]]:
+    """The session fitted (vision labels; the true angles for the oracle) and every model's
+    profile scored on ``held_out`` poses: the calibration fit, and the scores by model."""
+    progress("fitting (vision labels, and the true angles for the oracle) …")
+    fit = fit_session(session)
+    # the same frames, paired at the same latency (estimated once, from the vision labels)
+    oracle = fit_session(session, use_truth=True, latency=fit.latency)
+    # every model, for their one-model-for-all rows (a video fit's candidates are fewer)
+    every = fit if stills else fit_session(session, models=DEFAULT_MODELS,
+                                           latency=fit.latency)  # fmt: skip
+    generic, _ = ProfileStore(None, model).load("generic")
+
+    def one_model(result_model: str, result: Any) -> Profile:
+        return with_fallback(profile_for_model(result, result_model), generic)
+
+    profiles = {
+        "generic": generic,
+        "paper": one_model("paper", fit.result),
+        "ridge": one_model("ridge", every.result),
+        "poly": one_model("poly", every.result),
+        "best": fit.profile,
+        "oracle": oracle.profile,
+    }
+    progress(f"scoring {held_out} held-out poses …")
+    glove = GLOVE_MODELS[model]
+    return fit, {name: held_out_score(p, subject, glove, held_out, seed)
+                 for name, p in profiles.items()}  # fmt: skip
 
 
 def held_out_score(profile: Profile, subject: Any, glove: Any, n: int, seed: int) -> dict[str, Any]:
@@ -341,33 +421,48 @@ def _video_extras(run: Any, estimate: LatencyEstimate | None) -> dict[str, Any]:
     }
 
 
+def _redonned(subject: Any, seed: int) -> Any:
+    """The subject after taking the glove off and on (offsets redrawn within the real spread;
+    the same for one seed)."""
+    from handeyed.synthetic.redon import redonned
+
+    return redonned(subject, np.random.default_rng([seed, 0x4ED0]))
+
+
 def _redo_block(subject: Any, model: str, seed: int, profile: Profile,
                 latency: LatencyEstimate | None, held_out: int, directory: Path,
                 progress: Progress, fps: float = 30.0) -> dict[str, Any]:  # fmt: skip
-    """The subject re-dons the glove (offsets redrawn within the real spread), the video
-    re-don runs, and its offsets-only refit (paired at the calibration's ``latency``) is scored
-    against the truth (with the stale profile, not refitted, for comparison)."""
+    """The subject re-dons the glove, the video re-don runs (into ``directory``/redo), and
+    :func:`_redo_score` scores it."""
     from handeyed.calibration.guidance import redo_plan
-    from handeyed.calibration.redo import refit_offsets_video
-    from handeyed.synthetic.redon import redonned
 
-    again = redonned(subject, np.random.default_rng([seed, 0x4ED0]))
+    again = _redonned(subject, seed)
     session = _new_session(directory / "redo", again, model, seed + 1, [], video=True)
     progress("re-don: the subject takes the glove off and on; the quick re-don runs")
     run = _video_calibration(again, model, seed + 1, session, progress, plan=redo_plan(model),
                              fps=fps)  # fmt: skip
+    return {"user_time_s": round(run.user_time_s, 3),
+            **_redo_score(again, model, seed, profile, latency, held_out, session)}  # fmt: skip
+
+
+def _redo_score(again: Any, model: str, seed: int, profile: Profile,
+                latency: LatencyEstimate | None, held_out: int,
+                session: Session) -> dict[str, Any]:  # fmt: skip
+    """The re-don ``session``'s offsets-only refit of ``profile`` (paired at the calibration's
+    ``latency``) scored against the re-donned subject ``again``'s truth, with the stale
+    profile, not refitted, for comparison."""
+    from handeyed.calibration.redo import refit_offsets_video
+
     redo = refit_offsets_video(profile, session, new_id=f"{profile.id}-redo",
                                latency=latency)  # fmt: skip
-    new, shifts = redo.profile, redo.shifts_deg
     glove = GLOVE_MODELS[model]
-    scored = held_out_score(new, again, glove, held_out, seed)
+    scored = held_out_score(redo.profile, again, glove, held_out, seed)
     stale = held_out_score(profile, again, glove, held_out, seed)
     return {
-        "user_time_s": round(run.user_time_s, 3),
         "rmse_deg": scored["rmse_deg"],
         "per_joint_deg": scored["per_joint_deg"],
         "stale_rmse_deg": stale["rmse_deg"],
-        "shifts_deg": {j: round(v, 3) for j, v in sorted(shifts.items())},
+        "shifts_deg": {j: round(v, 3) for j, v in sorted(redo.shifts_deg.items())},
     }
 
 

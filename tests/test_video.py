@@ -429,6 +429,8 @@ def test_a_segment_is_stored_durably_and_a_damaged_one_is_named(tmp_path):
         (["--poses", "10"], "--poses: only with --stills"),
         (["--segments", "0"], f"--segments: must be 1..{len(default_script())}"),
         (["--fps", "0"], "--fps: must be 1..60"),
+        (["--rescore", "kept", "--seed", "3"], "--seed: not with --rescore"),
+        (["--rescore", "kept", "--stills"], "--stills: not with --rescore"),
     ],
 )
 def test_evaluate_refuses_bad_options_naming_them(args, fragment):
@@ -445,16 +447,28 @@ def test_evaluate_video_is_deterministic_and_writes_the_video_json(tmp_path):
                                        "--seed", "5"], capture_output=True, text=True,
                                       check=True).stdout)  # fmt: skip
     outs = []
+    kept = tmp_path / "kept"
     for i in range(2):
         out = tmp_path / f"eval{i}.json"
         run = subprocess.run(
             [sys.executable, "-m", "handeyed", "evaluate", "--subject", str(subject), "--seed",
-             "2", "--segments", "1", "--fps", "2", "--held-out", "20", "--json", str(out)],
+             "2", "--segments", "1", "--fps", "2", "--held-out", "20", "--json", str(out),
+             *(["--session", str(kept)] if i else [])],
             capture_output=True, text=True, timeout=600,
         )  # fmt: skip
         assert run.returncode == 0, run.stderr
         outs.append(out.read_text())
-    assert outs[0] == outs[1]
+    # the second run kept its session, which is the only difference
+    first, second = json.loads(outs[0]), json.loads(outs[1])
+    assert first.pop("session") == "" and second.pop("session") == str(kept)
+    assert first == second
+    # rescoring the kept session with the same code gives the run's JSON exactly
+    rescored = tmp_path / "rescored.json"
+    again = subprocess.run([sys.executable, "-m", "handeyed", "evaluate", "--rescore", str(kept),
+                            "--json", str(rescored)], capture_output=True, text=True,
+                           timeout=120)  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    assert rescored.read_text() == outs[1]
     data = json.loads(outs[0])
     assert data["mode"] == "video" and 0 < data["user_time_s"] <= BUDGET_S
     assert set(data["latency_ms"]) >= {"true", "estimated"}
@@ -464,6 +478,24 @@ def test_evaluate_video_is_deterministic_and_writes_the_video_json(tmp_path):
     assert set(data["redo"]["rmse_deg"]) == {"flexion", "abduction", "thumb", "dip", "wrist", "all"}
     assert data["redo"]["user_time_s"] <= 10.0
     assert "latency" in run.stdout and "re-don" in run.stdout
+
+
+def test_rescore_names_the_run_record_it_cannot_use(tmp_path):
+    from handeyed.errors import ConfigError
+    from handeyed.evaluate import RUN_FILE, rescore
+
+    with pytest.raises(ConfigError, match=rf"{RUN_FILE}: not found: .* 'handeyed evaluate"):
+        rescore(tmp_path)
+    (tmp_path / RUN_FILE).write_text('{"run": {"seed": 1}}')
+    with pytest.raises(ConfigError, match=rf"{RUN_FILE}: unreadable run record: KeyError"):
+        rescore(tmp_path)
+    (tmp_path / RUN_FILE).write_text("{not json")
+    with pytest.raises(ConfigError, match=rf"{RUN_FILE}: unreadable run record"):
+        rescore(tmp_path)
+    run = {"seed": 1, "model": "cg9", "fps": 30.0, "stills": False}
+    (tmp_path / RUN_FILE).write_text(json.dumps({"run": run, "result": {}}))
+    with pytest.raises(ConfigError, match=rf"{RUN_FILE}: run.model: unknown glove model 'cg9'"):
+        rescore(tmp_path)
 
 
 @pytest.mark.slow

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
 
 from handeyed.gloves import MODEL_NAMES
+
+if TYPE_CHECKING:
+    from handeyed.evaluate import Evaluation
 
 
 def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -24,8 +28,9 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
             "estimated from the data, the guidance repeats what is still uncertain within 60 s, "
             "and the same seed gives the same result. Then the subject re-dons the glove and the "
             "quick re-don is scored too. --stills runs the still-prompt session instead (a pty "
-            "glove in real time). The JSON written by --json is described in "
-            "docs/evaluation.md."
+            "glove in real time). --rescore DIR scores a session kept by --session DIR again "
+            "with this version's fitter, without running it (seconds, not minutes: for changes "
+            "to the fit). The JSON written by --json is described in docs/evaluation.md."
         ),
     )
     p.add_argument(
@@ -35,7 +40,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--model",
-        default="cg2-22",
+        default=None,
         choices=MODEL_NAMES,
         help="emulated glove (default cg2-22)",
     )
@@ -49,14 +54,14 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--held-out",
         type=int,
-        default=500,
+        default=None,
         metavar="N",
-        help="held-out random poses to score (default 500)",
+        help="held-out random poses to score (default 500; with --rescore, the run's)",
     )
     p.add_argument(
         "--seed",
         type=int,
-        default=0,
+        default=None,
         help="seed of the user's imperfection, camera, held-out poses (default 0)",
     )
     p.add_argument(
@@ -79,10 +84,20 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p.add_argument(
         "--fps",
         type=float,
-        default=30.0,
+        default=None,
         help="the synthetic video camera's frame rate (default 30; lower is quicker to render)",
     )
-    p.add_argument("--session", metavar="DIR", help="keep the calibration session in DIR")
+    p.add_argument(
+        "--session",
+        metavar="DIR",
+        help="keep the calibration session in DIR (new), with what --rescore needs",
+    )
+    p.add_argument(
+        "--rescore",
+        metavar="DIR",
+        help="fit and score the session kept in DIR again; nothing is recorded (the subject, "
+        "seed, glove and frame rate are the run's)",
+    )
     p.add_argument("--json", metavar="OUT", help="write the scores as JSON")
     return p
 
@@ -92,8 +107,22 @@ def main(args: argparse.Namespace) -> int:
     from handeyed.vision import require_vision
 
     require_vision()
-    from handeyed.evaluate import evaluate, format_table, write_json
+    from handeyed.evaluate import evaluate, rescore
 
+    if args.held_out is not None and args.held_out < 10:
+        raise ConfigError(f"must be at least 10, got {args.held_out}", key="--held-out")
+    progress = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
+    if args.rescore:
+        given = {"--subject": args.subject, "--model": args.model, "--seed": args.seed,
+                 "--poses": args.poses, "--session": args.session,
+                 "--segments": args.segments, "--fps": args.fps}  # fmt: skip
+        given |= {"--stills": args.stills or None, "--no-redo": args.no_redo or None}
+        for option, value in given.items():
+            if value is not None:
+                raise ConfigError("not with --rescore: the kept session's run decides it",
+                                  key=option)  # fmt: skip
+        ev = rescore(args.rescore, held_out=args.held_out, progress=progress)
+        return _report(ev, args.json)
     if args.poses is not None and not args.stills:
         raise ConfigError("only with --stills (the video session has no prompts to count)",
                           key="--poses")  # fmt: skip
@@ -105,25 +134,31 @@ def main(args: argparse.Namespace) -> int:
     if args.segments is not None and not 1 <= args.segments <= n_segments:
         raise ConfigError(f"must be 1..{n_segments} (the script's segments), got "
                           f"{args.segments}", key="--segments")  # fmt: skip
-    if not 1.0 <= args.fps <= 60.0:
-        raise ConfigError(f"must be 1..60 frames a second, got {args.fps:g}", key="--fps")
-    if args.held_out < 10:
-        raise ConfigError(f"must be at least 10, got {args.held_out}", key="--held-out")
+    fps = 30.0 if args.fps is None else args.fps
+    if not 1.0 <= fps <= 60.0:
+        raise ConfigError(f"must be 1..60 frames a second, got {fps:g}", key="--fps")
     ev = evaluate(
         args.subject,
-        model=args.model,
+        model=args.model or "cg2-22",
         poses=args.poses,
-        held_out=args.held_out,
-        seed=args.seed,
+        held_out=500 if args.held_out is None else args.held_out,
+        seed=args.seed or 0,
         session_dir=args.session,
         stills=args.stills,
         redo=not args.no_redo,
         segments=args.segments,
-        fps=args.fps,
-        progress=lambda text: print(text, file=sys.stderr, flush=True),
+        fps=fps,
+        progress=progress,
     )
+    return _report(ev, args.json)
+
+
+def _report(ev: Evaluation, json_out: str | None) -> int:
+    """Print the table of ``ev`` and write its JSON to ``json_out`` (if given)."""
+    from handeyed.evaluate import format_table, write_json
+
     print(format_table(ev))
-    if args.json:
-        write_json(ev, args.json)
-        print(f"\nwrote {args.json}", file=sys.stderr)
+    if json_out:
+        write_json(ev, json_out)
+        print(f"\nwrote {json_out}", file=sys.stderr)
     return 0
