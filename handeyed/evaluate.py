@@ -418,6 +418,7 @@ def _video_extras(run: Any, estimate: LatencyEstimate | None) -> dict[str, Any]:
             "glove_stamp": round(run.glove_delay_s * 1e3, 2),
         },
         "segments": run.takes,
+        "unlabelled": [run.plan.unlabelled[j].to_json() for j in sorted(run.plan.unlabelled)],
     }
 
 

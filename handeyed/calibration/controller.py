@@ -430,7 +430,7 @@ class CalibrationController:
             records = [r for r in tap.since(start_ns - MARGIN_NS) if r.t_ns <= end_ns + MARGIN_NS]
             take = SegmentTake(segment, start_ns, labels, records, counters, keys)
             await asyncio.to_thread(store_take, session, take)
-            again = self.plan.after(segment, labels, time.monotonic() - began)
+            again = self.plan.after(segment, labels, time.monotonic() - began, start_ns=start_ns)
         summary = take.summary()
         log.info("recorded %s (%s): %d of %d frames labelled", segment.name, segment.view,
                  summary["labelled"], summary["frames"])  # fmt: skip

@@ -29,6 +29,8 @@ BUDGET_S = 60.0
 #: The first keyframe is held this long before the motion starts (s): the user turns the hand
 #: to the view and takes the starting posture.
 LEAD_IN_S = 0.75
+#: A move sweeps a range of a joint when it takes the joint this far into it (degrees).
+SWEEP_INTO_DEG = 5.0
 
 
 def _min_jerk(tau: np.ndarray | float) -> Any:
@@ -84,14 +86,57 @@ class Segment:
 
     def repeated(self, why: str, *, duration_s: float | None = None) -> Segment:
         """This segment again, told ``why`` (at most ``duration_s`` long: fewer keyframes)."""
-        keys, dur = self.keyframes, self.duration_s
-        if duration_s is not None and duration_s < dur:
-            per_move = (dur - self.lead_in_s) / (len(keys) - 1)
-            moves = max(1, int((duration_s - self.lead_in_s) // per_move))
-            keys = keys[: moves + 1]
-            dur = self.lead_in_s + moves * per_move
-        return Segment(f"{self.name.split('#')[0]}#again", self.view, self.group, keys, dur,
-                       self.prompt, why, self.lead_in_s)  # fmt: skip
+        return self.part(0, len(self.keyframes) - 1, why, duration_s=duration_s)
+
+    def part(self, first: int, last: int, why: str, *, duration_s: float | None = None,
+             slower: float = 1.0) -> Segment:  # fmt: skip
+        """The moves from keyframe ``first`` to keyframe ``last`` of this segment, again, told
+        ``why`` (a repeat of the part that sweeps what is missing, not from the start).
+
+        Each move takes as long as here, up to ``slower`` × as long if that fits in
+        ``duration_s`` (lead-in included); when even here's pace does not fit, the last moves
+        are left out. ValueError for a part of no move."""
+        if not 0 <= first < last < len(self.keyframes):
+            raise ValueError(f"segment {self.name!r}: no moves between keyframes {first} and "
+                             f"{last} of {len(self.keyframes)}")  # fmt: skip
+        per_move = (self.duration_s - self.lead_in_s) / (len(self.keyframes) - 1)
+        moves = last - first
+        pace = per_move * max(1.0, slower)
+        if duration_s is not None:
+            pace = min(pace, (duration_s - self.lead_in_s) / moves)
+            if pace < per_move:
+                pace = per_move
+                moves = max(1, min(moves, int((duration_s - self.lead_in_s) // per_move)))
+        keys = self.keyframes[first : first + moves + 1]
+        return Segment(f"{self.name.split('#')[0]}#again", self.view, self.group, keys,
+                       self.lead_in_s + moves * pace, self.prompt, why,
+                       self.lead_in_s)  # fmt: skip
+
+    def sweeps(self, joint: str, low_deg: float, high_deg: float) -> tuple[int, int] | None:
+        """The keyframes ``(first, last)`` around the moves that take ``joint`` furthest into
+        ``low_deg``..``high_deg`` (the fewest such moves in a row), or None when no move
+        reaches into it by :data:`SWEEP_INTO_DEG` (or by half the range, if narrower)."""
+        k = np.degrees(np.asarray(self.keyframes)[:, JOINT_INDEX[joint]])
+        need = min(SWEEP_INTO_DEG, 0.5 * (high_deg - low_deg))
+        into = [min(max(a, b), high_deg) - max(min(a, b), low_deg)
+                for a, b in zip(k[:-1], k[1:], strict=True)]  # fmt: skip
+        best: tuple[float, int, int, int] | None = None
+        m = 0
+        while m < len(into):
+            if into[m] < need:
+                m += 1
+                continue
+            run = m
+            while run + 1 < len(into) and into[run + 1] >= need:
+                run += 1
+            lo = float(np.min(k[m : run + 2]))
+            hi = float(np.max(k[m : run + 2]))
+            reach = min(hi, high_deg) - max(lo, low_deg)
+            key = (reach, -(run - m), m, run + 1)
+            if best is None or key[:2] > best[:2]:
+                best = key
+            m = run + 1
+        return None if best is None else (best[2], best[3])
 
     def to_json(self) -> dict[str, Any]:
         return {

@@ -125,7 +125,7 @@ async def _run(world: SyntheticWorld, session: Session, plan: Plan, *, seed: int
             summary = take.summary()
             takes.append(summary)
             progress(describe_take(summary, segment))
-            plan.after(segment, labels, (clock.time_ns() - start) / 1e9)
+            plan.after(segment, labels, (clock.time_ns() - start) / 1e9, start_ns=start)
             segment = plan.next()
         user_time = (last_frame - first_prompt) / 1e9
         delays = [e.sent_ns - e.sample_ns for e in glove.emitted() if e.sent_ns]
