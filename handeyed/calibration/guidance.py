@@ -34,8 +34,10 @@ MAX_REPEATS = 1
 REPEAT_FRACTION = 0.6
 #: A joint moved less than this by a segment is not what the segment is for (degrees).
 MOVES_DEG = 10.0
-#: Labels that stop this far short of the script's sweep leave a *missing range* (degrees).
+#: Labels that stop this far short of the script's sweep leave a *missing range* (degrees),
+#: or this fraction of the sweep short, if less (the palm arch moves 12°).
 MISSING_DEG = 10.0
+MISSING_FRACTION = 0.25
 #: Frames with the hand in view whose prompt put a joint in its missing range, at least, for a
 #: segment to have *reached* that range (a third of a second at 30 frames a second).
 REACHED_FRAMES = 8
@@ -307,15 +309,17 @@ class Plan:
 
     def missing(self, joint: str, cov: JointCoverage) -> list[Missing]:
         """The parts of what the script sweeps ``joint`` over that its labels (``cov``) do
-        not span, by at least :data:`MISSING_DEG`; none for a joint without labels."""
+        not span, by at least :data:`MISSING_DEG` (:data:`MISSING_FRACTION` of the sweep,
+        if less); none for a joint without labels."""
         extent = self.extent(joint)
         if extent is None or not cov.count:
             return []
         lo, hi = extent
+        gap = min(MISSING_DEG, MISSING_FRACTION * (hi - lo))
         out = []
-        if hi - cov.high_deg >= MISSING_DEG:
+        if hi - cov.high_deg >= gap:
             out.append(Missing(joint, cov.high_deg, hi, cov.high_deg))
-        if cov.low_deg - lo >= MISSING_DEG:
+        if cov.low_deg - lo >= gap:
             out.append(Missing(joint, lo, cov.low_deg, cov.low_deg))
         return out
 
@@ -343,29 +347,25 @@ class Plan:
         gap = max(gaps, key=lambda m: m.high_deg - m.low_deg)
         others = [s for s in self.script if s is not original]
         candidates = [s for s in (original, *others) if joint in get_view(s.view).measures
-                      and s.sweeps(joint, gap.low_deg, gap.high_deg) is not None]  # fmt: skip
-        cannot = [s for s in candidates if self._reached_unlabelled(s, gap)]
-        # the segment itself first (it can label the range: its frames there were few), then
-        # one still to come (it will label it), then one played before
-        itself = original in candidates and original not in cannot
-        if itself and self.repeats.get(original.name, 0) < MAX_REPEATS:
-            window = original.sweeps(joint, gap.low_deg, gap.high_deg)
-            assert window is not None
-            return _Choice("few", joint, original, *window, missing=gap)
-        if any(self._reached_unlabelled(s, gap) is None for s in candidates):
-            return _Choice("later", joint, missing=gap)
-        spent = itself
-        for s in candidates:
-            if s in cannot or s is original:
+                      and s.sweeps(joint, gap.low_deg, gap.high_deg, upward=gap.above) is not None]  # fmt: skip
+        played = {s.name: self._reached_unlabelled(s, gap) for s in candidates}
+        if any(unlabelled is None for unlabelled in played.values()):
+            return _Choice("later", joint, missing=gap)  # a segment still to come sweeps it
+        # the segment itself (its frames there were few), else one played before whose view
+        # labels it
+        cannot = sorted((s for s in candidates if played[s.name]), key=lambda s: s is not original)
+        hidden_in = _seen_from(cannot[0].view) if cannot else ""
+        spent = False
+        for s in sorted(candidates, key=lambda s: s is not original):
+            if played[s.name]:
                 continue
             if self.repeats.get(s.name, 0) >= MAX_REPEATS:
                 spent = True
                 continue
-            window = s.sweeps(joint, gap.low_deg, gap.high_deg)
+            window = s.sweeps(joint, gap.low_deg, gap.high_deg, upward=gap.above)
             assert window is not None
-            hidden_in = _seen_from(cannot[0].view) if cannot else ""
-            return _Choice("elsewhere" if cannot else "few", joint, s, *window, missing=gap,
-                           hidden_in=hidden_in)  # fmt: skip
+            kind = "elsewhere" if s is not original and cannot else "few"
+            return _Choice(kind, joint, s, *window, missing=gap, hidden_in=hidden_in)
         return _Choice("spent" if spent or not cannot else "none", joint, missing=gap)
 
     def _note(self, joint: str, cov: JointCoverage, missing: Missing) -> None:

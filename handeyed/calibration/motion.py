@@ -94,8 +94,8 @@ class Segment:
         ``why`` (a repeat of the part that sweeps what is missing, not from the start).
 
         Each move takes as long as here, up to ``slower`` × as long if that fits in
-        ``duration_s`` (lead-in included); when even here's pace does not fit, the last moves
-        are left out. ValueError for a part of no move."""
+        ``duration_s`` (lead-in included); when the moves do not fit at here's pace, the last
+        ones are left out (at least one is kept). ValueError for a part of no move."""
         if not 0 <= first < last < len(self.keyframes):
             raise ValueError(f"segment {self.name!r}: no moves between keyframes {first} and "
                              f"{last} of {len(self.keyframes)}")  # fmt: skip
@@ -103,40 +103,34 @@ class Segment:
         moves = last - first
         pace = per_move * max(1.0, slower)
         if duration_s is not None:
-            pace = min(pace, (duration_s - self.lead_in_s) / moves)
-            if pace < per_move:
-                pace = per_move
-                moves = max(1, min(moves, int((duration_s - self.lead_in_s) // per_move)))
+            if self.lead_in_s + moves * per_move > duration_s:
+                moves = max(1, int((duration_s - self.lead_in_s) // per_move))
+            pace = min(pace, max(per_move, (duration_s - self.lead_in_s) / moves))
         keys = self.keyframes[first : first + moves + 1]
         return Segment(f"{self.name.split('#')[0]}#again", self.view, self.group, keys,
                        self.lead_in_s + moves * pace, self.prompt, why,
                        self.lead_in_s)  # fmt: skip
 
-    def sweeps(self, joint: str, low_deg: float, high_deg: float) -> tuple[int, int] | None:
-        """The keyframes ``(first, last)`` around the moves that take ``joint`` furthest into
-        ``low_deg``..``high_deg`` (the fewest such moves in a row), or None when no move
-        reaches into it by :data:`SWEEP_INTO_DEG` (or by half the range, if narrower)."""
+    def sweeps(self, joint: str, low_deg: float, high_deg: float, *,
+               upward: bool = True) -> tuple[int, int] | None:  # fmt: skip
+        """The keyframes ``(first, last)`` around the one that takes ``joint`` furthest into
+        ``low_deg``..``high_deg`` (toward ``high_deg`` when ``upward``, else toward
+        ``low_deg``): the move to it and the move back. None when no move sweeps it through
+        :data:`SWEEP_INTO_DEG` of the range (or half the range, if narrower): a joint held
+        still in the range does not sweep it."""
         k = np.degrees(np.asarray(self.keyframes)[:, JOINT_INDEX[joint]])
-        need = min(SWEEP_INTO_DEG, 0.5 * (high_deg - low_deg))
-        into = [min(max(a, b), high_deg) - max(min(a, b), low_deg)
-                for a, b in zip(k[:-1], k[1:], strict=True)]  # fmt: skip
-        best: tuple[float, int, int, int] | None = None
-        m = 0
-        while m < len(into):
-            if into[m] < need:
-                m += 1
-                continue
-            run = m
-            while run + 1 < len(into) and into[run + 1] >= need:
-                run += 1
-            lo = float(np.min(k[m : run + 2]))
-            hi = float(np.max(k[m : run + 2]))
-            reach = min(hi, high_deg) - max(lo, low_deg)
-            key = (reach, -(run - m), m, run + 1)
-            if best is None or key[:2] > best[:2]:
-                best = key
-            m = run + 1
-        return None if best is None else (best[2], best[3])
+        depth = np.zeros(len(k))
+        for i in range(len(k)):  # how far the moves to and from keyframe i sweep into the range
+            near = k[max(0, i - 1) : i + 2]
+            if upward:
+                depth[i] = min(k[i], high_deg) - max(float(near.min()), low_deg)
+            else:
+                depth[i] = min(float(near.max()), high_deg) - max(k[i], low_deg)
+        best = int(np.argmax(depth))
+        if depth[best] < min(SWEEP_INTO_DEG, 0.5 * (high_deg - low_deg)):
+            return None
+        first = min(max(0, best - 1), len(k) - 2)
+        return first, min(len(k) - 1, max(best + 1, first + 1))
 
     def to_json(self) -> dict[str, Any]:
         return {

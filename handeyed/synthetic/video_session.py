@@ -123,7 +123,7 @@ async def _run(world: SyntheticWorld, session: Session, plan: Plan, *, seed: int
             records.clear()
             store_take(session, take)
             summary = take.summary()
-            takes.append(summary)
+            takes.append({**summary, "why": segment.why})
             progress(describe_take(summary, segment))
             plan.after(segment, labels, (clock.time_ns() - start) / 1e9, start_ns=start)
             segment = plan.next()

@@ -453,7 +453,8 @@ async function recordSegment() {
     video.t0 = null;
   }
   video.lastLabels = result.labels || {};
-  const line = describeTake(result) + (result.again ? ` — again: ${result.why}` : "");
+  const notes = (result.unlabelled || []).map((note) => ` — not played again: ${note}`).join("");
+  const line = describeTake(result) + (result.again ? ` — again: ${result.why}` : "") + notes;
   video.history.push({ ...result, line });
   $("cal-history").append(el("li", { class: result.again ? "again" : "" }, line));
   $("cal-last").textContent = line;
