@@ -308,8 +308,13 @@ def test_guidance_asks_for_the_range_and_stays_within_the_budget():
 
     def after_both(plan, tail_s=0.0):
         # the thumb side's curl first: what it lacks waits for the little finger's side
-        assert plan.after(radial, _frames("side_radial", 200, narrow), radial.duration_s + tail_s) is None
-        return plan.after(ulnar, _frames("side_ulnar", 200, narrow | _ARCH), ulnar.duration_s + tail_s)
+        assert (
+            plan.after(radial, _frames("side_radial", 200, narrow), radial.duration_s + tail_s)
+            is None
+        )
+        return plan.after(
+            ulnar, _frames("side_ulnar", 200, narrow | _ARCH), ulnar.duration_s + tail_s
+        )
 
     tight = Plan(script, budget_s=script_duration_s(script) + MIN_REPEAT_S - 0.1)
     assert after_both(tight) is None  # no time left for it
@@ -517,6 +522,8 @@ def test_a_video_calibration_on_a_running_daemon_keeps_the_stream_gap_free(zenoh
     run, samples, status = cal.run, cal.samples, cal.status
     out = run.stdout
     assert "video calibration" in out and "frames labelled" in out and "camera latency:" in out
+    # the fit report lists the ranges no view labels (the guidance did not play them again)
+    assert "Ranges no view labels (not played again):" in out
     profile = Profile.load(tmp_path / "vera.json")
     assert status["calibration"]["id"] == profile.id
     # The camera, the vision workers, the disk and the fit never held up the stream.

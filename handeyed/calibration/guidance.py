@@ -4,10 +4,33 @@ what to play next.
 A joint is *covered* when the frames have labelled it at least :data:`MIN_LABELS` times over at
 least :data:`MIN_RANGE_FRACTION` of the range the script's segments sweep it (a map fitted on
 a narrow range extrapolates). After each segment, the joints that segment was meant to label
-(those its view measures and its trajectory moves) and that are not covered get that segment
-again, told why ("spread the fingers again: the ring finger was hidden in 70 % of the frames"),
-as long as the rest of the script still fits in the time budget; a repeat is shortened to what
-is left, and a segment is repeated at most :data:`MAX_REPEATS` times.
+(those its view measures and its trajectory moves) and that are not covered get something
+played again, told why, as long as the rest of the script still fits in the time budget; a
+repeat is at most :data:`REPEAT_FRACTION` of its segment and what is left, and a segment is
+repeated at most :data:`MAX_REPEATS` times. What is played depends on why the joint is not
+covered:
+
+* its labels span the range but are too few: the segment again from its start ("spread the
+  fingers again: the ring finger was hidden in 70 % of the frames");
+* its labels stop short of the range (a *missing range*, :class:`Missing`, beyond where they
+  stop): each frame's prompt (the animation at its stamp) says whether the segment *reached*
+  that range (:data:`REACHED_FRAMES` frames with the hand in view), and its labels whether the
+  view labelled the joint there. A view that reached it but labelled it in fewer than
+  :data:`LABELLED_FRACTION` of those frames cannot label it there (the joint is hidden past
+  some angle): that segment is not played again for it. Then, in order:
+
+  - a segment still to come sweeps the range in a view that measures the joint: nothing now;
+  - the segment's own view can label it (its frames there were few: fast, dropped, hidden by
+    chance): only the moves that sweep the range (:meth:`Segment.sweeps`, :meth:`Segment.part`),
+    up to :data:`SLOWER` × slower as the budget allows ("... few frames got past 29°: only
+    those 2 moves again, more slowly");
+  - another segment, played before, whose view labels it: the part of that one that sweeps
+    the range ("bend the little finger's end joint again, seen from the thumb side: from the
+    little finger's side it was hidden past 37°");
+  - no view labels it: nothing is played; the plan keeps it in :attr:`Plan.unlabelled`
+    (:class:`Unlabelled`) and the fit report and the calibrate command say so ("pinky_dip:
+    labels up to 37° of 67°; no view labels it further; ..."), and the seconds stay for the
+    next uncertain joint.
 """
 
 from __future__ import annotations
@@ -335,6 +358,10 @@ class Plan:
             reached, labelled = reached + r, labelled + n
         return reached >= REACHED_FRAMES and labelled < LABELLED_FRACTION * reached
 
+    @staticmethod
+    def _sweep(segment: Segment, gap: Missing) -> tuple[int, int] | None:
+        return segment.sweeps(gap.joint, gap.low_deg, gap.high_deg, upward=gap.above)
+
     def _choose(self, segment: Segment, joint: str, cov: JointCoverage) -> _Choice:
         """What to do for ``joint``, not covered after ``segment`` played (see the module
         docstring)."""
@@ -347,7 +374,7 @@ class Plan:
         gap = max(gaps, key=lambda m: m.high_deg - m.low_deg)
         others = [s for s in self.script if s is not original]
         candidates = [s for s in (original, *others) if joint in get_view(s.view).measures
-                      and s.sweeps(joint, gap.low_deg, gap.high_deg, upward=gap.above) is not None]  # fmt: skip
+                      and self._sweep(s, gap) is not None]  # fmt: skip
         played = {s.name: self._reached_unlabelled(s, gap) for s in candidates}
         if any(unlabelled is None for unlabelled in played.values()):
             return _Choice("later", joint, missing=gap)  # a segment still to come sweeps it
@@ -362,7 +389,7 @@ class Plan:
             if self.repeats.get(s.name, 0) >= MAX_REPEATS:
                 spent = True
                 continue
-            window = s.sweeps(joint, gap.low_deg, gap.high_deg, upward=gap.above)
+            window = self._sweep(s, gap)
             assert window is not None
             kind = "elsewhere" if s is not original and cannot else "few"
             return _Choice(kind, joint, s, *window, missing=gap, hidden_in=hidden_in)
