@@ -364,17 +364,16 @@ class Plan:
 
     def _choose(self, segment: Segment, joint: str, cov: JointCoverage) -> _Choice:
         """What to do for ``joint``, not covered after ``segment`` played (see the module
-        docstring)."""
-        from handeyed.vision.views import get_view
-
+        docstring). The segments that may label its missing range are those meant for it (so
+        one still to come will look at it again) whose moves sweep the range."""
         original = next((s for s in self.script if s.name == _base(segment)), segment)
         gaps = self.missing(joint, cov)
         if not gaps:  # labels over the range, but too few of them: all of it again
             return _Choice("hidden", joint, original, 0, len(original.keyframes) - 1)
         gap = max(gaps, key=lambda m: m.high_deg - m.low_deg)
         others = [s for s in self.script if s is not original]
-        candidates = [s for s in (original, *others) if joint in get_view(s.view).measures
-                      and self._sweep(s, gap) is not None]  # fmt: skip
+        candidates = [s for s in (original, *others)
+                      if joint in _meant_for(s) and self._sweep(s, gap) is not None]  # fmt: skip
         played = {s.name: self._reached_unlabelled(s, gap) for s in candidates}
         if any(unlabelled is None for unlabelled in played.values()):
             return _Choice("later", joint, missing=gap)  # a segment still to come sweeps it
@@ -451,15 +450,16 @@ class Plan:
         again = source.part(first, last, "", duration_s=longest, slower=slower)
         if again.duration_s < MIN_REPEAT_S:
             return None
-        again = replace(again, why=self._why(choice, lacking, source, again))
+        for_whom = {c.joint: lacking[c.joint] for c in same}
+        again = replace(again, why=self._why(choice, for_whom, source, again))
         self.repeats[source.name] = self.repeats.get(source.name, 0) + 1
         self.queue.insert(0, again)
         return again
 
     def _why(self, choice: _Choice, lacking: dict[str, JointCoverage], source: Segment,
              again: Segment) -> str:  # fmt: skip
-        """The prompt's reason for ``again``, which plays (part of) ``source`` for
-        ``choice``."""
+        """The prompt's reason for ``again``, which plays (part of) ``source`` for ``choice``
+        (and the other joints in ``lacking``, the worst of them named for a whole repeat)."""
         if choice.kind == "hidden" or choice.missing is None:
             return why_again(source, lacking, self.swept())
         joint, gap = choice.joint, choice.missing

@@ -133,7 +133,7 @@ class SegmentTake:
     def summary(self) -> dict[str, Any]:
         used = [f for f in self.frames if f.skipped is None]
         per_joint = Counter(j for f in used for j in f.angles)
-        return {"segment": self.segment.name, "view": self.segment.view, "why": self.segment.why,
+        return {"segment": self.segment.name, "view": self.segment.view,
                 "frames": len(self.frames), "labelled": len(used), "skipped": self.skipped(),
                 "camera": dict(self.camera), "records": len(self.records),
                 "labels": dict(sorted(per_joint.items()))}  # fmt: skip
