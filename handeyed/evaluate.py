@@ -298,7 +298,9 @@ def rescore(directory: str | Path, *, held_out: int | None = None,
     fit, models = _fit_and_score(session, subject, model, seed, n, stills, progress)
     extras: dict[str, Any] = {}
     if not stills:
-        extras = {k: before[k] for k in ("user_time_s", "labels", "latency_ms", "segments")}
+        # what the guidance did is the run's (a run kept before "unlabelled" existed has none)
+        extras = {k: before[k] for k in ("user_time_s", "labels", "latency_ms", "segments",
+                                         "unlabelled") if k in before}  # fmt: skip
         extras["latency_ms"] = {**before["latency_ms"], "estimated": (
             round(fit.latency.latency_s * 1e3, 2) if fit.latency else None)}  # fmt: skip
         if "redo" in before and (root / "redo").is_dir():
