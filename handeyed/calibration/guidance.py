@@ -426,60 +426,17 @@ class Plan:
         for j, choice in choices.items():
             if choice.kind == "none" and choice.missing is not None:
                 self._note(j, lacking[j], choice.missing)
+        if self.repeats.get(_base(segment), 0) >= MAX_REPEATS:
+            return None
         wanted = {j: c for j, c in choices.items() if c.source is not None}
-        again = None
-        if wanted and self.repeats.get(_base(segment), 0) < MAX_REPEATS:
-            again = self._again(wanted, lacking)
-        if again is None and not self.queue:
-            again = self._top_up()
-        if again is not None:
-            self.queue.insert(0, again)
-        return again
-
-    def _spare(self) -> float:
-        """The seconds a repeat may take: the budget less what was played and what is still
-        to play. Every segment still to play, and the repeat, will take what each took beyond
-        its motion so far (the camera's tail, storing): that is reserved too, so the session
-        ends in budget."""
+        if not wanted:
+            return None
+        # every segment still to play, and the repeat, will take what each took beyond its
+        # motion so far (the camera's tail, storing): reserved, so the session ends in budget
         overhead = max(0.0, (self.used_s - sum(s.duration_s for s in self.played))
                        / len(self.played))  # fmt: skip
-        return (self.budget_s - self.used_s - sum(s.duration_s for s in self.queue)
-                - overhead * (len(self.queue) + 1))  # fmt: skip
-
-    def _top_up(self) -> Segment | None:
-        """With the script played and time left: more frames of the joint with the fewest
-        labels, the part of a segment meant for it (not repeated yet) that sweeps it furthest,
-        more slowly as the time allows."""
-        spare = self._spare()
-        if spare < MIN_REPEAT_S:
-            return None
-        cov = coverage(self.frames)
-        joints = sorted((c.count, j) for j, c in cov.items() if j in JOINT_INDEX
-                        and (self.sensed is None or j in self.sensed))  # fmt: skip
-        for count, joint in joints:
-            extent = self.extent(joint)
-            for s in self.script:
-                if (extent is None or joint not in _meant_for(s)
-                        or self.repeats.get(s.name, 0) >= MAX_REPEATS):  # fmt: skip
-                    continue
-                window = s.sweeps(joint, *extent)
-                if window is None:
-                    continue
-                longest = min(spare, REPEAT_FRACTION * s.duration_s)
-                why = (f"{_what(joint)} has the fewest labels ({count}): more of it, in the "
-                       f"time left")  # fmt: skip
-                again = s.part(*window, why, duration_s=longest, slower=SLOWER)
-                if again.duration_s < MIN_REPEAT_S:
-                    continue
-                self.repeats[s.name] = self.repeats.get(s.name, 0) + 1
-                return again
-        return None
-
-    def _again(self, wanted: dict[str, _Choice], lacking: dict[str, JointCoverage],
-               ) -> Segment | None:  # fmt: skip
-        """The repeat for the joints ``wanted`` (each with its choice), or None when there is
-        no time for one."""
-        spare = self._spare()
+        spare = (self.budget_s - self.used_s - sum(s.duration_s for s in self.queue)
+                 - overhead * (len(self.queue) + 1))  # fmt: skip
         if spare < MIN_REPEAT_S:
             return None
         worst = min(wanted, key=lambda j: (lacking[j].count, lacking[j].range_deg))
@@ -496,6 +453,7 @@ class Plan:
         for_whom = {c.joint: lacking[c.joint] for c in same}
         again = replace(again, why=self._why(choice, for_whom, source, again))
         self.repeats[source.name] = self.repeats.get(source.name, 0) + 1
+        self.queue.insert(0, again)
         return again
 
     def _why(self, choice: _Choice, lacking: dict[str, JointCoverage], source: Segment,
