@@ -57,9 +57,9 @@ MAX_REPEATS = 1
 REPEAT_FRACTION = 0.6
 #: A joint moved less than this by a segment is not what the segment is for (degrees).
 MOVES_DEG = 10.0
-#: Labels that stop this far short of the script's sweep leave a *missing range* (degrees),
-#: or this fraction of the sweep short, if less (the palm arch moves 12°).
+#: Labels that stop this far short of the script's sweep leave a *missing range* (degrees)...
 MISSING_DEG = 10.0
+#: ... or this fraction of the sweep short, if less (the ring finger's palm arch moves 12°).
 MISSING_FRACTION = 0.25
 #: Frames with the hand in view whose prompt put a joint in its missing range, at least, for a
 #: segment to have *reached* that range (a third of a second at 30 frames a second).
