@@ -88,17 +88,14 @@ def zero_crossings(response: np.ndarray) -> np.ndarray:
     mag = np.abs(r)
     neg = r < 0
     strength = np.zeros_like(r)
-    for a, b, ma, mb, na, nb, sa_out, sb_out in (
-        (r[:, :-1], r[:, 1:], mag[:, :-1], mag[:, 1:], neg[:, :-1], neg[:, 1:],
-         strength[:, :-1], strength[:, 1:]),
-        (r[:-1, :], r[1:, :], mag[:-1, :], mag[1:, :], neg[:-1, :], neg[1:, :],
-         strength[:-1, :], strength[1:, :]),
-    ):  # fmt: skip
-        jump = np.abs(a - b)
-        jump *= na != nb
-        on_a = ma <= mb
-        np.maximum(sa_out, jump * on_a, out=sa_out)
-        np.maximum(sb_out, jump * ~on_a, out=sb_out)
+    for a, b in ((np.s_[:, :-1], np.s_[:, 1:]), (np.s_[:-1, :], np.s_[1:, :])):
+        # Across a sign change |a − b| is |a| + |b|, and the float sum rounds the same way.
+        jump = mag[a] + mag[b]
+        jump *= neg[a] != neg[b]
+        on_a = jump * (mag[a] <= mag[b])
+        jump -= on_a  # what is left goes to b (exact: either all of it or none)
+        np.maximum(strength[a], on_a, out=strength[a])
+        np.maximum(strength[b], jump, out=strength[b])
     return strength
 
 
@@ -108,12 +105,12 @@ def hysteresis(strength: np.ndarray, low: float, high: float) -> np.ndarray:
 
     if not 0 <= low <= high:
         raise ValueError(f"hysteresis needs 0 <= low <= high, got low={low}, high={high}")
-    weak = (strength >= low) & (strength > 0)
-    n, labels = cv2.connectedComponents(weak.astype(np.uint8), connectivity=8)
+    weak = strength >= low if low > 0 else (strength >= low) & (strength > 0)
+    n, labels = cv2.connectedComponents(weak.view(np.uint8), connectivity=8)
     keep = np.zeros(n, bool)
     keep[labels[strength >= high]] = True
     keep[0] = False  # label 0 is "not a crossing"
-    return keep[labels]
+    return keep.take(labels)  # a third of fancy indexing's cost
 
 
 @dataclass(frozen=True, slots=True, eq=False)

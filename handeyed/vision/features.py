@@ -123,6 +123,7 @@ class FeatureExtractor:
         #: finger → (metacarpal point, MCP joint centre), right frame, from its chain's markers.
         self._metacarpals: dict[str, tuple[np.ndarray | None, np.ndarray | None]] = {}
         self._outline: dict[str, links.OutlineMap] = {}
+        self._shift: np.ndarray | None = None
 
     # --- geometry helpers ------------------------------------------------------------------
 
@@ -234,22 +235,27 @@ class FeatureExtractor:
         steps = np.arange(2.0, reach_px, 0.7)
         xs = start_uv[0] + np.cos(ang)[:, None] * steps[None, :]
         ys = start_uv[1] + np.sin(ang)[:, None] * steps[None, :]
+        reach = (xs.min(), xs.max(), ys.min(), ys.max())  # the samples, unclipped
         # Edges only where the rays go (plus the kernel's reach), not the whole frame.
-        x0, x1 = int(max(0, xs.min() - 6)), int(min(w, xs.max() + 7))
-        y0, y1 = int(max(0, ys.min() - 6)), int(min(h, ys.max() + 7))
+        x0, x1 = int(max(0, reach[0] - 6)), int(min(w, reach[1] + 7))
+        y0, y1 = int(max(0, reach[2] - 6)), int(min(h, reach[3] + 7))
         if x1 - x0 < 12 or y1 - y0 < 12:
             return None
         edges = edge_map(self.image[y0:y1, x0:x1]).edges
         ix = np.clip(np.round(xs).astype(int) - x0, 0, x1 - x0 - 1)
         iy = np.clip(np.round(ys).astype(int) - y0, 0, y1 - y0 - 1)
         hit = edges[iy, ix]
-        reach = (xs.min(), xs.max(), ys.min(), ys.max())  # the samples, unclipped
-        for centre, radius in skip:
-            # A disc that does not reach the samples' box cannot hide any of them.
-            if (reach[0] - radius <= centre[0] <= reach[1] + radius) and (
-                reach[2] - radius <= centre[1] <= reach[3] + radius
-            ):
-                hit &= np.hypot(xs - centre[0], ys - centre[1]) > radius
+        # A disc that does not reach the samples' box cannot hide any of them.
+        discs = [(c, r) for c, r in skip
+                 if reach[0] - r <= c[0] <= reach[1] + r and reach[2] - r <= c[1] <= reach[3] + r]
+        if discs:
+            # Only the samples on an edge can be hidden: a few percent of them.
+            rows, cols = np.nonzero(hit)
+            px, py = xs[rows, cols], ys[rows, cols]
+            hidden = np.zeros(len(rows), bool)
+            for centre, radius in discs:
+                hidden |= ~(np.hypot(px - centre[0], py - centre[1]) > radius)
+            hit[rows[hidden], cols[hidden]] = False
         any_hit = hit.any(axis=1)
         if not any_hit.any():
             return None
@@ -355,24 +361,29 @@ class FeatureExtractor:
         self._link_lengths(finger, pts, tip)
         measured: list[np.ndarray | None] = [None] * (len(names) - 1)
         if self.outlines and any(j in self.out.unmeasured for j in joints):
-            measured = self._outline_chain(finger, joints, pts, axis, through, view_factor)
+            measured = self._outline_chain(finger, joints, m, pts, axis, through, view_factor)
         # The metacarpal line (palm arch): knuckle centres with every link's direction known,
         # measured or else prompted (a curled MCP's marker sits on the bisector: taking it
-        # straight above the joint put the centre 5 mm off).
-        prompted = self._prompted_dirs(finger)
-        known = [d if d is not None else p for d, p in zip(measured, prompted, strict=True)]
-        arch = self._joints_from_markers(finger, m, axis, known=known)
+        # straight above the joint put the centre 5 mm off). With every marker seen, each
+        # link's direction is its markers' own and the centres are those found above.
+        arch = pts
+        if any(p is None for p in m):
+            prompted = self._prompted_dirs(finger)
+            known = [d if d is not None else p for d, p in zip(measured, prompted, strict=True)]
+            arch = self._joints_from_markers(finger, m, axis, known=known)
         self._metacarpals[finger] = (arch[0], arch[1])
 
     # --- curled fingers from the phalanges' outlines (links.py) --------------------------------
 
     def _marker_shift(self) -> np.ndarray:
-        """Median displacement (pixels) of the identified markers from their prediction."""
-        names = [n for n in self.ident.points if n in HAND_MARKERS]  # the cuff turns apart
-        if not names:
-            return np.zeros(2)
-        k = [MARKER_NAMES.index(n) for n in names]
-        return np.median(self._uv(tuple(names)) - self.layout.uv[k], axis=0)
+        """Median displacement (pixels) of the identified markers from their prediction
+        (computed once a frame)."""
+        if self._shift is None:
+            names = [n for n in self.ident.points if n in HAND_MARKERS]  # the cuff turns apart
+            k = [MARKER_NAMES.index(n) for n in names]
+            self._shift = (np.median(self._uv(tuple(names)) - self.layout.uv[k], axis=0)
+                           if names else np.zeros(2))  # fmt: skip
+        return self._shift
 
     def _outline_map(self, finger: str) -> links.OutlineMap:
         """The outline edge map around ``finger``'s chain, computed once a frame when first
@@ -404,8 +415,8 @@ class FeatureExtractor:
         chain = [self._to_right(pts[n]) for n in hand_model.CHAIN_POINTS[finger]]
         return [_unit(chain[k + 1] - chain[k]) for k in range(len(chain) - 1)]
 
-    def _outline_chain(self, finger: str, joints: tuple[str, ...], pts: list[np.ndarray | None],
-                       axis: np.ndarray, through: np.ndarray,
+    def _outline_chain(self, finger: str, joints: tuple[str, ...], m: list[np.ndarray | None],
+                       pts: list[np.ndarray | None], axis: np.ndarray, through: np.ndarray,
                        view_factor: float) -> list[np.ndarray | None]:  # fmt: skip
         """Joints the markers left unmeasured, from the links' parallel outline edges; returns
         the link directions the outlines measured (None for the others).
@@ -415,9 +426,9 @@ class FeatureExtractor:
         MCP joint; a joint angle needs both its links. Once the outlines have given the
         missing links, the markers' joint centres are placed again with those directions (a
         knuckle marker sits on the bisector of *both* its links: with only one known, a curled
-        MCP's centre was 5 mm off and the metacarpal's direction 4° off).
+        MCP's centre was 5 mm off and the metacarpal's direction 4° off). ``m`` are the
+        markers on the flexion plane, ``pts`` the joint centres placed from them.
         """
-        m = self._markers_on_plane(finger, axis, through)
         names = FINGER_MARKERS[finger]
         lengths = [x * self.length for x in hand_model.LINK_LENGTHS[finger]]
         r_f = hand_model.LINK_RADIUS[finger] * self.length
