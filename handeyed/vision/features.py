@@ -160,7 +160,7 @@ class FeatureExtractor:
         return _unit(_cross(meta_dir, self.axes[finger][1]))
 
     def _quality(self, names: tuple[str, ...]) -> float:
-        return float(np.prod([self.ident.quality[n] for n in names]))
+        return float(math.prod(self.ident.quality[n] for n in names))
 
     def _missing_reason(self, names: tuple[str, ...]) -> str | None:
         gone = [n for n in names if n not in self.ident.points]
@@ -170,7 +170,7 @@ class FeatureExtractor:
 
     def _set(self, joint: str, value: float, conf: float) -> None:
         self.out.angles[joint] = float(value)
-        self.out.confidence[joint] = float(np.clip(conf, 0.0, 1.0))
+        self.out.confidence[joint] = float(min(max(conf, 0.0), 1.0))
 
     def _skip(self, joint: str, reason: str) -> None:
         self.out.unmeasured[joint] = reason

@@ -45,6 +45,11 @@ AMBIGUITY_RATIO = 1.35
 OCCLUDED_PENALTY_PX = 8.0
 WRIST_JOINTS = frozenset({"wrist_pitch", "wrist_yaw"})
 _HAND = np.array([k for k in range(len(MARKER_NAMES)) if k not in CUFF_INDEX])
+#: Per colour, the hand's markers of that colour (indices into MARKER_NAMES, ascending).
+_HAND_BY_COLOUR = {
+    colour: np.array([k for k in _HAND.tolist() if MARKERS[MARKER_NAMES[k]] == colour])
+    for colour in COLOUR_NAMES
+}
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -150,7 +155,7 @@ def _similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np
     d = np.sign(np.linalg.det(u @ vt))
     rot = u @ np.diag([1.0, d]) @ vt
     scale = float((sv * np.array([1.0, d])).sum() / (a * a).sum())
-    scale = float(np.clip(scale, 0.85, 1.15))  # the user's distance varies only a little
+    scale = min(max(scale, 0.85), 1.15)  # the user's distance varies only a little
     return scale, rot, mu_d - scale * rot @ mu_s
 
 
@@ -165,7 +170,7 @@ def identify(markers: list[Marker], layout: ExpectedLayout) -> Identification:
     penalty = np.where(layout.visible, 0.0, OCCLUDED_PENALTY_PX)
     groups = []  # per colour: predicted marker indices, blob indices
     for colour in COLOUR_NAMES:
-        ei = np.array([k for k, c in enumerate(colours) if c == colour and k in _HAND])
+        ei = _HAND_BY_COLOUR[colour]
         oi = np.array([k for k, c in enumerate(obs_colour) if c == colour], int)
         if len(ei) and len(oi):
             groups.append((ei, oi))
@@ -222,7 +227,7 @@ def identify(markers: list[Marker], layout: ExpectedLayout) -> Identification:
             continue
         blob, dist = match[k]
         m = markers[blob]
-        q = float(np.clip(1.0 - (dist / gate) ** 2, 0.2, 1.0))
+        q = min(max(1.0 - (dist / gate) ** 2, 0.2), 1.0)  # a scalar: np.clip costs 5 µs
         others = np.sort(dists[k])
         if len(others) > 1 and others[1] <= max(AMBIGUITY_RATIO * others[0], others[0] + 3.0):
             notes.append(f"marker {name}: two {colours[k]} blobs about equally near")

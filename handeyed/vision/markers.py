@@ -66,7 +66,9 @@ def colour_masks(
     """Per marker colour, a uint8 mask (1 where the pixel is that colour) of the BGR ``image``."""
     import cv2
 
-    b, g, r = cv2.split(check_image(image))
+    image = check_image(image)
+    # Into planes allocated here: without them cv2.split takes a path 5× slower (≈ 0.2 ms).
+    b, g, r = cv2.split(image, [np.empty(image.shape[:2], np.uint8) for _ in range(3)])
     m, lvl = thresholds.margin, thresholds.level
 
     def dominant(main: np.ndarray, o1: np.ndarray, o2: np.ndarray) -> np.ndarray:
