@@ -116,17 +116,21 @@ class OutlineMap:
 
     ``edges`` (bool h×w) and ``near`` (bool h×w: within :data:`ON_EDGE_PX` of an edge pixel;
     for 1.5 px, one of its 8 neighbours or itself) cover the box whose top-left corner is ``origin``
-    (x, y) in the frame; ``points`` (E×2) are the edge pixels in frame coordinates.
+    (x, y) in the frame; ``points`` (E×2) are the edge pixels in frame coordinates. ``framed``
+    is ``near`` inside a border of one False pixel, flattened ((h+2)·(w+2)): a sample outside
+    the box, clipped onto that border, is near no edge.
     """
 
     edges: np.ndarray
     near: np.ndarray
     origin: np.ndarray
     points: np.ndarray
+    framed: np.ndarray
 
     @classmethod
     def empty(cls) -> OutlineMap:
-        return cls(np.zeros((1, 1), bool), np.zeros((1, 1), bool), np.zeros(2), np.zeros((0, 2)))
+        return cls(np.zeros((1, 1), bool), np.zeros((1, 1), bool), np.zeros(2), np.zeros((0, 2)),
+                   np.zeros(9, bool))  # fmt: skip
 
 
 def outline_map(image: np.ndarray, box: tuple[int, int, int, int]) -> OutlineMap:
@@ -142,23 +146,49 @@ def outline_map(image: np.ndarray, box: tuple[int, int, int, int]) -> OutlineMap
     if x1 - x0 < 16 or y1 - y0 < 16:
         return OutlineMap.empty()
     edges = edge_map(image[y0:y1, x0:x1], low=OUTLINE_LOW, high=OUTLINE_HIGH).edges
-    near = cv2.dilate(edges.view(np.uint8), _NEIGHBOURS).view(bool)
+    framed = cv2.copyMakeBorder(cv2.dilate(edges.view(np.uint8), _NEIGHBOURS), 1, 1, 1, 1,
+                                cv2.BORDER_CONSTANT, value=0).view(bool)  # fmt: skip
     found = cv2.findNonZero(edges.view(np.uint8))  # row by row, as np.nonzero: 9× faster
     points = np.zeros((0, 2)) if found is None else found.reshape(-1, 2) + (float(x0), float(y0))
-    return OutlineMap(edges, near, np.array([float(x0), float(y0)]), points)
+    return OutlineMap(edges, framed[1:-1, 1:-1], np.array([float(x0), float(y0)]), points,
+                      framed.ravel())  # fmt: skip
 
 
-def _coverage(outline: OutlineMap, lines_a: np.ndarray, lines_u: np.ndarray,
-              span: np.ndarray) -> np.ndarray:  # fmt: skip
-    """Fraction of each line (start ``lines_a`` …×2, unit ``lines_u``, length ``span``) that
-    runs on the edge map (samples within :data:`ON_EDGE_PX` of an edge pixel)."""
-    t = np.linspace(0.0, 1.0, LINE_SAMPLES)
-    pts = lines_a[..., None, :] + (span[..., None, None] * t[:, None]) * lines_u[..., None, :]
-    ij = np.round(pts - outline.origin).astype(np.intp)
+#: Where along a line its samples lie (fractions of its length).
+_SAMPLES_T = np.linspace(0.0, 1.0, LINE_SAMPLES)
+
+
+def _coverage(outline: OutlineMap, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Fraction of each line's samples (pixels: ``xs``, ``ys`` …×LINE_SAMPLES) that lie on the
+    edge map (within :data:`ON_EDGE_PX` of an edge pixel)."""
     h, w = outline.near.shape
-    inside = (ij[..., 0] >= 0) & (ij[..., 0] < w) & (ij[..., 1] >= 0) & (ij[..., 1] < h)
-    near = outline.near[np.clip(ij[..., 1], 0, h - 1), np.clip(ij[..., 0], 0, w - 1)]
-    return (near & inside).mean(axis=-1)
+    col = np.round(xs - outline.origin[0]).astype(np.intp)
+    row = np.round(ys - outline.origin[1]).astype(np.intp)
+    at = (np.clip(row, -1, h) + 1) * (w + 2) + (np.clip(col, -1, w) + 1)
+    return outline.framed[at].mean(axis=-1)
+
+
+def _edge_points_in(outline: OutlineMap, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The edge pixels (frame coordinates, in ``outline.points``' order) with ``lo <= p <= hi``
+    (both x and y): those of the edge map's rows and columns about the box, tested."""
+    import cv2
+
+    (x_lo, y_lo), (x_hi, y_hi) = lo.tolist(), hi.tolist()
+    if not all(map(math.isfinite, (x_lo, y_lo, x_hi, y_hi))):
+        return np.zeros((0, 2))
+    h, w = outline.edges.shape
+    ox, oy = outline.origin.tolist()
+    # One pixel of slack either side: the test below is the exact one.
+    c0, c1 = max(0, math.floor(x_lo - ox) - 1), min(w, math.ceil(x_hi - ox) + 2)
+    r0, r1 = max(0, math.floor(y_lo - oy) - 1), min(h, math.ceil(y_hi - oy) + 2)
+    found = None
+    if c1 > c0 and r1 > r0:
+        found = cv2.findNonZero(outline.edges[r0:r1, c0:c1].view(np.uint8))
+    if found is None:
+        return np.zeros((0, 2))
+    pts = found.reshape(-1, 2) + (c0 + ox, r0 + oy)
+    x, y = pts[:, 0], pts[:, 1]
+    return pts[(x >= x_lo) & (x <= x_hi) & (y >= y_lo) & (y <= y_hi)]
 
 
 def _fit_side(outline: OutlineMap, a: np.ndarray, u: np.ndarray, n: np.ndarray, offset: float,
@@ -170,9 +200,7 @@ def _fit_side(outline: OutlineMap, a: np.ndarray, u: np.ndarray, n: np.ndarray, 
     b = a + span * u + offset * n
     lo = np.minimum(a + offset * n, b) - LINE_PX - 1.0
     hi = np.maximum(a + offset * n, b) + LINE_PX + 1.0
-    pts = outline.points
-    box = (pts[:, 0] >= lo[0]) & (pts[:, 0] <= hi[0]) & (pts[:, 1] >= lo[1]) & (pts[:, 1] <= hi[1])
-    pts = pts[box]
+    pts = _edge_points_in(outline, lo, hi)
     rel = pts - a
     across = rel @ n - offset
     along = rel @ u
@@ -221,9 +249,13 @@ def find_link(
     off_l = shifts[None, :] + radius_px[:, None]  # C×S
     off_r = shifts[None, :] - radius_px[:, None]
     span_cs = np.broadcast_to(span[:, None], off_l.shape)
-    u_cs = np.broadcast_to(u[:, None, :], (*off_l.shape, 2))
-    left = _coverage(outline, a[:, None, :] + off_l[..., None] * n[:, None, :], u_cs, span_cs)
-    right = _coverage(outline, a[:, None, :] + off_r[..., None] * n[:, None, :], u_cs, span_cs)
+    # Both sides' lines (2×C×S starts) sampled along the candidate's direction (C×T), x and
+    # y apart: numpy's loops over a last axis of 2 cost more than the arithmetic.
+    off = np.stack([off_l, off_r])
+    xs, ys = (a[:, i][:, None] + off * n[:, i][:, None] for i in (0, 1))
+    along = span[:, None] * _SAMPLES_T[None, :]
+    left, right = _coverage(outline, xs[..., None] + (along * u[:, 0, None])[:, None, :],
+                            ys[..., None] + (along * u[:, 1, None])[:, None, :])  # fmt: skip
     # Candidates are ordered about the predicted direction (the middle one): far from it a
     # candidate must cover more edge to win (PRIOR_PER_DEG of coverage per degree).
     ang = np.arctan2(u[:, 1], u[:, 0])
