@@ -64,12 +64,35 @@ def colour_masks(
     image: np.ndarray, thresholds: ColourThresholds = DEFAULT_THRESHOLDS
 ) -> dict[str, np.ndarray]:
     """Per marker colour, a uint8 mask (1 where the pixel is that colour) of the BGR ``image``."""
+    image = check_image(image)
+    (x, y), boxed = _masks_in_box(image, thresholds)
+    masks = {}
+    for colour, mask in boxed.items():
+        masks[colour] = np.zeros(image.shape[:2], np.uint8)
+        masks[colour][y : y + mask.shape[0], x : x + mask.shape[1]] = mask
+    return masks
+
+
+def _masks_in_box(image: np.ndarray, thresholds: ColourThresholds,
+                  ) -> tuple[tuple[int, int], dict[str, np.ndarray]]:  # fmt: skip
+    """The colour masks of :func:`colour_masks` within the box of the frame outside which
+    none can be set, and the box's top-left corner (x, y): every colour's rule needs the
+    pixel's brightest plane at least ``level`` and ``margin`` above its darkest, which a
+    frame's background mostly is not (the masks' and the contours' cost is the box's area)."""
     import cv2
 
-    image = check_image(image)
     # Into planes allocated here: without them cv2.split takes a path 5× slower (≈ 0.2 ms).
-    b, g, r = cv2.split(image, [np.empty(image.shape[:2], np.uint8) for _ in range(3)])
+    planes = cv2.split(image, [np.empty(image.shape[:2], np.uint8) for _ in range(3)])
     m, lvl = thresholds.margin, thresholds.level
+    hi = cv2.max(cv2.max(planes[0], planes[1]), planes[2])
+    lo = cv2.min(cv2.min(planes[0], planes[1]), planes[2])
+    x, y, w, h = cv2.boundingRect(((cv2.subtract(hi, lo) >= m) & (hi >= lvl)).view(np.uint8))
+    if w == 0 or h == 0:
+        return (0, 0), {c: np.zeros((0, 0), np.uint8) for c in ("red", "green", "blue", "yellow")}
+    # One pixel more each side, inside the frame: a blob never touches the box's edge.
+    x0, y0 = max(0, x - 1), max(0, y - 1)
+    x1, y1 = min(image.shape[1], x + w + 1), min(image.shape[0], y + h + 1)
+    b, g, r = (p[y0:y1, x0:x1] for p in planes)
 
     def dominant(main: np.ndarray, o1: np.ndarray, o2: np.ndarray) -> np.ndarray:
         diff = cv2.subtract(main, cv2.max(o1, o2))  # saturating: never negative
@@ -80,7 +103,7 @@ def colour_masks(
         (cv2.subtract(low_rg, b) >= m) & (low_rg >= lvl)
         & (cv2.absdiff(r, g) <= thresholds.yellow_rg)
     ).view(np.uint8)  # fmt: skip
-    return {
+    return (x0, y0), {
         "red": dominant(r, g, b),
         "green": dominant(g, r, b),
         "blue": dominant(b, r, g),
@@ -122,15 +145,21 @@ def find_markers(
     lo, hi = thresholds.min_area * scale, thresholds.max_area * scale
     found: list[Marker] = []
     rejected: list[str] = []
-    for colour, mask in colour_masks(image, thresholds).items():
+    (ox, oy), masks = _masks_in_box(check_image(image), thresholds)
+    for colour, boxed in masks.items():
+        if boxed.size == 0:
+            continue
         # Outer contours find the blobs (fast on a sparse mask); the pixel moments of each
-        # blob's box give its exact area and centroid.
-        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        # blob's box give its exact area and centroid. Contours and boxes are in the frame's
+        # pixels, the mask ``boxed`` starts at (ox, oy).
+        contours, _ = cv2.findContours(boxed, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE,
+                                       offset=(ox, oy))  # fmt: skip
         for contour in contours:
             x, y, w, h = cv2.boundingRect(contour)
             if w * h < lo:
                 continue  # specks: noise, not worth a note
-            mom = cv2.moments(mask[y : y + h, x : x + w], binaryImage=True)
+            blob = boxed[y - oy : y - oy + h, x - ox : x - ox + w]
+            mom = cv2.moments(blob, binaryImage=True)
             area = float(mom["m00"])
             if area < lo:
                 continue
@@ -144,7 +173,7 @@ def find_markers(
                 rejected.append(f"{colour} blob at ({cx:.0f}, {cy:.0f}) not marker-shaped")
                 continue
             if marker_area and 1.6 * marker_area < area < 3.5 * marker_area:
-                pair = _split_pair(mask[y : y + h, x : x + w], x, y)
+                pair = _split_pair(blob, x, y)
                 if pair is not None:
                     found.extend(Marker(colour, px, py, a) for px, py, a in pair)
                     continue
