@@ -359,3 +359,28 @@ def test_the_outline_maps_near_edge_pixels_are_the_distance_transforms_within_on
     for om in (outline, speck_map):
         distance = cv2.distanceTransform((~om.edges).astype(np.uint8), cv2.DIST_L2, 5)
         assert np.array_equal(om.near, distance <= links.ON_EDGE_PX)
+
+
+def test_edge_points_in_a_box_and_line_coverage_match_a_whole_map_search() -> None:
+    """A side's edge pixels come from its box of the edge map, and samples off the map are
+    off every edge: the same as testing every edge pixel and every sample (the reference)."""
+    frame = SyntheticCamera(5).capture(named_pose("fist"), "side_radial")
+    outline = links.outline_map(frame.image, (200, 150, 460, 400))
+    pts = outline.points
+    assert len(pts) > 500
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        lo = rng.uniform(150, 480, 2)
+        hi = lo + rng.uniform(0, 80, 2)
+        inside = (pts[:, 0] >= lo[0]) & (pts[:, 0] <= hi[0]) & (pts[:, 1] >= lo[1])
+        inside &= pts[:, 1] <= hi[1]
+        assert np.array_equal(links._edge_points_in(outline, lo, hi), pts[inside])
+    assert len(links._edge_points_in(outline, np.array([np.nan, 0.0]), np.ones(2))) == 0
+    xs, ys = rng.uniform(150, 500, (2, 40, links.LINE_SAMPLES))  # partly off the map
+    h, w = outline.near.shape
+    col = np.round(xs - outline.origin[0]).astype(int)
+    row = np.round(ys - outline.origin[1]).astype(int)
+    on_map = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+    near = on_map & outline.near[row.clip(0, h - 1), col.clip(0, w - 1)]
+    assert 0 < on_map.mean() < 1
+    assert np.array_equal(links._coverage(outline, xs, ys), near.mean(axis=-1))

@@ -8,7 +8,7 @@ import pytest
 
 from handeyed.errors import VisionError
 from handeyed.vision.layout import COLOURS
-from handeyed.vision.markers import check_image, colour_masks, find_markers
+from handeyed.vision.markers import DEFAULT_THRESHOLDS, check_image, colour_masks, find_markers
 
 
 def _disc(img: np.ndarray, x: float, y: float, r: float, bgr: tuple[int, int, int]) -> None:
@@ -95,3 +95,37 @@ def test_two_touching_markers_are_split_when_the_marker_size_is_known():
 def test_bad_images_raise_vision_errors_that_say_why(image, message):
     with pytest.raises(VisionError, match=message):
         check_image(image)
+
+
+def _rule_masks(img: np.ndarray) -> dict[str, np.ndarray]:
+    """The module docstring's rules, pixel by pixel over the whole frame (the reference)."""
+    b, g, r = (img[..., k].astype(int) for k in range(3))
+    t = DEFAULT_THRESHOLDS
+    m, lvl = t.margin, t.level
+
+    def dominant(main: np.ndarray, o1: np.ndarray, o2: np.ndarray) -> np.ndarray:
+        return (main - np.maximum(o1, o2) >= m) & (main >= lvl)
+
+    low = np.minimum(r, g)
+    yellow = (low - b >= m) & (low >= lvl) & (np.abs(r - g) <= t.yellow_rg)
+    return {"red": dominant(r, g, b), "green": dominant(g, r, b), "blue": dominant(b, r, g),
+            "yellow": yellow}  # fmt: skip
+
+
+def test_masks_and_blobs_are_the_whole_frames_wherever_the_colours_lie():
+    """The rules run only inside the box of pixels that can hold a colour: the masks are
+    still the whole frame's, and blobs at the frame's corners and edges are found."""
+    rng = np.random.default_rng(7)
+    speckled = rng.integers(0, 256, (120, 160, 3)).astype(np.uint8)
+    corners = _grey()  # cut by the frame's edges: a quarter of each disc shows
+    for (x, y), colour in zip([(3, 3), (636, 3), (3, 476), (636, 476)], COLOURS, strict=True):
+        _disc(corners, x, y, 7, COLOURS[colour])
+    for img in (speckled, corners, _grey(60, 80)):
+        masks, reference = colour_masks(img), _rule_masks(img)
+        for colour in COLOURS:
+            assert masks[colour].shape == img.shape[:2] and masks[colour].dtype == np.uint8
+            assert np.array_equal(masks[colour] > 0, reference[colour]), colour
+    found, _ = find_markers(corners)
+    assert sorted(m.colour for m in found) == sorted(COLOURS)
+    assert all(m.x_px < 6 or m.x_px > 634 for m in found)
+    assert find_markers(_grey(60, 80)) == ([], [])
