@@ -80,6 +80,12 @@ def _fan_offsets(fan: float) -> np.ndarray:
     return offsets
 
 
+def _unit3(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """The 3-vector (x, y, z) scaled to unit length (unchanged if zero), in Python floats."""
+    n = math.sqrt(x * x + y * y + z * z)
+    return (x / n, y / n, z / n) if n > 0 else (x, y, z)
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     # np.cross costs ~40 µs of argument handling per call; the chain needs dozens per frame.
     a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
@@ -191,33 +197,41 @@ class FeatureExtractor:
         r_m = metacarpal_radius(finger) * self.length
         r_f = hand_model.LINK_RADIUS[finger] * self.length
         radii = [r_m, r_m] + [r_f] * (len(m) - 2)
-        joints: list[np.ndarray | None] = list(m)
+        # In Python floats (3-tuples): numpy's calls on 3-vectors cost more than the sums. A
+        # norm is summed in order, not by BLAS' dot: the centres move by ≲ 1e-14 mm.
+        ax, ay, az = axis.tolist()
+        marks = [None if p is None else tuple(p.tolist()) for p in m]
+        hints = [None if d is None else tuple(d.tolist()) for d in known or [None] * len(m)]
+        joints: list[tuple[float, float, float] | None] = list(marks)
         last = len(m) - 1
         for _ in range(OFFSET_PASSES):
-            dirs: list[np.ndarray | None] = []
+            dirs: list[tuple[float, float, float] | None] = []
             for k in range(last):
                 a, b = joints[k], joints[k + 1]
-                hint = known[k] if known is not None else None
-                dirs.append(hint if a is None or b is None else _unit(b - a))
-            normals = [None if d is None else _unit(_cross(axis, d)) for d in dirs]
-            new: list[np.ndarray | None] = []
-            for k, mk in enumerate(m):
+                dirs.append(hints[k] if a is None or b is None
+                            else _unit3(b[0] - a[0], b[1] - a[1], b[2] - a[2]))  # fmt: skip
+            normals = [None if d is None else  # axis × d
+                       _unit3(ay * d[2] - az * d[1], az * d[0] - ax * d[2], ax * d[1] - ay * d[0])
+                       for d in dirs]  # fmt: skip
+            new: list[tuple[float, float, float] | None] = []
+            for k, mk in enumerate(marks):
                 if mk is None:
                     new.append(None)
                     continue
                 if k == 0:
-                    b = normals[0]
+                    n = normals[0]
                 elif k == last:
-                    b = normals[last - 1]
+                    n = normals[last - 1]
                 else:
                     n_in, n_out = normals[k - 1], normals[k]
                     if n_in is not None and n_out is not None:
-                        b = _unit(n_in + n_out)
+                        n = _unit3(n_in[0] + n_out[0], n_in[1] + n_out[1], n_in[2] + n_out[2])
                     else:
-                        b = n_in if n_in is not None else n_out
-                new.append(mk if b is None else mk - radii[k] * b)
+                        n = n_in if n_in is not None else n_out
+                r = radii[k]
+                new.append(mk if n is None else (mk[0] - r * n[0], mk[1] - r * n[1], mk[2] - r * n[2]))
             joints = new
-        return joints
+        return [None if p is None else np.array(p) for p in joints]
 
     # --- fingertip from the edge map --------------------------------------------------------
 
