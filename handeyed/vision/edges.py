@@ -107,8 +107,9 @@ def hysteresis(strength: np.ndarray, low: float, high: float) -> np.ndarray:
         raise ValueError(f"hysteresis needs 0 <= low <= high, got low={low}, high={high}")
     weak = strength >= low if low > 0 else (strength >= low) & (strength > 0)
     # Wu's scan (SAUF): a fifth faster than the default here; components are components.
-    n, labels = cv2.connectedComponentsWithAlgorithm(weak.view(np.uint8), 8, cv2.CV_32S,
-                                                     cv2.CCL_SAUF)  # fmt: skip
+    n, found = cv2.connectedComponentsWithAlgorithm(weak.view(np.uint8), 8, cv2.CV_32S,
+                                                    cv2.CCL_SAUF)  # fmt: skip
+    labels: np.ndarray = np.asarray(found)
     keep = np.zeros(n, bool)
     keep[labels[strength >= high]] = True
     keep[0] = False  # label 0 is "not a crossing"

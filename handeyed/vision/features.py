@@ -229,7 +229,9 @@ class FeatureExtractor:
                     else:
                         n = n_in if n_in is not None else n_out
                 r = radii[k]
-                new.append(mk if n is None else (mk[0] - r * n[0], mk[1] - r * n[1], mk[2] - r * n[2]))
+                new.append(
+                    mk if n is None else (mk[0] - r * n[0], mk[1] - r * n[1], mk[2] - r * n[2])
+                )
             joints = new
         return [None if p is None else np.array(p) for p in joints]
 
@@ -260,8 +262,11 @@ class FeatureExtractor:
         iy = np.clip(np.round(ys).astype(int) - y0, 0, y1 - y0 - 1)
         hit = edges[iy, ix]
         # A disc that does not reach the samples' box cannot hide any of them.
-        discs = [(c, r) for c, r in skip
-                 if reach[0] - r <= c[0] <= reach[1] + r and reach[2] - r <= c[1] <= reach[3] + r]
+        discs = [
+            (c, r)
+            for c, r in skip
+            if reach[0] - r <= c[0] <= reach[1] + r and reach[2] - r <= c[1] <= reach[3] + r
+        ]
         if discs:
             # Only the samples on an edge can be hidden: a few percent of them.
             rows, cols = np.nonzero(hit)
