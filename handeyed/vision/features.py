@@ -80,6 +80,12 @@ def _fan_offsets(fan: float) -> np.ndarray:
     return offsets
 
 
+def _unit3(x: float, y: float, z: float) -> tuple[float, float, float]:
+    """The 3-vector (x, y, z) scaled to unit length (unchanged if zero), in Python floats."""
+    n = math.sqrt(x * x + y * y + z * z)
+    return (x / n, y / n, z / n) if n > 0 else (x, y, z)
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     # np.cross costs ~40 µs of argument handling per call; the chain needs dozens per frame.
     a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
@@ -123,6 +129,7 @@ class FeatureExtractor:
         #: finger → (metacarpal point, MCP joint centre), right frame, from its chain's markers.
         self._metacarpals: dict[str, tuple[np.ndarray | None, np.ndarray | None]] = {}
         self._outline: dict[str, links.OutlineMap] = {}
+        self._shift: np.ndarray | None = None
 
     # --- geometry helpers ------------------------------------------------------------------
 
@@ -159,7 +166,7 @@ class FeatureExtractor:
         return _unit(_cross(meta_dir, self.axes[finger][1]))
 
     def _quality(self, names: tuple[str, ...]) -> float:
-        return float(np.prod([self.ident.quality[n] for n in names]))
+        return float(math.prod(self.ident.quality[n] for n in names))
 
     def _missing_reason(self, names: tuple[str, ...]) -> str | None:
         gone = [n for n in names if n not in self.ident.points]
@@ -169,7 +176,7 @@ class FeatureExtractor:
 
     def _set(self, joint: str, value: float, conf: float) -> None:
         self.out.angles[joint] = float(value)
-        self.out.confidence[joint] = float(np.clip(conf, 0.0, 1.0))
+        self.out.confidence[joint] = float(min(max(conf, 0.0), 1.0))
 
     def _skip(self, joint: str, reason: str) -> None:
         self.out.unmeasured[joint] = reason
@@ -190,33 +197,43 @@ class FeatureExtractor:
         r_m = metacarpal_radius(finger) * self.length
         r_f = hand_model.LINK_RADIUS[finger] * self.length
         radii = [r_m, r_m] + [r_f] * (len(m) - 2)
-        joints: list[np.ndarray | None] = list(m)
+        # In Python floats (3-tuples): numpy's calls on 3-vectors cost more than the sums. A
+        # norm is summed in order, not by BLAS' dot: the centres move by ≲ 1e-14 mm.
+        ax, ay, az = axis.tolist()
+        marks = [None if p is None else tuple(p.tolist()) for p in m]
+        hints = [None if d is None else tuple(d.tolist()) for d in known or [None] * len(m)]
+        joints: list[tuple[float, float, float] | None] = list(marks)
         last = len(m) - 1
         for _ in range(OFFSET_PASSES):
-            dirs: list[np.ndarray | None] = []
+            dirs: list[tuple[float, float, float] | None] = []
             for k in range(last):
                 a, b = joints[k], joints[k + 1]
-                hint = known[k] if known is not None else None
-                dirs.append(hint if a is None or b is None else _unit(b - a))
-            normals = [None if d is None else _unit(_cross(axis, d)) for d in dirs]
-            new: list[np.ndarray | None] = []
-            for k, mk in enumerate(m):
+                dirs.append(hints[k] if a is None or b is None
+                            else _unit3(b[0] - a[0], b[1] - a[1], b[2] - a[2]))  # fmt: skip
+            normals = [None if d is None else  # axis × d
+                       _unit3(ay * d[2] - az * d[1], az * d[0] - ax * d[2], ax * d[1] - ay * d[0])
+                       for d in dirs]  # fmt: skip
+            new: list[tuple[float, float, float] | None] = []
+            for k, mk in enumerate(marks):
                 if mk is None:
                     new.append(None)
                     continue
                 if k == 0:
-                    b = normals[0]
+                    n = normals[0]
                 elif k == last:
-                    b = normals[last - 1]
+                    n = normals[last - 1]
                 else:
                     n_in, n_out = normals[k - 1], normals[k]
                     if n_in is not None and n_out is not None:
-                        b = _unit(n_in + n_out)
+                        n = _unit3(n_in[0] + n_out[0], n_in[1] + n_out[1], n_in[2] + n_out[2])
                     else:
-                        b = n_in if n_in is not None else n_out
-                new.append(mk if b is None else mk - radii[k] * b)
+                        n = n_in if n_in is not None else n_out
+                r = radii[k]
+                new.append(
+                    mk if n is None else (mk[0] - r * n[0], mk[1] - r * n[1], mk[2] - r * n[2])
+                )
             joints = new
-        return joints
+        return [None if p is None else np.array(p) for p in joints]
 
     # --- fingertip from the edge map --------------------------------------------------------
 
@@ -234,22 +251,30 @@ class FeatureExtractor:
         steps = np.arange(2.0, reach_px, 0.7)
         xs = start_uv[0] + np.cos(ang)[:, None] * steps[None, :]
         ys = start_uv[1] + np.sin(ang)[:, None] * steps[None, :]
+        reach = (xs.min(), xs.max(), ys.min(), ys.max())  # the samples, unclipped
         # Edges only where the rays go (plus the kernel's reach), not the whole frame.
-        x0, x1 = int(max(0, xs.min() - 6)), int(min(w, xs.max() + 7))
-        y0, y1 = int(max(0, ys.min() - 6)), int(min(h, ys.max() + 7))
+        x0, x1 = int(max(0, reach[0] - 6)), int(min(w, reach[1] + 7))
+        y0, y1 = int(max(0, reach[2] - 6)), int(min(h, reach[3] + 7))
         if x1 - x0 < 12 or y1 - y0 < 12:
             return None
         edges = edge_map(self.image[y0:y1, x0:x1]).edges
         ix = np.clip(np.round(xs).astype(int) - x0, 0, x1 - x0 - 1)
         iy = np.clip(np.round(ys).astype(int) - y0, 0, y1 - y0 - 1)
         hit = edges[iy, ix]
-        reach = (xs.min(), xs.max(), ys.min(), ys.max())  # the samples, unclipped
-        for centre, radius in skip:
-            # A disc that does not reach the samples' box cannot hide any of them.
-            if (reach[0] - radius <= centre[0] <= reach[1] + radius) and (
-                reach[2] - radius <= centre[1] <= reach[3] + radius
-            ):
-                hit &= np.hypot(xs - centre[0], ys - centre[1]) > radius
+        # A disc that does not reach the samples' box cannot hide any of them.
+        discs = [
+            (c, r)
+            for c, r in skip
+            if reach[0] - r <= c[0] <= reach[1] + r and reach[2] - r <= c[1] <= reach[3] + r
+        ]
+        if discs:
+            # Only the samples on an edge can be hidden: a few percent of them.
+            rows, cols = np.nonzero(hit)
+            px, py = xs[rows, cols], ys[rows, cols]
+            hidden = np.zeros(len(rows), bool)
+            for centre, radius in discs:
+                hidden |= ~(np.hypot(px - centre[0], py - centre[1]) > radius)
+            hit[rows[hidden], cols[hidden]] = False
         any_hit = hit.any(axis=1)
         if not any_hit.any():
             return None
@@ -355,24 +380,29 @@ class FeatureExtractor:
         self._link_lengths(finger, pts, tip)
         measured: list[np.ndarray | None] = [None] * (len(names) - 1)
         if self.outlines and any(j in self.out.unmeasured for j in joints):
-            measured = self._outline_chain(finger, joints, pts, axis, through, view_factor)
+            measured = self._outline_chain(finger, joints, m, pts, axis, through, view_factor)
         # The metacarpal line (palm arch): knuckle centres with every link's direction known,
         # measured or else prompted (a curled MCP's marker sits on the bisector: taking it
-        # straight above the joint put the centre 5 mm off).
-        prompted = self._prompted_dirs(finger)
-        known = [d if d is not None else p for d, p in zip(measured, prompted, strict=True)]
-        arch = self._joints_from_markers(finger, m, axis, known=known)
+        # straight above the joint put the centre 5 mm off). With every marker seen, each
+        # link's direction is its markers' own and the centres are those found above.
+        arch = pts
+        if any(p is None for p in m):
+            prompted = self._prompted_dirs(finger)
+            known = [d if d is not None else p for d, p in zip(measured, prompted, strict=True)]
+            arch = self._joints_from_markers(finger, m, axis, known=known)
         self._metacarpals[finger] = (arch[0], arch[1])
 
     # --- curled fingers from the phalanges' outlines (links.py) --------------------------------
 
     def _marker_shift(self) -> np.ndarray:
-        """Median displacement (pixels) of the identified markers from their prediction."""
-        names = [n for n in self.ident.points if n in HAND_MARKERS]  # the cuff turns apart
-        if not names:
-            return np.zeros(2)
-        k = [MARKER_NAMES.index(n) for n in names]
-        return np.median(self._uv(tuple(names)) - self.layout.uv[k], axis=0)
+        """Median displacement (pixels) of the identified markers from their prediction
+        (computed once a frame)."""
+        if self._shift is None:
+            names = [n for n in self.ident.points if n in HAND_MARKERS]  # the cuff turns apart
+            k = [MARKER_NAMES.index(n) for n in names]
+            self._shift = (np.median(self._uv(tuple(names)) - self.layout.uv[k], axis=0)
+                           if names else np.zeros(2))  # fmt: skip
+        return self._shift
 
     def _outline_map(self, finger: str) -> links.OutlineMap:
         """The outline edge map around ``finger``'s chain, computed once a frame when first
@@ -404,8 +434,8 @@ class FeatureExtractor:
         chain = [self._to_right(pts[n]) for n in hand_model.CHAIN_POINTS[finger]]
         return [_unit(chain[k + 1] - chain[k]) for k in range(len(chain) - 1)]
 
-    def _outline_chain(self, finger: str, joints: tuple[str, ...], pts: list[np.ndarray | None],
-                       axis: np.ndarray, through: np.ndarray,
+    def _outline_chain(self, finger: str, joints: tuple[str, ...], m: list[np.ndarray | None],
+                       pts: list[np.ndarray | None], axis: np.ndarray, through: np.ndarray,
                        view_factor: float) -> list[np.ndarray | None]:  # fmt: skip
         """Joints the markers left unmeasured, from the links' parallel outline edges; returns
         the link directions the outlines measured (None for the others).
@@ -415,9 +445,9 @@ class FeatureExtractor:
         MCP joint; a joint angle needs both its links. Once the outlines have given the
         missing links, the markers' joint centres are placed again with those directions (a
         knuckle marker sits on the bisector of *both* its links: with only one known, a curled
-        MCP's centre was 5 mm off and the metacarpal's direction 4° off).
+        MCP's centre was 5 mm off and the metacarpal's direction 4° off). ``m`` are the
+        markers on the flexion plane, ``pts`` the joint centres placed from them.
         """
-        m = self._markers_on_plane(finger, axis, through)
         names = FINGER_MARKERS[finger]
         lengths = [x * self.length for x in hand_model.LINK_LENGTHS[finger]]
         r_f = hand_model.LINK_RADIUS[finger] * self.length
