@@ -64,6 +64,9 @@ ARCH_MARGIN = float(np.radians(8.0))
 #: A blob this many times a marker's expected area (foreshortened) is two markers merged: its
 #: centroid is not the marker's, so the wrist's palm reference leaves it out.
 MERGED_AREA = 1.6
+#: An outline link that started at a PIP or DIP marker's joint centre is searched again from
+#: the centre placed with the outline's direction when the two are this far apart (mm).
+RESTART_MM = 1.0
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -415,20 +418,13 @@ class FeatureExtractor:
         chain = [self._to_right(pts[n]) for n in hand_model.CHAIN_POINTS[finger]]
         return [_unit(chain[k + 1] - chain[k]) for k in range(len(chain) - 1)]
 
-    def _outline_chain(self, finger: str, joints: tuple[str, ...], m: list[np.ndarray | None],
-                       pts: list[np.ndarray | None], axis: np.ndarray, through: np.ndarray,
-                       view_factor: float) -> list[np.ndarray | None]:  # fmt: skip
-        """Joints the markers left unmeasured, from the links' parallel outline edges; returns
-        the link directions the outlines measured (None for the others).
-
-        Each link's direction comes from its two markers when both are seen, otherwise from
-        its outline (:func:`handeyed.vision.links.follow_link`), following the chain from the
-        MCP joint; a joint angle needs both its links. Once the outlines have given the
-        missing links, the markers' joint centres are placed again with those directions (a
-        knuckle marker sits on the bisector of *both* its links: with only one known, a curled
-        MCP's centre was 5 mm off and the metacarpal's direction 4° off). ``m`` are the
-        markers on the flexion plane, ``pts`` the joint centres placed from them.
-        """
+    def _follow_outlines(
+        self, finger: str, joints: tuple[str, ...], pts: list[np.ndarray | None],
+        axis: np.ndarray, through: np.ndarray,
+    ) -> tuple[list[np.ndarray | None], list[float], list[str], set[int]]:  # fmt: skip
+        """One pass along the chain from the joint centres ``pts``: each link's direction
+        (right frame) and confidence, why a link was not measured, and which links came from
+        their outlines."""
         names = FINGER_MARKERS[finger]
         lengths = [x * self.length for x in hand_model.LINK_LENGTHS[finger]]
         r_f = hand_model.LINK_RADIUS[finger] * self.length
@@ -476,9 +472,40 @@ class FeatureExtractor:
                 continue
             dirs[k], conf[k], start = found.direction, found.confidence, found.end
             from_outline.add(k)
+        return dirs, conf, why, from_outline
+
+    def _outline_chain(self, finger: str, joints: tuple[str, ...], m: list[np.ndarray | None],
+                       pts: list[np.ndarray | None], axis: np.ndarray, through: np.ndarray,
+                       view_factor: float) -> list[np.ndarray | None]:  # fmt: skip
+        """Joints the markers left unmeasured, from the links' parallel outline edges; returns
+        the link directions the outlines measured (None for the others).
+
+        Each link's direction comes from its two markers when both are seen, otherwise from
+        its outline (:func:`handeyed.vision.links.follow_link`), following the chain from the
+        MCP joint; a joint angle needs both its links. Once the outlines have given the
+        missing links, the markers' joint centres are placed again with those directions (a
+        knuckle marker sits on the bisector of *both* its links: with only one known, a curled
+        MCP's centre was 5 mm off and the metacarpal's direction 4° off). ``m`` are the
+        markers on the flexion plane, ``pts`` the joint centres placed from them.
+        """
+        dirs, conf, why, from_outline = self._follow_outlines(finger, joints, pts, axis, through)
         if from_outline:
-            pts = self._joints_from_markers(finger, m, axis, known=dirs)
-            for k in range(n_links):
+            placed = self._joints_from_markers(finger, m, axis, known=dirs)
+            # A PIP or DIP marker whose next link's marker is hidden had its centre placed
+            # with the link before alone (6 mm off at a 95° PIP), and the next link's outline
+            # search started there: it read a hooked finger's PIP 9° high and its DIP 9° low.
+            # From the centre placed with both links the search is run again (links before
+            # the PIP start where they did, so they are found as before).
+            restart = pts[:2] + placed[2:]
+            if any(k >= 2 and pts[k] is not None and placed[k] is not None
+                   and float(np.linalg.norm(placed[k] - pts[k])) > RESTART_MM  # type: ignore[operator]
+                   for k in from_outline):  # fmt: skip
+                again = self._follow_outlines(finger, joints, restart, axis, through)
+                if again[3] >= from_outline:  # never loses a link the first pass found
+                    dirs, conf, why, from_outline = again
+                    placed = self._joints_from_markers(finger, m, axis, known=dirs)
+            pts = placed
+            for k in range(len(dirs)):
                 if k not in from_outline and pts[k] is not None and pts[k + 1] is not None:
                     dirs[k] = _unit(pts[k + 1] - pts[k])  # type: ignore[operator]
         for k, joint in enumerate(joints, start=1):
