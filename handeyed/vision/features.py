@@ -67,6 +67,12 @@ MERGED_AREA = 1.6
 #: An outline link that started at a PIP or DIP marker's joint centre is searched again from
 #: the centre placed with the outline's direction when the two are this far apart (mm).
 RESTART_MM = 1.0
+#: Searched again from a PIP centre, a middle phalanx whose outline axis passes this far from
+#: it (mm) gives no PIP label, and a nearer miss a proportionally weaker one (the phalanx' axis
+#: runs through its joint centres; on curled side views 4 of the 11 PIP links that missed by
+#: more than 1.5 mm were over 5° off, 19 of the 91 nearer ones). Not applied to the DIP: there
+#: it only removed good labels.
+AXIS_MISS_MM = 2.0
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -420,11 +426,15 @@ class FeatureExtractor:
 
     def _follow_outlines(
         self, finger: str, joints: tuple[str, ...], pts: list[np.ndarray | None],
-        axis: np.ndarray, through: np.ndarray,
-    ) -> tuple[list[np.ndarray | None], list[float], list[str], set[int]]:  # fmt: skip
+        axis: np.ndarray, through: np.ndarray, centred: bool = False,
+    ) -> tuple[list[np.ndarray | None], list[float], list[str], set[int], list[float]]:  # fmt: skip
         """One pass along the chain from the joint centres ``pts``: each link's direction
-        (right frame) and confidence, why a link was not measured, and which links came from
-        their outlines."""
+        (right frame) and confidence, why a link was not measured, which links came from
+        their outlines, and how far the joint at each link's start is trusted (0..1).
+
+        ``centred``: the PIP/DIP centres in ``pts`` were placed with both their links, so a
+        link's axis must pass through the centre it starts at: where its outline misses the
+        centre, the joint there is trusted the less (not at all at :data:`AXIS_MISS_MM`)."""
         names = FINGER_MARKERS[finger]
         lengths = [x * self.length for x in hand_model.LINK_LENGTHS[finger]]
         r_f = hand_model.LINK_RADIUS[finger] * self.length
@@ -433,6 +443,7 @@ class FeatureExtractor:
         dirs: list[np.ndarray | None] = [None] * n_links
         conf: list[float] = [0.0] * n_links
         why: list[str] = [""] * n_links
+        trust: list[float] = [1.0] * n_links
         if pts[0] is not None and pts[1] is not None:
             dirs[0], conf[0] = _unit(pts[1] - pts[0]), self._quality(names[:2])
         else:
@@ -470,9 +481,13 @@ class FeatureExtractor:
                 why[k] = f"no parallel outline edges for {finger} link {k}"
                 start = None
                 continue
-            dirs[k], conf[k], start = found.direction, found.confidence, found.end
+            dirs[k], conf[k] = found.direction, found.confidence
+            if centred and k == 2 and begin is not None:
+                miss = float(np.linalg.norm(found.start - begin))
+                trust[k] = max(0.0, 1.0 - miss / AXIS_MISS_MM)
+            start = found.end
             from_outline.add(k)
-        return dirs, conf, why, from_outline
+        return dirs, conf, why, from_outline, trust
 
     def _outline_chain(self, finger: str, joints: tuple[str, ...], m: list[np.ndarray | None],
                        pts: list[np.ndarray | None], axis: np.ndarray, through: np.ndarray,
@@ -488,7 +503,9 @@ class FeatureExtractor:
         MCP's centre was 5 mm off and the metacarpal's direction 4° off). ``m`` are the
         markers on the flexion plane, ``pts`` the joint centres placed from them.
         """
-        dirs, conf, why, from_outline = self._follow_outlines(finger, joints, pts, axis, through)
+        dirs, conf, why, from_outline, trust = self._follow_outlines(
+            finger, joints, pts, axis, through
+        )
         if from_outline:
             placed = self._joints_from_markers(finger, m, axis, known=dirs)
             # A PIP or DIP marker whose next link's marker is hidden had its centre placed
@@ -500,9 +517,9 @@ class FeatureExtractor:
             if any(k >= 2 and pts[k] is not None and placed[k] is not None
                    and float(np.linalg.norm(placed[k] - pts[k])) > RESTART_MM  # type: ignore[operator]
                    for k in from_outline):  # fmt: skip
-                again = self._follow_outlines(finger, joints, restart, axis, through)
+                again = self._follow_outlines(finger, joints, restart, axis, through, True)
                 if again[3] >= from_outline:  # never loses a link the first pass found
-                    dirs, conf, why, from_outline = again
+                    dirs, conf, why, from_outline, trust = again
                     placed = self._joints_from_markers(finger, m, axis, known=dirs)
             pts = placed
             for k in range(len(dirs)):
@@ -516,7 +533,7 @@ class FeatureExtractor:
                 reason = why[k] or why[k - 1] or "its links' markers are missing"
                 self.out.unmeasured[joint] += f"; outline: {reason}"
                 continue
-            c = conf[k - 1] * conf[k] * view_factor
+            c = conf[k - 1] * conf[k] * trust[k] * view_factor
             if c < links.MIN_CONFIDENCE:
                 self.out.unmeasured[joint] += (
                     f"; outline: too weak to be a label (confidence {c:.2f} < "
