@@ -11,6 +11,10 @@ Stated, on frames of the synthetic renderer:
   rendered exactly (measured 2.8°), <= 5.5° held by the synthetic user (2.5° hand turn per
   axis, 3° per joint; measured 4.0°: the turned hand tilts the flexion plane the outline is
   back-projected onto);
+* a hooked finger (MCP 5°, PIP 95°, side_ulnar, rendered exactly), whose DIP marker is hidden
+  so its PIP centre is placed from the PIP marker: ring PIP and DIP from the outlines within
+  3° (measured +1.3° and -1.1°; +9.0° and -9.4° when the middle phalanx was searched from the
+  centre placed with the proximal link alone, 6 mm off);
 * palm arch (ring and pinky CMC against the middle metacarpal, side_ulnar): RMS <= 1° rendered
   exactly (measured 0.4°), <= 3° held (measured 2.0°);
 * thumb TM abduction from the back and thumb views together: RMS at least 25% lower than the
@@ -143,6 +147,19 @@ def test_outlines_label_curled_mcp_joints_the_markers_cannot():
     assert len(exact) >= 6 and len(held) >= 6
     assert _rms(exact) <= 3.5, np.round(exact, 1)
     assert _rms(held) <= 5.5, np.round(held, 1)
+
+
+def test_a_hooked_fingers_pip_and_dip_from_the_pip_centre_placed_with_both_links():
+    camera = SyntheticCamera(seed=7)
+    frame = camera.capture(_flexion(5, 95), "side_ulnar", exact=True)
+    joints = ("ring_pip", "ring_dip")
+    markers_only = measure(frame.image, "side_ulnar", prompt=frame.prompt, outlines=False)
+    assert not set(joints) & set(markers_only.angles)  # the outlines' labels
+    result = measure(frame.image, "side_ulnar", prompt=frame.prompt)
+    errors = {j: float(np.degrees(result.angles[j] - frame.truth[J[j]]))
+              for j in joints if j in result.angles}  # fmt: skip
+    assert set(errors) == set(joints), result.unmeasured
+    assert all(abs(e) <= 3.0 for e in errors.values()), errors
 
 
 def test_outline_labels_say_why_when_they_cannot():
