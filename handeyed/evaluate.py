@@ -298,9 +298,7 @@ def rescore(directory: str | Path, *, held_out: int | None = None,
     fit, models = _fit_and_score(session, subject, model, seed, n, stills, progress)
     extras: dict[str, Any] = {}
     if not stills:
-        # what the guidance did is the run's (a run kept before "unlabelled" existed has none)
-        extras = {k: before[k] for k in ("user_time_s", "labels", "latency_ms", "segments",
-                                         "unlabelled") if k in before}  # fmt: skip
+        extras = {k: before[k] for k in ("user_time_s", "labels", "latency_ms", "segments")}
         extras["latency_ms"] = {**before["latency_ms"], "estimated": (
             round(fit.latency.latency_s * 1e3, 2) if fit.latency else None)}  # fmt: skip
         if "redo" in before and (root / "redo").is_dir():
@@ -420,7 +418,6 @@ def _video_extras(run: Any, estimate: LatencyEstimate | None) -> dict[str, Any]:
             "glove_stamp": round(run.glove_delay_s * 1e3, 2),
         },
         "segments": run.takes,
-        "unlabelled": [run.plan.unlabelled[j].to_json() for j in sorted(run.plan.unlabelled)],
     }
 
 

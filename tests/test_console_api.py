@@ -329,7 +329,6 @@ async def test_a_segments_animated_prompt_is_served_and_bad_requests_are_refused
             assert started["remaining"] == [s.name for s in default_script()[:2]]
             assert started["next_segment"]["prompt"] == default_script()[0].prompt
             assert started["used_s"] == 0 and started["budget_s"] == 60.0
-            assert started["unlabelled"] == []  # no range found that no view labels, yet
             # a capture with a still pose's fields is refused, the session stays open
             async with http.post(f"{base}/api/control/calibrate/capture",
                                  json={"pose": "flat"}) as r:  # fmt: skip

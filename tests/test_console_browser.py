@@ -259,8 +259,6 @@ def test_a_short_video_calibration_by_clicks_follows_the_animation_to_an_active_
         assert take["segment"] == segment["name"] and take["frames"] > 0
         line = c.page.text_content("#cal-history li")
         assert f"{take['labelled']} of {take['frames']} frames labelled" in line
-        for note in take["unlabelled"]:  # a range no view labels: said, not played again
-            assert f"not played again: {note}" in line
         if take["again"]:  # the guidance repeats it: the page says why, beside its prompt
             c.page.wait_for_selector("#cal-why:not([hidden])")
             assert take["why"] in c.page.text_content("#cal-why")

@@ -383,11 +383,6 @@ def test_report_text_names_joints_models_exclusions_and_dead_sensors():
         assert f"#{capture}:" in text
     assert "wrist_yaw: did not move" in text
     assert "wrist_yaw: paper sensor wrist_yaw faulty: implied by wrist_pitch" in text
-    assert "Ranges no view labels" not in text  # not a video session's
-    note = "pinky_dip: labels up to 37° of 67°; no view labels it further"
-    assert f"Ranges no view labels (not played again): 1\n  {note}\n" in format_report(
-        result, None, [note]
-    )
 
 
 def test_plot_report_writes_a_readable_png(tmp_path, curved_fit):

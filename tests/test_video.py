@@ -280,10 +280,6 @@ def _frames(view: str, n: int, joints: dict[str, tuple[float, float]]) -> list[F
     return out
 
 
-#: The palm arch as the ulnar curl sweeps it, labelled whole (degrees).
-_ARCH = {"ring_cmc": (0, 12), "pinky_cmc": (0, 20)}
-
-
 def test_guidance_repeats_a_segment_whose_finger_was_hidden_and_says_why():
     script = default_script()
     spread = next(s for s in script if s.name == "spread")
@@ -302,31 +298,22 @@ def test_guidance_repeats_a_segment_whose_finger_was_hidden_and_says_why():
 
 def test_guidance_asks_for_the_range_and_stays_within_the_budget():
     script = default_script()
-    radial, ulnar = script[0], script[1]
+    curl = script[0]
+    plan = Plan(script, budget_s=script_duration_s(script) + MIN_REPEAT_S - 0.1)
     narrow = {f"{f}_{j}": (0, 30) for f in ("index", "middle", "ring", "pinky")
               for j in ("mcp", "pip", "dip")}  # fmt: skip
-
-    def after_both(plan, tail_s=0.0):
-        # the thumb side's curl first: what it lacks waits for the little finger's side
-        assert (
-            plan.after(radial, _frames("side_radial", 200, narrow), radial.duration_s + tail_s)
-            is None
-        )
-        return plan.after(
-            ulnar, _frames("side_ulnar", 200, narrow | _ARCH), ulnar.duration_s + tail_s
-        )
-
-    tight = Plan(script, budget_s=script_duration_s(script) + MIN_REPEAT_S - 0.1)
-    assert after_both(tight) is None  # no time left for it
+    assert plan.after(curl, _frames("side_radial", 200, narrow)) is None  # no time left for it
     roomy = Plan(script)
-    again = after_both(roomy)
+    again = roomy.after(curl, _frames("side_radial", 200, narrow))
     assert again is not None and "only seen between 1° and 29°" in again.why, again.why
     # each segment takes longer than its motion (the camera's tail, storing): a repeat that
     # would fit by the motions alone but not with what every segment to come adds, is not made
     tail_s = 0.4
     budget = script_duration_s(script) + MIN_REPEAT_S + tail_s * len(script) / 2
-    assert after_both(Plan(script, budget_s=budget), tail_s) is None
-    assert after_both(Plan(script, budget_s=budget)) is not None
+    late = Plan(script, budget_s=budget)
+    assert late.after(curl, _frames("side_radial", 200, narrow), curl.duration_s + tail_s) is None
+    on_time = Plan(script, budget_s=budget)
+    assert on_time.after(curl, _frames("side_radial", 200, narrow), curl.duration_s) is not None
 
 
 # --- bad frames ------------------------------------------------------------------------------
@@ -522,8 +509,6 @@ def test_a_video_calibration_on_a_running_daemon_keeps_the_stream_gap_free(zenoh
     run, samples, status = cal.run, cal.samples, cal.status
     out = run.stdout
     assert "video calibration" in out and "frames labelled" in out and "camera latency:" in out
-    # the fit report lists the ranges no view labels (the guidance did not play them again)
-    assert "Ranges no view labels (not played again):" in out
     profile = Profile.load(tmp_path / "vera.json")
     assert status["calibration"]["id"] == profile.id
     # The camera, the vision workers, the disk and the fit never held up the stream.
@@ -549,13 +534,8 @@ def test_guidance_does_not_repeat_for_joints_the_glove_cannot_sense():
     labelled = {f"{f}_{j}": (0, hi) for f in ("index", "middle", "ring", "pinky")
                 for j, hi in (("mcp", 90), ("pip", 100))}  # fmt: skip
     labelled |= {f"{f}_dip": (0, 20) for f in ("index", "middle", "ring", "pinky")}
+    frames = _frames("side_radial", 200, labelled)
     assert "dip" not in "".join(sensed_joints("cg2-18")) and "index_dip" in sensed_joints("cg2-22")
-    ulnar = script[1]
-
-    def after_both(plan):  # the thumb side's curl's DIPs wait for the little finger's side
-        assert plan.after(curl, _frames("side_radial", 200, labelled)) is None
-        return plan.after(ulnar, _frames("side_ulnar", 200, labelled | _ARCH))
-
-    assert after_both(Plan(script, sensed=sensed_joints("cg2-18"))) is None
-    again = after_both(Plan(script, sensed=sensed_joints("cg2-22")))
+    assert Plan(script, sensed=sensed_joints("cg2-18")).after(curl, frames) is None
+    again = Plan(script, sensed=sensed_joints("cg2-22")).after(curl, frames)
     assert again is not None and "end joint" in again.why

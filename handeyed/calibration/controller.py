@@ -173,7 +173,6 @@ class CalibrationController:
             "used_s": round(self.plan.used_s, 3),
             "budget_s": self.plan.budget_s,
             "labels": self.plan.labels_json(),
-            "unlabelled": [self.plan.unlabelled[j].to_json() for j in sorted(self.plan.unlabelled)],
         }
 
     async def start(self, body: dict[str, Any]) -> dict[str, Any]:
@@ -431,16 +430,12 @@ class CalibrationController:
             records = [r for r in tap.since(start_ns - MARGIN_NS) if r.t_ns <= end_ns + MARGIN_NS]
             take = SegmentTake(segment, start_ns, labels, records, counters, keys)
             await asyncio.to_thread(store_take, session, take)
-            noted = set(self.plan.unlabelled)
-            again = self.plan.after(segment, labels, time.monotonic() - began, start_ns=start_ns)
-            unlabelled = [u.line() for j, u in sorted(self.plan.unlabelled.items())
-                          if j not in noted]  # fmt: skip
+            again = self.plan.after(segment, labels, time.monotonic() - began)
         summary = take.summary()
         log.info("recorded %s (%s): %d of %d frames labelled", segment.name, segment.view,
                  summary["labelled"], summary["frames"])  # fmt: skip
         return {**summary, "again": again.to_json() if again else None,
-                "why": again.why if again else None, "unlabelled": unlabelled,
-                "progress": self.status()}  # fmt: skip
+                "why": again.why if again else None, "progress": self.status()}  # fmt: skip
 
     async def fit(self, body: dict[str, Any]) -> dict[str, Any]:
         from handeyed.calibration.refit import fit_session, write_profile
@@ -466,8 +461,7 @@ class CalibrationController:
                 if body.get("plot", True):
                     plot = session.directory / "fit.png"
                     await asyncio.to_thread(plot_report, fit.result, fit.data, plot)
-                notes = self.plan.notes() if self.plan is not None else None
-                report = format_report(fit.result, fit.profile, notes)
+                report = format_report(fit.result, fit.profile)
                 (session.directory / "fit-report.txt").write_text(report + "\n")
             except CalibrationError as err:
                 raise ControlRefused(f"fit failed: {err}") from err

@@ -29,8 +29,6 @@ BUDGET_S = 60.0
 #: The first keyframe is held this long before the motion starts (s): the user turns the hand
 #: to the view and takes the starting posture.
 LEAD_IN_S = 0.75
-#: A move sweeps a range of a joint when it takes the joint this far into it (degrees).
-SWEEP_INTO_DEG = 5.0
 
 
 def _min_jerk(tau: np.ndarray | float) -> Any:
@@ -86,51 +84,14 @@ class Segment:
 
     def repeated(self, why: str, *, duration_s: float | None = None) -> Segment:
         """This segment again, told ``why`` (at most ``duration_s`` long: fewer keyframes)."""
-        return self.part(0, len(self.keyframes) - 1, why, duration_s=duration_s)
-
-    def part(self, first: int, last: int, why: str, *, duration_s: float | None = None,
-             slower: float = 1.0) -> Segment:  # fmt: skip
-        """The moves from keyframe ``first`` to keyframe ``last`` of this segment, again, told
-        ``why`` (a repeat of the part that sweeps what is missing, not from the start).
-
-        Each move takes as long as here, up to ``slower`` × as long if that fits in
-        ``duration_s`` (lead-in included); when the moves do not fit at here's pace, the last
-        ones are left out (at least one is kept). ValueError for a part of no move."""
-        if not 0 <= first < last < len(self.keyframes):
-            raise ValueError(f"segment {self.name!r}: no moves between keyframes {first} and "
-                             f"{last} of {len(self.keyframes)}")  # fmt: skip
-        per_move = (self.duration_s - self.lead_in_s) / (len(self.keyframes) - 1)
-        moves = last - first
-        pace = per_move * max(1.0, slower)
-        if duration_s is not None:
-            if self.lead_in_s + moves * per_move > duration_s:
-                moves = max(1, int((duration_s - self.lead_in_s) // per_move))
-            pace = min(pace, max(per_move, (duration_s - self.lead_in_s) / moves))
-        keys = self.keyframes[first : first + moves + 1]
-        return Segment(f"{self.name.split('#')[0]}#again", self.view, self.group, keys,
-                       self.lead_in_s + moves * pace, self.prompt, why,
-                       self.lead_in_s)  # fmt: skip
-
-    def sweeps(self, joint: str, low_deg: float, high_deg: float, *,
-               upward: bool = True) -> tuple[int, int] | None:  # fmt: skip
-        """The keyframes ``(first, last)`` around the one that takes ``joint`` furthest into
-        ``low_deg``..``high_deg`` (toward ``high_deg`` when ``upward``, else toward
-        ``low_deg``): the move to it and the move back. None when no move sweeps it through
-        :data:`SWEEP_INTO_DEG` of the range (or half the range, if narrower): a joint held
-        still in the range does not sweep it."""
-        k = np.degrees(np.asarray(self.keyframes)[:, JOINT_INDEX[joint]])
-        depth = np.zeros(len(k))
-        for i in range(len(k)):  # how far the moves to and from keyframe i sweep into the range
-            near = k[max(0, i - 1) : i + 2]
-            if upward:
-                depth[i] = min(k[i], high_deg) - max(float(near.min()), low_deg)
-            else:
-                depth[i] = min(float(near.max()), high_deg) - max(k[i], low_deg)
-        best = int(np.argmax(depth))
-        if depth[best] < min(SWEEP_INTO_DEG, 0.5 * (high_deg - low_deg)):
-            return None
-        first = min(max(0, best - 1), len(k) - 2)
-        return first, min(len(k) - 1, max(best + 1, first + 1))
+        keys, dur = self.keyframes, self.duration_s
+        if duration_s is not None and duration_s < dur:
+            per_move = (dur - self.lead_in_s) / (len(keys) - 1)
+            moves = max(1, int((duration_s - self.lead_in_s) // per_move))
+            keys = keys[: moves + 1]
+            dur = self.lead_in_s + moves * per_move
+        return Segment(f"{self.name.split('#')[0]}#again", self.view, self.group, keys, dur,
+                       self.prompt, why, self.lead_in_s)  # fmt: skip
 
     def to_json(self) -> dict[str, Any]:
         return {

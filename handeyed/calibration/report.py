@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -42,15 +41,12 @@ def _fate(joint: str, profile: Profile | None) -> str:
     return "published as 0.0"
 
 
-def format_report(result: FitResult, profile: Profile | None = None,
-                  unlabelled: Sequence[str] | None = None) -> str:  # fmt: skip
+def format_report(result: FitResult, profile: Profile | None = None) -> str:
     """A readable fit report: per-joint table, exclusions, dead sensors, notes, DIP ratios.
 
     ``profile`` is the profile written from ``result`` (e.g. with the generic map kept for the
     joints the session could not label); the report then says what each unfitted joint does.
-    Without it, unfitted joints are reported as the bare fit leaves them. ``unlabelled`` (a
-    video session's guidance, :meth:`~handeyed.calibration.guidance.Plan.notes`) lists the
-    joints no view labelled over part of their range: the report has a section for them.
+    Without it, unfitted joints are reported as the bare fit leaves them.
     """
     p = result.profile
     glove = p["glove"]
@@ -100,8 +96,6 @@ def format_report(result: FitResult, profile: Profile | None = None,
             [f"{j}: {why}; {_fate(j, profile)}" for j, why in result.unfitted],
         ),
     ]
-    if unlabelled is not None:
-        sections.append(("Ranges no view labels (not played again)", list(unlabelled)))
     for title, items in sections:
         lines += ["", f"{title}: {'none' if not items else len(items)}"]
         lines += [f"  {item}" for item in items]

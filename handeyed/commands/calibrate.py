@@ -293,8 +293,6 @@ def _video_session(daemon: Daemon, args: argparse.Namespace, started: dict[str, 
         if out["camera"].get("behind"):
             line += f"; {out['camera']['behind']} dropped (the vision was behind)"
         print(line, flush=True)
-        for note in out.get("unlabelled") or []:
-            print(f"    not played again: {note}", flush=True)
         segment = out["progress"]["next_segment"]
     print(f"recorded in {time.monotonic() - first:.0f} s; fitting …", flush=True)
     fit = daemon.request("calibrate/fit", {}, timeout=120.0)

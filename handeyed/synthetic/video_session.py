@@ -123,9 +123,9 @@ async def _run(world: SyntheticWorld, session: Session, plan: Plan, *, seed: int
             records.clear()
             store_take(session, take)
             summary = take.summary()
-            takes.append({**summary, "why": segment.why})
+            takes.append(summary)
             progress(describe_take(summary, segment))
-            plan.after(segment, labels, (clock.time_ns() - start) / 1e9, start_ns=start)
+            plan.after(segment, labels, (clock.time_ns() - start) / 1e9)
             segment = plan.next()
         user_time = (last_frame - first_prompt) / 1e9
         delays = [e.sent_ns - e.sample_ns for e in glove.emitted() if e.sent_ns]

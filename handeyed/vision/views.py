@@ -42,8 +42,6 @@ class View:
     description: str
     #: The finger the camera follows from the prompt (see :func:`view_geometry`); None: fixed.
     follows: str | None = None
-    #: Where the camera looks from, in a user's words ("from the thumb side").
-    seen_from: str = ""
 
 
 def _oblique(
@@ -101,46 +99,40 @@ VIEWS: Mapping[str, View] = MappingProxyType(
             "back", (0.0, 0.0, 1.0), (0.0, 1.0, 0.0), 1.6, (0.0, 0.42, 0.0),
             ("index_abd", "middle_abd", "ring_abd", "pinky_abd", "thumb_tm_abd"),
             "dorsal view, fingers up: abduction lies in the image plane",
-            seen_from="from the back of the hand",
         ),
         "side_radial": View(
             "side_radial", _RADIAL,
             (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX + _RADIAL_CMC,
             "from the thumb side, 40° toward the back and tips: flexion of the long fingers",
-            seen_from="from the thumb side",
         ),
         "side_ulnar": View(
             "side_ulnar", _ULNAR,
             (0.0, 0.0, 1.0), 1.65, (0.0, 0.5, -0.05), _LONG_FLEX + _ULNAR_CMC,
             "from the little-finger side, 40° toward back and tips: flexion of the long fingers",
-            seen_from="from the little finger's side",
         ),
         "thumb": View(
             "thumb", _thumb_view_direction(), (0.0, 1.0, 0.0), 1.5, (0.17, 0.36, -0.06),
             ("thumb_tm_flex", "thumb_mcp", "thumb_ip"),
             "45° off the thumb's MCP/IP axis: thumb flexion",
-            seen_from="facing the thumb",
         ),
         "thumb_bent": View(
             "thumb_bent", _thumb_view_direction(), (0.0, 1.0, 0.0), 1.5, (0.17, 0.36, -0.06),
             ("thumb_tm_flex", "thumb_mcp", "thumb_ip"),
             "the thumb view carried with the prompted TM abduction: bent thumb MCP and IP "
             "(TM flexion less accurate than in 'thumb')",
-            "thumb", seen_from="facing the thumb, turned with it",
+            "thumb",
         ),
         "side_wrist": View(
             "side_wrist", _SIDE_WRIST, (0.0, 0.0, 1.0), 1.65, (0.0, 0.05, 0.0),
             ("wrist_pitch",),
             "from the thumb side, 25° toward the back and 20° toward the elbow, framed on the "
             "wrist: the wrist's pitch (the cuff's markers face it at every pitch)",
-            seen_from="from the thumb side, the wrist in the middle",
         ),
         "back_wrist": View(
             "back_wrist", (0.0, 0.0, 1.0), (0.0, 1.0, 0.0), 1.6, (0.0, 0.12, 0.0),
             ("wrist_yaw",),
             "the back view framed on the wrist (the metacarpals and the cuff; the fingertips "
             "leave the picture): the wrist's yaw",
-            seen_from="from the back, the wrist in the middle",
         ),
     }
 )  # fmt: skip

@@ -453,8 +453,7 @@ async function recordSegment() {
     video.t0 = null;
   }
   video.lastLabels = result.labels || {};
-  const notes = (result.unlabelled || []).map((note) => ` — not played again: ${note}`).join("");
-  const line = describeTake(result) + (result.again ? ` — again: ${result.why}` : "") + notes;
+  const line = describeTake(result) + (result.again ? ` — again: ${result.why}` : "");
   video.history.push({ ...result, line });
   $("cal-history").append(el("li", { class: result.again ? "again" : "" }, line));
   $("cal-last").textContent = line;
