@@ -401,3 +401,25 @@ def test_status_names_the_active_profiles_faulty_sensors(tmp_path):
 
     assert "faulty    sensor index_pip: did not move" in summary(status, "handeyed")
     assert set(SENSORS_22) >= set(faulty)
+
+
+def test_an_abduction_map_does_not_take_a_flexion_linked_label_error_for_a_coupling():
+    # A spread sensor's pull by the MCPs is documented up to 0.093 rad/rad (ABDUCTION_MCP_SD):
+    # ring abduction labelled only with the ring MCP at 20..60°, by labels whose error grows
+    # 0.25 rad per rad of MCP flexion (vision's spread labels err with the flexion), must not
+    # make the coupled map read the ring MCP sensor at the labels' 0.25 and extrapolate it.
+    data, truth = synthetic_fit_data(400, seed=1, coupling=0.2)
+    j, mcp = JOINT_INDEX["ring_abd"], truth.angles[:, JOINT_INDEX["ring_mcp"]]
+    band = np.flatnonzero((mcp > np.radians(20.0)) & (mcp < np.radians(60.0)))[:40]
+    angles = np.array(data.angles)
+    angles[:, j] = np.nan
+    error = 0.25 * (mcp[band] - mcp[band].mean())
+    noise = np.random.default_rng(2).normal(0.0, np.radians(2.0), len(band))
+    angles[band, j] = truth.angles[band, j] + error + noise
+    fit = fit_profile(dataclasses.replace(data, angles=angles)).per_model["coupled"]["ring_abd"]
+    slope = fit.coef[fit.sensors.index("ring_mcp")] / sensor_scales(GENERIC.joints)["ring_mcp"]
+    x = data.counts[:, [data.sensors.index(s) for s in fit.sensors]]
+    err_deg = np.degrees(np.sqrt(np.mean((fit.intercept + x @ fit.coef - truth.angles[:, j]) ** 2)))
+    # with the 0.25 sd every sensor pair shares: 0.14 rad/rad, 6.7° over every pose
+    assert slope < 0.125
+    assert err_deg < 6.0

@@ -42,6 +42,7 @@ from handeyed.calibration.fit_models import (
     fit_linear_paper,
 )
 from handeyed.calibration.fit_prior import (
+    ABDUCTION_MCP_SD,
     Posterior,
     Prior,
     build_prior,
@@ -563,6 +564,22 @@ def _measures(sensor: str, joint: str) -> bool:
     return joint in primary or (joint in ARCH_WEIGHTS and any(j in ARCH_WEIGHTS for j in primary))
 
 
+#: The long fingers' MCP flexion sensors: all an abduction sensor's documented cross-talk.
+_MCP_SENSORS = frozenset(f"{f}_mcp" for f in LONG_FINGERS)
+
+
+def _documented_cross_sd(joint: str, spec: _Spec) -> dict[str, float]:
+    """Sensor → prior sd of ``joint``'s slope on it, where a documented coupling is tighter
+    than :data:`~handeyed.calibration.fit_prior.CROSS_SD`: a long finger's abduction on the
+    MCP sensors (:data:`~handeyed.calibration.fit_prior.ABDUCTION_MCP_SD`). Not for an
+    ``implied`` map, which reads the joint off other joints' sensors through the hand's
+    synergies, not through a sensor's cross-talk."""
+    info = JOINT_BY_NAME[joint]
+    if info.group is not JointGroup.ABDUCTION or spec.model == "implied":
+        return {}
+    return {s: ABDUCTION_MCP_SD for s in spec.sensors if s in _MCP_SENSORS}
+
+
 @dataclass(frozen=True)
 class _PriorContext:
     """What every joint's prior is built from: the population's maps (``generic``, empty when
@@ -587,6 +604,7 @@ class _PriorContext:
         prior = build_prior(
             spec.sensors, spec.features, centre, own, self.scales, self.bits,
             near=near, own_sensors=mine, proxy=bool(spec.proxy),
+            cross_sd=_documented_cross_sd(joint, spec),
         )  # fmt: skip
         if not self.generic:
             return dataclasses.replace(prior, sd=prior.sd * FLAT_PRIOR_SD_FACTOR)

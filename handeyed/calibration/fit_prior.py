@@ -68,6 +68,14 @@ GAIN_SD_LOG = float(np.log(1.8) / np.sqrt(12.0))
 #: within two. It applies to the sensors of the joint's known coupling neighbourhood
 #: (``near``); every other sensor gets :data:`FAR_SD`.
 CROSS_SD = 0.25
+#: Prior sd of a long finger's abduction on a flexion (MCP) sensor, same units, instead of
+#: :data:`CROSS_SD`: the one coupling there is the spread sensors' pull by the neighbouring
+#: MCPs, 4..20 counts/rad over the gap sensors' gains of 215..300 counts/rad (docs/subject.md),
+#: i.e. 0.013..0.093 rad/rad, whose RMS is 0.058 (as :data:`CURVATURE_SD` is its spread's RMS).
+#: With 0.25 — three times the largest such coupling — a ``coupled`` abduction map took the
+#: MCP's correlation with the spread in the guided motion (spread narrows as the fingers flex,
+#: and vision's spread labels err with the flexion) for a coupling, and extrapolated it.
+ABDUCTION_MCP_SD = 0.058
 #: Prior sd of a coefficient on a sensor outside the joint's coupling neighbourhood, same
 #: units: no documented coupling reaches that far (docs/subject.md), so it is near zero; not
 #: zero, so a glove's unknown cross-talk can still be learnt from many labels.
@@ -176,6 +184,7 @@ def build_prior(
     near: frozenset[str] | None = None,
     own_sensors: frozenset[str] = frozenset(),
     proxy: bool = False,
+    cross_sd: Mapping[str, float] | None = None,
 ) -> Prior:
     """The prior of a model over ``sensors`` with ``features``, centred at ``centre`` counts.
 
@@ -184,8 +193,9 @@ def build_prior(
     for a zero-mean prior. Its coefficients are the mean on the sensors it shares with the
     model; every coefficient gets a cross-coupling sd on top of the between-user gain spread
     (:data:`CROSS_SD` for the sensors in ``near``, the joint's known coupling neighbourhood,
-    default all of them; :data:`FAR_SD` for the others; none for ``own_sensors``, the sensors
-    that measure the joint itself, whose slope varies by the gain spread); the angle at the
+    default all of them, or ``cross_sd[sensor]`` where a documented coupling is tighter, e.g.
+    :data:`ABDUCTION_MCP_SD`; :data:`FAR_SD` for the others; none for ``own_sensors``, the
+    sensors that measure the joint itself, whose slope varies by the gain spread); the angle at the
     centre gets the offset and gain spreads of its sensors. When ``own`` uses a sensor the
     model lacks (it is faulty), or is a proxy, the angle at the centre is only loosely known
     (:data:`PROXY_ANGLE_SD_RAD`).
@@ -208,7 +218,7 @@ def build_prior(
     rel = PROXY_RELATIVE_SD if proxy else GAIN_SD_LOG
     cross = np.array([
         0.0 if s in own_sensors and complete and not proxy
-        else CROSS_SD if near is None or s in near
+        else (cross_sd or {}).get(s, CROSS_SD) if near is None or s in near
         else FAR_SD
         for s in sensors
     ])  # fmt: skip
