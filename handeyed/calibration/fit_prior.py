@@ -74,7 +74,7 @@ CROSS_SD = 0.25
 #: i.e. 0.013..0.093 rad/rad, whose RMS is 0.058 (as :data:`CURVATURE_SD` is its spread's RMS).
 #: With 0.25 — three times the largest such coupling — a ``coupled`` abduction map took the
 #: MCP's correlation with the spread in the guided motion (spread narrows as the fingers flex,
-#: and vision's spread labels err with the flexion) for a coupling, and extrapolated it.
+#: and vision's spread labels may err with the flexion) for a coupling, and extrapolated it.
 ABDUCTION_MCP_SD = 0.058
 #: Prior sd of a coefficient on a sensor outside the joint's coupling neighbourhood, same
 #: units: no documented coupling reaches that far (docs/subject.md), so it is near zero; not
