@@ -417,7 +417,8 @@ def posterior(
         if deff > 1.0:
             # the noise and the widening again, from the evidence of as many independent
             # labels as the clusters hold
-            tau, s2, e = _choose_noise_and_widening(_gram(z, r, weights), widens, taus, deff)
+            # (``g`` is the Gram matrix at these final weights)
+            tau, s2, e = _choose_noise_and_widening(g, widens, taus, deff)
             scale = np.where(widens, tau, 1.0)
             zs = z * scale
             u, cov_u = _solve_u(e, s2 * deff)
