@@ -87,9 +87,9 @@ def _masks_in_box(image: np.ndarray, thresholds: ColourThresholds,
     hi = cv2.max(cv2.max(planes[0], planes[1]), planes[2])
     lo = cv2.min(cv2.min(planes[0], planes[1]), planes[2])
     x, y, w, h = cv2.boundingRect(((cv2.subtract(hi, lo) >= m) & (hi >= lvl)).view(np.uint8))
-    if w == 0 or h == 0:
-        return (0, 0), {c: np.zeros((0, 0), np.uint8) for c in ("red", "green", "blue", "yellow")}
-    # One pixel more each side, inside the frame: a blob never touches the box's edge.
+    # One pixel more each side, inside the frame: a blob never touches the box's edge. (No
+    # pixel passes: the box is the first pixel, where no colour's rule holds either.)
+    w, h = max(w, 1), max(h, 1)
     x0, y0 = max(0, x - 1), max(0, y - 1)
     x1, y1 = min(image.shape[1], x + w + 1), min(image.shape[0], y + h + 1)
     b, g, r = (p[y0:y1, x0:x1] for p in planes)
@@ -147,8 +147,6 @@ def find_markers(
     rejected: list[str] = []
     (ox, oy), masks = _masks_in_box(check_image(image), thresholds)
     for colour, boxed in masks.items():
-        if boxed.size == 0:
-            continue
         # Outer contours find the blobs (fast on a sparse mask); the pixel moments of each
         # blob's box give its exact area and centroid. Contours and boxes are in the frame's
         # pixels, the mask ``boxed`` starts at (ox, oy).
