@@ -116,7 +116,7 @@ class OutlineMap:
 
     ``edges`` (bool h×w) and ``near`` (bool h×w: within :data:`ON_EDGE_PX` of an edge pixel;
     for 1.5 px, one of its 8 neighbours or itself) cover the box whose top-left corner is ``origin``
-    (x, y) in the frame; ``points`` (E×2) are the edge pixels in frame coordinates. ``framed``
+    (x, y) in the frame; :attr:`points` (E×2) are the edge pixels in frame coordinates. ``framed``
     is ``near`` inside a border of one False pixel, flattened ((h+2)·(w+2)): a sample outside
     the box, clipped onto that border, is near no edge.
     """
@@ -124,13 +124,20 @@ class OutlineMap:
     edges: np.ndarray
     near: np.ndarray
     origin: np.ndarray
-    points: np.ndarray
     framed: np.ndarray
 
     @classmethod
     def empty(cls) -> OutlineMap:
-        return cls(np.zeros((1, 1), bool), np.zeros((1, 1), bool), np.zeros(2), np.zeros((0, 2)),
-                   np.zeros(9, bool))  # fmt: skip
+        return cls(np.zeros((1, 1), bool), np.zeros((1, 1), bool), np.zeros(2), np.zeros(9, bool))
+
+    @property
+    def points(self) -> np.ndarray:
+        """The edge pixels (E×2, frame coordinates), row by row. The link search takes a
+        side's from its box (:func:`_edge_points_in`), so they are listed only when asked."""
+        import cv2
+
+        found = cv2.findNonZero(self.edges.view(np.uint8))
+        return np.zeros((0, 2)) if found is None else found.reshape(-1, 2) + self.origin
 
 
 def outline_map(image: np.ndarray, box: tuple[int, int, int, int]) -> OutlineMap:
@@ -148,9 +155,7 @@ def outline_map(image: np.ndarray, box: tuple[int, int, int, int]) -> OutlineMap
     edges = edge_map(image[y0:y1, x0:x1], low=OUTLINE_LOW, high=OUTLINE_HIGH).edges
     framed = cv2.copyMakeBorder(cv2.dilate(edges.view(np.uint8), _NEIGHBOURS), 1, 1, 1, 1,
                                 cv2.BORDER_CONSTANT, value=0).view(bool)  # fmt: skip
-    found = cv2.findNonZero(edges.view(np.uint8))  # row by row, as np.nonzero: 9× faster
-    points = np.zeros((0, 2)) if found is None else found.reshape(-1, 2) + (float(x0), float(y0))
-    return OutlineMap(edges, framed[1:-1, 1:-1], np.array([float(x0), float(y0)]), points,
+    return OutlineMap(edges, framed[1:-1, 1:-1], np.array([float(x0), float(y0)]),
                       framed.ravel())  # fmt: skip
 
 
@@ -236,7 +241,7 @@ def find_link(
     Every candidate is also tried shifted sideways by up to ±:data:`SHIFT_PX`; a candidate
     scores the lesser of its two outline lines' coverage by edges.
     """
-    if len(outline.points) == 0 or len(candidates_uv) == 0:
+    if not outline.edges.any() or len(candidates_uv) == 0:
         return None
     shifts = np.arange(-SHIFT_PX, SHIFT_PX + 1e-9, SHIFT_STEP_PX)
     a = candidates_uv[:, 0]
