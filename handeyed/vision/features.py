@@ -121,6 +121,19 @@ class _Measured:
     observations: dict[str, list[float]] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class _OutlinePass:
+    """One pass of the outline search along a finger's chain, per link (right frame): its
+    direction (None: not measured) and confidence, why it was not measured, which links came
+    from their outlines, and how far the joint at each link's start is trusted (0..1)."""
+
+    dirs: list[np.ndarray | None]
+    conf: list[float]
+    why: list[str]
+    from_outline: set[int]
+    trust: list[float]
+
+
 class FeatureExtractor:
     """Measures the joints of one view from identified markers (and the image, for tips)."""
 
@@ -446,10 +459,8 @@ class FeatureExtractor:
     def _follow_outlines(
         self, finger: str, joints: tuple[str, ...], pts: list[np.ndarray | None],
         axis: np.ndarray, through: np.ndarray, centred: bool = False,
-    ) -> tuple[list[np.ndarray | None], list[float], list[str], set[int], list[float]]:  # fmt: skip
-        """One pass along the chain from the joint centres ``pts``: each link's direction
-        (right frame) and confidence, why a link was not measured, which links came from
-        their outlines, and how far the joint at each link's start is trusted (0..1).
+    ) -> _OutlinePass:  # fmt: skip
+        """One pass along the chain from the joint centres ``pts`` (:class:`_OutlinePass`).
 
         ``centred``: the PIP/DIP centres in ``pts`` were placed with both their links, so a
         link's axis must pass through the centre it starts at: where its outline misses the
@@ -506,7 +517,7 @@ class FeatureExtractor:
                 trust[k] = max(0.0, 1.0 - miss / AXIS_MISS_MM)
             start = found.end
             from_outline.add(k)
-        return dirs, conf, why, from_outline, trust
+        return _OutlinePass(dirs, conf, why, from_outline, trust)
 
     def _outline_chain(self, finger: str, joints: tuple[str, ...], m: list[np.ndarray | None],
                        pts: list[np.ndarray | None], axis: np.ndarray, through: np.ndarray,
@@ -522,11 +533,9 @@ class FeatureExtractor:
         MCP's centre was 5 mm off and the metacarpal's direction 4° off). ``m`` are the
         markers on the flexion plane, ``pts`` the joint centres placed from them.
         """
-        dirs, conf, why, from_outline, trust = self._follow_outlines(
-            finger, joints, pts, axis, through
-        )
-        if from_outline:
-            placed = self._joints_from_markers(finger, m, axis, known=dirs)
+        found = self._follow_outlines(finger, joints, pts, axis, through)
+        if found.from_outline:
+            placed = self._joints_from_markers(finger, m, axis, known=found.dirs)
             # A PIP or DIP marker whose next link's marker is hidden had its centre placed
             # with the link before alone (6 mm off at a 95° PIP), and the next link's outline
             # search started there: it read a hooked finger's PIP 9° high and its DIP 9° low.
@@ -535,15 +544,17 @@ class FeatureExtractor:
             restart = pts[:2] + placed[2:]
             if any(k >= 2 and pts[k] is not None and placed[k] is not None
                    and float(np.linalg.norm(placed[k] - pts[k])) > RESTART_MM  # type: ignore[operator]
-                   for k in from_outline):  # fmt: skip
+                   for k in found.from_outline):  # fmt: skip
                 again = self._follow_outlines(finger, joints, restart, axis, through, True)
-                if again[3] >= from_outline:  # never loses a link the first pass found
-                    dirs, conf, why, from_outline, trust = again
-                    placed = self._joints_from_markers(finger, m, axis, known=dirs)
+                if again.from_outline >= found.from_outline:  # never loses a link found before
+                    found = again
+                    placed = self._joints_from_markers(finger, m, axis, known=found.dirs)
             pts = placed
-            for k in range(len(dirs)):
-                if k not in from_outline and pts[k] is not None and pts[k + 1] is not None:
-                    dirs[k] = _unit(pts[k + 1] - pts[k])  # type: ignore[operator]
+            for k in range(len(found.dirs)):
+                if k not in found.from_outline and pts[k] is not None and pts[k + 1] is not None:
+                    found.dirs[k] = _unit(pts[k + 1] - pts[k])  # type: ignore[operator]
+        dirs, conf, why, from_outline, trust = (found.dirs, found.conf, found.why,
+                                                found.from_outline, found.trust)  # fmt: skip
         for k, joint in enumerate(joints, start=1):
             if joint not in self.out.unmeasured:
                 continue
