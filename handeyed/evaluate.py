@@ -194,6 +194,8 @@ async def run_captures(
 RUN_FILE = "evaluation.json"
 #: The subject the session was made with, as ``handeyed subject new`` writes it.
 SUBJECT_FILE = "subject.toml"
+#: What a video run's JSON says of the session itself, which a rescore keeps.
+_SESSION_KEYS = ("user_time_s", "labels", "latency_ms", "segments")
 
 
 def evaluate(
@@ -288,30 +290,35 @@ def rescore(directory: str | Path, *, held_out: int | None = None,
         kept = json.loads(run_path.read_text())
         run, before = kept["run"], kept["result"]
         seed, model, stills = int(run["seed"]), str(run["model"]), bool(run["stills"])
+        if model not in GLOVE_MODELS:
+            raise ConfigError(f"unknown glove model {model!r}", source=str(run_path),
+                              key="run.model")  # fmt: skip
+        poses, captures = int(before["poses"]), int(before["captures"])
+        n = int(before["held_out"]) if held_out is None else held_out
+        # what the session measured, kept; the latency estimate and the re-don's scores are
+        # the fit's, made again below
+        measured = {} if stills else {k: before[k] for k in _SESSION_KEYS}
+        redo_s = float(before["redo"]["user_time_s"]) if "redo" in before else None
     except (ValueError, TypeError, KeyError) as exc:
         raise ConfigError(f"unreadable run record: {exc!r}", source=str(run_path)) from exc
-    if model not in GLOVE_MODELS:
-        raise ConfigError(f"unknown glove model {model!r}", source=str(run_path), key="run.model")
     subject = Subject.load(root / SUBJECT_FILE)
     session = Session.open(root)
-    n = int(before["held_out"]) if held_out is None else held_out
     fit, models = _fit_and_score(session, subject, model, seed, n, stills, progress)
-    extras: dict[str, Any] = {}
+    extras: dict[str, Any] = dict(measured)
     if not stills:
-        extras = {k: before[k] for k in ("user_time_s", "labels", "latency_ms", "segments")}
-        extras["latency_ms"] = {**before["latency_ms"], "estimated": (
-            round(fit.latency.latency_s * 1e3, 2) if fit.latency else None)}  # fmt: skip
-        if "redo" in before and (root / "redo").is_dir():
+        extras["latency_ms"] = {**measured["latency_ms"],
+                                "estimated": _latency_estimate_ms(fit.latency)}  # fmt: skip
+        if redo_s is not None and (root / "redo").is_dir():
             progress("re-don: refitting the offsets from the stored re-don session")
             again = _redonned(subject, seed)
-            extras["redo"] = {"user_time_s": before["redo"]["user_time_s"],
+            extras["redo"] = {"user_time_s": redo_s,
                               **_redo_score(again, model, seed, fit.profile, fit.latency, n,
                                             Session.open(root / "redo"))}  # fmt: skip
     return Evaluation(
         subject=subject.name,
         glove_model=model,
-        poses=int(before["poses"]),
-        captures=int(before["captures"]),
+        poses=poses,
+        captures=captures,
         held_out=n,
         models=models,
         vision=vision_label_error(session),
@@ -413,12 +420,17 @@ def _video_extras(run: Any, estimate: LatencyEstimate | None) -> dict[str, Any]:
         "labels": run.plan.labels_json(),
         "latency_ms": {
             "true": round(true_s * 1e3, 2),
-            "estimated": round(estimate.latency_s * 1e3, 2) if estimate else None,
+            "estimated": _latency_estimate_ms(estimate),
             "camera": round(run.timing.latency_s * 1e3, 2),
             "glove_stamp": round(run.glove_delay_s * 1e3, 2),
         },
         "segments": run.takes,
     }
+
+
+def _latency_estimate_ms(estimate: LatencyEstimate | None) -> float | None:
+    """The JSON's ``latency_ms.estimated``: ``estimate`` in ms, or None when not estimated."""
+    return round(estimate.latency_s * 1e3, 2) if estimate else None
 
 
 def _redonned(subject: Any, seed: int) -> Any:

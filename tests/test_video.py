@@ -496,6 +496,10 @@ def test_rescore_names_the_run_record_it_cannot_use(tmp_path):
     (tmp_path / RUN_FILE).write_text(json.dumps({"run": run, "result": {}}))
     with pytest.raises(ConfigError, match=rf"{RUN_FILE}: run.model: unknown glove model 'cg9'"):
         rescore(tmp_path)
+    run["model"] = "cg2-22"  # a result without what the session measured
+    (tmp_path / RUN_FILE).write_text(json.dumps({"run": run, "result": {"poses": 9}}))
+    with pytest.raises(ConfigError, match=rf"{RUN_FILE}: unreadable run record: KeyError"):
+        rescore(tmp_path)
 
 
 @pytest.mark.slow
