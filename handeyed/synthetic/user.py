@@ -11,6 +11,7 @@ lag and a slowly wandering error. It is a *prompter* for the calibration control
 from __future__ import annotations
 
 import asyncio
+import zlib
 from typing import Any
 
 import numpy as np
@@ -65,6 +66,8 @@ class SimulatedUser:
         self.held: np.ndarray | None = None  # what the hand holds (or is moving to), radians
         self._timers: list[asyncio.TimerHandle] = []
         self._pose_id = 0  # the pose being held: a drift or settle of an older one stops
+        self._mirror_key: int | None = None  # drawn at the first animation (see mirroring)
+        self._mirrored: dict[str, int] = {}  # times each segment (by name) was mirrored
 
     def follow(self, pose: CapturePose) -> np.ndarray:
         """Start holding this user's rendition of ``pose``; returns the held angles (radians)."""
@@ -112,11 +115,21 @@ class SimulatedUser:
         :class:`~handeyed.calibration.motion.Segment`): a function of seconds since the
         animation started, (25,) radians. The hand is :attr:`reaction_s` late, and each joint
         wanders off the animation by up to about ``finger_deg`` (two slow sinusoids); the DIPs
-        follow this subject's ratio, everything within the range of motion."""
+        follow this subject's ratio, everything within the range of motion.
+
+        The wander is this user's for this segment (by name, and how many times it was
+        mirrored before), whatever was played before it: a session that plays something else
+        first (another guidance) sees the same user in the segments both play, so two sessions
+        differ by what they played, not by the user's luck."""
         n = len(JOINT_NAMES)
-        freq = 2 * np.pi * self.rng.uniform(*WANDER_HZ, (2, n))
-        phase = self.rng.uniform(0.0, 2 * np.pi, (2, n))
-        amp = np.radians(self.finger_deg) * self.rng.uniform(0.3, 0.8, (2, n))
+        if self._mirror_key is None:
+            self._mirror_key = int(self.rng.integers(2**63))
+        times = self._mirrored.get(segment.name, 0)
+        self._mirrored[segment.name] = times + 1
+        rng = np.random.default_rng([self._mirror_key, zlib.crc32(segment.name.encode()), times])
+        freq = 2 * np.pi * rng.uniform(*WANDER_HZ, (2, n))
+        phase = rng.uniform(0.0, 2 * np.pi, (2, n))
+        amp = np.radians(self.finger_deg) * rng.uniform(0.3, 0.8, (2, n))
         lag = self.reaction_s
         true_dip = self.emulator.subject.true_dip
 
