@@ -403,6 +403,30 @@ def test_status_names_the_active_profiles_faulty_sensors(tmp_path):
     assert set(SENSORS_22) >= set(faulty)
 
 
+def test_a_thumb_map_does_not_take_the_index_knuckle_for_a_coupling():
+    # The thumb-index web sensor feels index MCP flexion by -8..8 counts/rad over its 140
+    # (THUMB_CROSS_SD, RMS 0.033 rad/rad). TM abduction labelled only with the index MCP at
+    # 20..60° (the back view's spreads), by labels whose error grows 0.25 rad per rad of index
+    # MCP flexion, must not make the coupled map read the index MCP sensor at that slope and
+    # swing once the index finger curls (subject 21's session: 6.9° held-out with CROSS_SD's
+    # 0.25 there, 1.75° with the documented sd).
+    data, truth = synthetic_fit_data(400, seed=1, coupling=0.2)
+    j, mcp = JOINT_INDEX["thumb_tm_abd"], truth.angles[:, JOINT_INDEX["index_mcp"]]
+    band = np.flatnonzero((mcp > np.radians(20.0)) & (mcp < np.radians(60.0)))[:40]
+    angles = np.array(data.angles)
+    angles[:, j] = np.nan
+    error = 0.25 * (mcp[band] - mcp[band].mean())
+    noise = np.random.default_rng(2).normal(0.0, np.radians(2.0), len(band))
+    angles[band, j] = truth.angles[band, j] + error + noise
+    fit = fit_profile(dataclasses.replace(data, angles=angles)).per_model["coupled"]["thumb_tm_abd"]
+    slope = fit.coef[fit.sensors.index("index_mcp")] / sensor_scales(GENERIC.joints)["index_mcp"]
+    x = data.counts[:, [data.sensors.index(s) for s in fit.sensors]]
+    err_deg = np.degrees(np.sqrt(np.mean((fit.intercept + x @ fit.coef - truth.angles[:, j]) ** 2)))
+    # with the 0.25 sd of an undocumented coupling: 0.18 rad/rad, 8.7° over every pose
+    assert slope < 0.15
+    assert err_deg < 7.0
+
+
 def test_an_abduction_map_does_not_take_a_flexion_linked_label_error_for_a_coupling():
     # A spread sensor's pull by the MCPs is documented up to 0.093 rad/rad (ABDUCTION_MCP_SD):
     # ring abduction labelled only with the ring MCP at 20..60°, by labels whose error grows

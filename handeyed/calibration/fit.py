@@ -26,6 +26,7 @@ Pure and CPU-bound: callers on the event loop run it with ``asyncio.to_thread``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -43,6 +44,7 @@ from handeyed.calibration.fit_models import (
 )
 from handeyed.calibration.fit_prior import (
     ABDUCTION_MCP_SD,
+    THUMB_CROSS_SD,
     Posterior,
     Prior,
     build_prior,
@@ -75,6 +77,7 @@ __all__ = [
     "FitData",
     "FitResult",
     "JointFit",
+    "JointPosterior",
     "fit_joint",
     "fit_linear2_paper",
     "fit_linear_paper",
@@ -225,7 +228,8 @@ class FitData:
     in :data:`handeyed.hand.JOINT_NAMES` order, NaN where not measured. ``weights`` ``(n, 25)``:
     vision confidence 0..1 per label (0 = ignore), ``None`` = all 1. ``groups`` ``(n,)``:
     rows that are not independent share a group id (frames of the same second of video) and
-    are held out together in cross-validation; ``None`` = every row its own.
+    are held out together in cross-validation; ``None`` = every row its own. ``stamps_ns``
+    ``(n,)``: a video frame's camera stamp (ns), -1 for a still capture; ``None`` = no video.
     """
 
     sensors: tuple[str, ...]
@@ -236,6 +240,7 @@ class FitData:
     hand: str = "right"
     subject: str = ""
     groups: np.ndarray | None = None
+    stamps_ns: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         unknown = [s for s in self.sensors if s not in SENSORS_22]
@@ -262,6 +267,10 @@ class FitData:
         if self.groups is not None and np.shape(self.groups) != (n,):
             raise CalibrationError(
                 f"fit data: groups must be one id per capture ({n},), got {np.shape(self.groups)}"
+            )
+        if self.stamps_ns is not None and np.shape(self.stamps_ns) != (n,):
+            raise CalibrationError(
+                f"fit data: stamps must be one per capture ({n},), got {np.shape(self.stamps_ns)}"
             )
         if not np.all(np.isfinite(self.counts)):
             raise CalibrationError("fit data: counts contain NaN or infinity")
@@ -347,6 +356,40 @@ class JointFit:
 
 
 @dataclass(frozen=True)
+class JointPosterior:
+    """The posterior of one joint's chosen map, in its prior's centred coordinates: what it
+    would take to know the map better (:mod:`handeyed.calibration.uncertainty`).
+
+    ``design`` ``(n, 1 + p)``: the map's design row at every capture of the fit's data (the
+    poses the session visited); ``rows`` the captures labelled for the joint and ``weights``
+    their label weights (confidence × robust weight); ``cov`` the posterior covariance
+    (radians², of the coefficients); ``precision`` what a label of weight 1 adds to the
+    coefficients' precision per design row outer product: 1 / (noise variance × design
+    effect), rad⁻² (0 without labels).
+    """
+
+    design: np.ndarray
+    rows: np.ndarray
+    weights: np.ndarray
+    cov: np.ndarray
+    precision: float
+
+    @functools.cached_property
+    def moments(self) -> np.ndarray:
+        """The mean outer product of the design rows, ``(1 + p, 1 + p)``: the mean posterior
+        variance of the mapped angle over the poses is ``sum(cov * moments)``."""
+        n = max(len(self.design), 1)
+        return np.asarray(self.design.T @ self.design / n)
+
+    @classmethod
+    def of(cls, prior: Prior, post: Posterior, x_model: np.ndarray, rows: np.ndarray,
+           w: np.ndarray) -> JointPosterior:  # fmt: skip
+        noise2 = post.noise_rad**2 * post.design_effect
+        return cls(prior.design(x_model), rows, w * post.robust, post.cov,
+                   1.0 / noise2 if noise2 > 0 else 0.0)  # fmt: skip
+
+
+@dataclass(frozen=True)
 class FitResult:
     """Everything :func:`fit_profile` found.
 
@@ -362,7 +405,8 @@ class FitResult:
     ``unfitted`` ``[(joint, reason)]`` for joints left out of the profile; ``notes``
     ``{joint: text}`` for fallbacks;
     ``excluded_labels`` every ``(capture, joint)`` label left out as gross; ``n_captures`` and
-    ``folds`` what the fit saw.
+    ``folds`` what the fit saw; ``posteriors`` ``{joint: JointPosterior}`` of the chosen map of
+    every joint fitted by a posterior (not a DIP ratio).
     """
 
     profile: dict[str, Any]
@@ -377,6 +421,7 @@ class FitResult:
     excluded_labels: list[tuple[int, str]] = field(default_factory=list)
     n_captures: int = 0
     folds: int = 0
+    posteriors: dict[str, JointPosterior] = field(default_factory=dict)
 
     def fit_of(self, joint: str, model: str | None = None) -> JointFit:
         """The fit of ``joint`` under ``model`` (default: the chosen one)."""
@@ -566,16 +611,23 @@ def _measures(sensor: str, joint: str) -> bool:
 
 #: The long fingers' MCP flexion sensors: all an abduction sensor's documented cross-talk.
 _MCP_SENSORS = frozenset(f"{f}_mcp" for f in LONG_FINGERS)
+#: The thumb's TM joints, read off the rotation and thumb-index sensors.
+_THUMB_TM = frozenset({"thumb_tm_flex", "thumb_tm_abd"})
 
 
 def _documented_cross_sd(joint: str, spec: _Spec) -> dict[str, float]:
     """Sensor → prior sd of ``joint``'s slope on it, where a documented coupling is tighter
     than :data:`~handeyed.calibration.fit_prior.CROSS_SD`: a long finger's abduction on the
-    MCP sensors (:data:`~handeyed.calibration.fit_prior.ABDUCTION_MCP_SD`). Not for an
-    ``implied`` map, which reads the joint off other joints' sensors through the hand's
+    MCP sensors (:data:`~handeyed.calibration.fit_prior.ABDUCTION_MCP_SD`), a thumb TM map on
+    the index and thumb MCP sensors (:data:`~handeyed.calibration.fit_prior.THUMB_CROSS_SD`).
+    Not for an ``implied`` map, which reads the joint off other joints' sensors through the hand's
     synergies, not through a sensor's cross-talk."""
     info = JOINT_BY_NAME[joint]
-    if info.group is not JointGroup.ABDUCTION or spec.model == "implied":
+    if spec.model == "implied":
+        return {}
+    if joint in _THUMB_TM:
+        return {s: THUMB_CROSS_SD[s] for s in spec.sensors if s in THUMB_CROSS_SD}
+    if info.group is not JointGroup.ABDUCTION:
         return {}
     return {s: ABDUCTION_MCP_SD for s in spec.sensors if s in _MCP_SENSORS}
 
@@ -886,6 +938,7 @@ def fit_profile(
     unfitted: list[tuple[str, str]] = []
     notes: dict[str, str] = {}
     dip_ratio: dict[str, float] = {}
+    posteriors: dict[str, JointPosterior] = {}
     for finger in LONG_FINGERS:
         r, rfit, note = _fit_ratio(finger, labels, w_all, fold_rank, folds)
         dip_ratio[finger] = r
@@ -932,11 +985,12 @@ def fit_profile(
             judge = _fit_spec(specs[-1], priors[-1], x_all, rows, col, y, w, fold, folds, robust,
                               clusters=clusters)  # fmt: skip
             rw = judge[2].robust if robust and len(rows) else np.ones(len(rows))
-            cands = [
+            fitted = [
                 _fit_spec(sp, pr, x_all, rows, col, y, w, fold, folds, robust, rw,
-                          judge[2].prior_scale, clusters)[:2]
+                          judge[2].prior_scale, clusters)
                 for sp, pr in zip(specs[:-1], priors[:-1], strict=True)
-            ] + [judge[:2]]  # fmt: skip
+            ] + [judge]  # fmt: skip
+            cands = [f[:2] for f in fitted]
             for (fit, _), spec in zip(cands, specs, strict=True):
                 # a fallback that shares a model name with a requested model stays separate
                 per_model.setdefault(fit.model, {}).setdefault(joint, fit)
@@ -963,6 +1017,9 @@ def fit_profile(
                 pick = next((c for c, _ in cands if c.model == choose), paper_fit or cands[0][0])
             chosen[joint] = pick.model
             per_model[pick.model][joint] = pick
+            k = next(i for i, (c, _) in enumerate(cands) if c is pick)
+            x_model = x_all[:, [col[s] for s in specs[k].sensors]]
+            posteriors[joint] = JointPosterior.of(priors[k], fitted[k][2], x_model, rows, w)
         if progress is not None:
             progress(done, len(targets), joint)
 
@@ -976,7 +1033,7 @@ def fit_profile(
     profile = _profile_dict(data, joints, dip_ratio, _ident(data, models, seed, folds), dead)
     return FitResult(
         profile, per_model, chosen, paper, excluded, dead, dip_ratio, unfitted, notes,
-        excluded_labels, data.n, folds,
+        excluded_labels, data.n, folds, posteriors,
     )  # fmt: skip
 
 

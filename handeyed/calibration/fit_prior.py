@@ -76,6 +76,15 @@ CROSS_SD = 0.25
 #: MCP's correlation with the spread in the guided motion (spread narrows as the fingers flex,
 #: and vision's spread labels may err with the flexion) for a coupling, and extrapolated it.
 ABDUCTION_MCP_SD = 0.058
+#: Prior sd of a thumb TM map's (flexion's or abduction's) slope on the flexion sensors whose
+#: documented cross-talk reaches the thumb's two TM sensors, same units, instead of
+#: :data:`CROSS_SD` (docs/subject.md): the thumb-index web sensor feels index MCP flexion
+#: by −8..8 counts/rad against its gain of 140 counts/rad (RMS 0.033), the rotation sensor
+#: thumb MCP flexion by 0..8 counts/rad against its 52 (RMS 0.089). With 0.25 a thumb map took
+#: the index knuckle's correlation with the thumb in the back view's spreads for a coupling
+#: and swung once the index finger curled (subject 21: TM abduction 6.9° held-out, its paper
+#: map 1.9°).
+THUMB_CROSS_SD = {"index_mcp": 0.033, "thumb_mcp": 0.089}
 #: Prior sd of a coefficient on a sensor outside the joint's coupling neighbourhood, same
 #: units: no documented coupling reaches that far (docs/subject.md), so it is near zero; not
 #: zero, so a glove's unknown cross-talk can still be learnt from many labels.

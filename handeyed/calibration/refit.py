@@ -56,6 +56,7 @@ def session_fit_data(
     """
     counts, angles, conf = session.label_arrays(use_truth=use_truth)
     groups = np.arange(len(counts))  # a still capture is independent of the others
+    stamps = None
     if session.is_video:  # every usable frame of the video, paired at its exposure time
         from handeyed.calibration.video import video_rows
 
@@ -73,6 +74,7 @@ def session_fit_data(
         # Frames of the same second of motion are not independent: they are held out together.
         seconds = (v_t_ns // VIDEO_GROUP_NS).astype(np.int64)
         groups = np.concatenate([groups, len(groups) + seconds - seconds.min(initial=0)])
+        stamps = np.concatenate([np.full(len(groups) - len(v_t_ns), -1, np.int64), v_t_ns])
     if len(counts) == 0:
         raise CalibrationError(f"{session.directory}: the session has no captures to fit")
     glove = session.meta["glove"]
@@ -85,6 +87,7 @@ def session_fit_data(
         hand=str(glove.get("hand", "right")),
         subject=str(session.meta.get("subject", "")),
         groups=groups,
+        stamps_ns=stamps,
     )
 
 
