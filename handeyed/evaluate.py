@@ -395,12 +395,16 @@ def _video_calibration(subject: Any, model: str, seed: int, session: Session,
     """The video session of ``subject`` on a virtual glove, into ``session``: ``plan``, or the
     whole guided motion (``script``, default :func:`default_script`) within its budget."""
     from handeyed.calibration.guidance import Plan, sensed_joints
-    from handeyed.calibration.motion import default_script, script_duration_s
+    from handeyed.calibration.motion import budget_for, default_script, script_duration_s
+    from handeyed.calibration.uncertainty import session_uncertainty
     from handeyed.synthetic.video_session import run_video_session
     from handeyed.vision.synthetic import CameraTiming
 
     if plan is None:
-        plan = Plan(default_script() if script is None else script, sensed=sensed_joints(model))
+        script = default_script() if script is None else script
+        # the judge takes no virtual time: computing stops the virtual clock
+        plan = Plan(script, budget_for(script), sensed=sensed_joints(model),
+                    judge=lambda: session_uncertainty(session))  # fmt: skip
     script = plan.script
     progress(f"calibrating {subject.name} on an emulated {model} from video: {len(script)} "
              f"segments, {script_duration_s(script):.0f} s of guided motion")  # fmt: skip

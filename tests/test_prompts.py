@@ -83,11 +83,11 @@ async def test_a_request_that_gives_up_leaves_the_making_to_the_others():
 
 def test_an_animation_is_keyed_by_its_motion_not_its_name_or_words():
     curl = default_script()[0]
-    again = curl.repeated("the ring finger was hidden")
-    told_otherwise = curl.repeated("the little finger's end joint was only seen up to 20°")
-    shorter = curl.repeated("the ring finger was hidden", duration_s=4.0)
+    again = curl.part(0, 2, "the ring finger's knuckle is still uncertain (±0.7°)")
+    told_otherwise = curl.part(0, 2, "the little finger's end joint is still uncertain (±1.1°)")
+    shorter = curl.part(0, 1, "the ring finger's knuckle is still uncertain (±0.7°)")
     assert segment_key(told_otherwise, "right") == segment_key(again, "right")  # words only
-    # a repeat shortened to the budget left keeps its name, not its motion
+    # another part of the same segment keeps its name, not its motion
     assert again.name == shorter.name and shorter.duration_s < again.duration_s
     assert segment_key(shorter, "right") != segment_key(again, "right")
     assert segment_key(curl, "left") != segment_key(curl, "right")

@@ -17,7 +17,7 @@ import sys
 import numpy as np
 import pytest
 
-from handeyed.calibration.guidance import MIN_LABELS, MIN_REPEAT_S, Plan, coverage
+from handeyed.calibration.guidance import MIN_REPEAT_S, REPEAT_PACE, Plan
 from handeyed.calibration.motion import BUDGET_S, Segment, default_script, script_duration_s
 from handeyed.calibration.pairing import FrameLabels, GloveTrack, pair
 from handeyed.calibration.session import Session
@@ -97,8 +97,15 @@ def test_the_script_fits_the_budget_and_sweeps_whole_ranges():
     assert np.allclose(seg.target_at(seg.duration_s + 5), seg.keyframes[-1])
     again = Segment.from_json(json.loads(json.dumps(seg.to_json())))
     assert again.name == seg.name and np.allclose(again.target_at(3.3), seg.target_at(3.3))
-    short = seg.repeated("because", duration_s=4.0)
-    assert short.duration_s <= 4.0 and short.why == "because" and short.name.endswith("#again")
+    part = seg.part(1, 2, "because", pace=1.5)
+    per_move = (seg.duration_s - seg.lead_in_s) / seg.moves
+    assert part.duration_s == pytest.approx(seg.lead_in_s + 2 * per_move * 1.5)
+    assert part.why == "because" and part.name == f"{seg.name}#again" and part.moves == 2
+    assert np.allclose(part.target_at(0.0), seg.keyframes[1])
+    assert np.allclose(part.target_at(part.duration_s), seg.keyframes[3])
+    for bad in ((0, 0), (3, 2), (-1, 1)):
+        with pytest.raises(ValueError, match="no part of"):
+            seg.part(*bad, "because")
 
 
 def test_the_back_view_sweeps_thumb_abduction_at_several_thumb_flexions():
@@ -271,49 +278,174 @@ def test_the_same_seed_records_the_same_session(tmp_path):
 # --- guidance --------------------------------------------------------------------------------
 
 
-def _frames(view: str, n: int, joints: dict[str, tuple[float, float]]) -> list[FrameLabel]:
-    out = []
-    for i in range(n):
-        f = i / max(n - 1, 1)
-        angles = {j: float(np.radians(lo + (hi - lo) * f)) for j, (lo, hi) in joints.items()}
-        out.append(FrameLabel(i, view, angles, dict.fromkeys(angles, 1.0)))
-    return out
+def _uncertain(script, sd_deg, where, *, frames_per_move=10):
+    """An :class:`Uncertainty` over ``script`` played once: each joint of ``sd_deg`` has a map
+    (an angle at the centre and one slope) that uncertain, labelled only in the moves of
+    ``where[joint]`` (``(segment name, move)`` pairs), 10 frames each."""
+    from handeyed.calibration.fit import JointPosterior
+    from handeyed.calibration.uncertainty import FOLLOW_S, Played, Uncertainty
+
+    played, stamps, at = [], [], {}
+    start = 0
+    for seg in script:
+        p = Played(seg.name, start, seg.lead_in_s, seg.duration_s, seg.moves)
+        for m in range(p.moves):
+            at[(seg.name, m)] = list(range(len(stamps), len(stamps) + frames_per_move))
+            for k in range(frames_per_move):
+                t_s = p.lead_in_s + (m + (k + 0.5) / frames_per_move) * p.move_s + FOLLOW_S
+                stamps.append(start + round(t_s * 1e9))
+        played.append(p)
+        start += round((seg.duration_s + 0.4) * 1e9)
+    x = np.linspace(-1.0, 1.0, len(stamps))
+    design = np.column_stack([np.ones(len(x)), x])
+    posteriors = {}
+    for joint, sd in sd_deg.items():
+        rows = np.array(sorted(r for key in where[joint] for r in at[key]), dtype=np.intp)
+        var = np.radians(sd) ** 2 / (1.0 + np.mean(x * x))  # sd over the poses: ``sd``
+        posteriors[joint] = JointPosterior(design, rows, np.ones(len(rows)),
+                                           np.diag([var, var]), 1.0 / np.radians(2.0) ** 2)
+    return Uncertainty.of(posteriors, played, np.array(stamps))
 
 
-def test_guidance_repeats_a_segment_whose_finger_was_hidden_and_says_why():
+def _played_once(plan, tail_s=0.0):
+    while plan.queue and "#" not in plan.queue[0].name:
+        seg = plan.next()
+        again = plan.after(seg, [], seg.duration_s + tail_s)
+    return again
+
+
+def test_guidance_plays_again_the_moves_that_label_the_least_certain_joint_and_says_why():
     script = default_script()
     spread = next(s for s in script if s.name == "spread")
-    plan = Plan(script, queue=[spread, *[s for s in script if s is not spread]])
-    full = {"index_abd": (-5, 20), "middle_abd": (-5, 5), "pinky_abd": (-22, 5),
-            "thumb_tm_abd": (15, 55)}  # fmt: skip
-    frames = _frames("back", 200, full) + _frames("back", 100, {**full, "ring_abd": (-12, 5)})[:10]
-    again = plan.after(spread, frames)
-    assert again is not None and plan.next() is again
-    assert "ring finger was hidden" in again.why and again.view == "back"
-    assert again.duration_s <= BUDGET_S - plan.used_s - script_duration_s(plan.queue[1:])
-    # the repeat labelled it: nothing more is asked, and a segment is repeated only once
-    assert plan.after(again, _frames("back", 120, {**full, "ring_abd": (-12, 5)})) is None
-    assert coverage(plan.frames)["ring_abd"].count >= MIN_LABELS
+    calls = []
+
+    def judge():
+        calls.append(1)
+        return _uncertain(script, {"ring_abd": 2.0, "index_mcp": 0.3},
+                          {"ring_abd": [("spread", 4)], "index_mcp": [("curl-radial", 0)]})
+
+    plan = Plan(script, judge=judge)
+    first = plan.next()
+    assert plan.after(first, [], first.duration_s) is None and not calls  # not before the end
+    again = _played_once(plan)
+    assert calls == [1] and again is plan.next() and again.name == "spread#again"
+    # the part that labels it (spread move 4, from closed at MCP 20° to spread at MCP 40°),
+    # more slowly, not the segment from its start: the shortest such part worth turning the
+    # hand back for (one move of the spread is shorter than MIN_REPEAT_S)
+    per_move = (spread.duration_s - spread.lead_in_s) / spread.moves
+    assert spread.lead_in_s + per_move * REPEAT_PACE < MIN_REPEAT_S
+    assert again.view == "back" and again.moves == 2
+    keys = [next(k for k, s in enumerate(spread.keyframes) if np.allclose(s, a))
+            for a in again.keyframes]  # fmt: skip
+    assert keys in ([3, 4, 5], [4, 5, 6]), keys
+    assert again.duration_s == pytest.approx(spread.lead_in_s + 2 * per_move * REPEAT_PACE)
+    assert again.why == "the ring finger's spread is still uncertain (±2.0°)", again.why
+    assert plan.sd_deg == {"ring_abd": 2.0, "index_mcp": 0.3}
+    # each further part sees the posteriors as if the first were played: it is worth less
+    assert plan.used_s + sum(s.duration_s for s in plan.queue) <= plan.budget_s
+    parts = list(plan.queue)
+    assert len(parts) >= 2 and parts[0].name == "spread#again"
+    # each part has its own name: a console asks for its animation by it
+    assert len({p.name for p in parts}) == len(parts) and all("#again" in p.name for p in parts)
+    # the judge is asked once: the parts played do not start another round
+    for part in parts:
+        plan.after(part, [], part.duration_s)
+    assert calls == [1] and plan.next() is None
 
 
-def test_guidance_asks_for_the_range_and_stays_within_the_budget():
+def test_a_part_played_again_lowers_the_uncertainty_by_a_bayesian_update():
+    from handeyed.calibration.uncertainty import _updated
+
+    u = _uncertain(default_script(), {"ring_abd": 2.0, "pinky_abd": 2.0},
+                   {"ring_abd": [("spread", 4)], "pinky_abd": [("spread", 1), ("spread", 4)]})
+    i = [p.name for p in u.played].index("spread")
+    # the update is (C⁻¹ + λ·DᵀWD)⁻¹
+    p = u.posteriors["ring_abd"]
+    d = p.design[p.rows]
+    direct = np.linalg.inv(np.linalg.inv(p.cov) + p.precision * d.T @ d)
+    assert np.allclose(_updated(p.cov, p.precision * d.T @ d), direct)
+    drop = u.drop(i, 4, 1)
+    assert drop["ring_abd"] > 0 and drop["pinky_abd"] > 0
+    assert u.drop(i, 0, 1) == {}  # the first move labels neither
+    assert u.drop(i, 1, 1).keys() == {"pinky_abd"}
+    assert u.drop(i, 3, 2)["ring_abd"] == pytest.approx(drop["ring_abd"])  # move 3 adds none
+    assert u.drop(i, 4, 1, pace=2.0)["ring_abd"] > drop["ring_abd"]  # twice the frames
+    before = u.sd_deg()["ring_abd"]
+    u.take(i, 4, 1)
+    assert u.sd_deg()["ring_abd"] < before
+    assert 0 < u.drop(i, 4, 1)["ring_abd"] < drop["ring_abd"]  # diminishing returns
+
+
+def test_guidance_stays_within_the_budget_counting_every_segments_tail():
     script = default_script()
-    curl = script[0]
-    plan = Plan(script, budget_s=script_duration_s(script) + MIN_REPEAT_S - 0.1)
-    narrow = {f"{f}_{j}": (0, 30) for f in ("index", "middle", "ring", "pinky")
-              for j in ("mcp", "pip", "dip")}  # fmt: skip
-    assert plan.after(curl, _frames("side_radial", 200, narrow)) is None  # no time left for it
-    roomy = Plan(script)
-    again = roomy.after(curl, _frames("side_radial", 200, narrow))
-    assert again is not None and "only seen between 1° and 29°" in again.why, again.why
-    # each segment takes longer than its motion (the camera's tail, storing): a repeat that
-    # would fit by the motions alone but not with what every segment to come adds, is not made
+
+    def judge():
+        return _uncertain(script, {"ring_abd": 2.0}, {"ring_abd": [("spread", 4)]})
+
+    motion = script_duration_s(script)
+    spread = next(s for s in script if s.name == "spread")
+    part_s = spread.lead_in_s + 2 * REPEAT_PACE * (spread.duration_s - spread.lead_in_s) / 6
+    cramped = Plan(script, budget_s=motion + part_s - 0.01, judge=judge)
+    assert _played_once(cramped) is None and cramped.next() is None  # no time left for it
+    assert cramped.sd_deg == {"ring_abd": 2.0}  # it still knows what is uncertain
+    assert _played_once(Plan(script, budget_s=motion + part_s + 0.01, judge=judge)) is not None
+    # each segment takes longer than its motion (the camera's tail, storing): a part that
+    # would fit by the motions alone but not with the tail it adds, is not made
     tail_s = 0.4
-    budget = script_duration_s(script) + MIN_REPEAT_S + tail_s * len(script) / 2
-    late = Plan(script, budget_s=budget)
-    assert late.after(curl, _frames("side_radial", 200, narrow), curl.duration_s + tail_s) is None
-    on_time = Plan(script, budget_s=budget)
-    assert on_time.after(curl, _frames("side_radial", 200, narrow), curl.duration_s) is not None
+    fits_alone = motion + len(script) * tail_s + part_s + 0.01
+    assert _played_once(Plan(script, budget_s=fits_alone, judge=judge), tail_s) is None
+    roomy = Plan(script, budget_s=fits_alone + tail_s, judge=judge)
+    again = _played_once(roomy, tail_s)
+    assert again is not None and roomy.used_s + again.duration_s + tail_s <= roomy.budget_s
+    # the judge's own time is the user's: timed by the plan's clock
+    ticks = iter([100.0, 101.5])
+    slow = Plan(script, budget_s=fits_alone + tail_s, judge=judge, clock=lambda: next(ticks))
+    assert _played_once(slow, tail_s) is None and slow.judging_s == 1.5
+    # a fit that has nothing to say leaves the session as it is
+    assert _played_once(Plan(script, judge=lambda: None)) is None
+
+
+def test_guidance_does_not_repeat_for_joints_the_glove_cannot_sense():
+    from handeyed.calibration.guidance import sensed_joints
+
+    script = default_script()
+
+    def judge():
+        return _uncertain(script, {"index_dip": 3.0, "index_pip": 0.01},
+                          {"index_dip": [("curl-radial", 0)], "index_pip": [("curl-radial", 0)]})
+
+    assert "dip" not in "".join(sensed_joints("cg2-18")) and "index_dip" in sensed_joints("cg2-22")
+    assert _played_once(Plan(script, sensed=sensed_joints("cg2-18"), judge=judge)) is None
+    again = _played_once(Plan(script, sensed=sensed_joints("cg2-22"), judge=judge))
+    assert again is not None and again.why.startswith("the index finger's end joint"), again.why
+
+
+def test_guidance_on_a_recorded_session_picks_parts_by_the_fits_posterior(tmp_path):
+    """A real session (virtual glove, simulated user, labels the truth plus noise): once the
+    two segments are played, the guidance fits them and spends the time left on parts of
+    them, each told which joint it is for."""
+    from handeyed.calibration.uncertainty import session_uncertainty
+
+    script = default_script()[:2]
+    session = _session(tmp_path)
+    subject = Subject.random(4)
+    plan = Plan(script, budget_s=script_duration_s(script) + 7.0,
+                judge=lambda: session_uncertainty(session))  # fmt: skip
+    with SyntheticWorld(subject, seed=4, link="virtual") as world:
+        run = run_video_session(world, session, plan, seed=4, labeller=noisy_truth(),
+                                keyframes=0)  # fmt: skip
+    names = [s.name for s in plan.played]
+    assert names[:2] == ["curl-radial", "curl-ulnar"] and len(names) >= 3
+    parts = plan.played[2:]
+    assert all(p.name.split("#")[0] in ("curl-radial", "curl-ulnar") for p in parts)
+    assert all("is still uncertain (±" in p.why for p in parts), [p.why for p in parts]
+    assert all(p.moves < next(s for s in script if s.name == p.name.split("#")[0]).moves
+               for p in parts)  # fmt: skip
+    assert run.user_time_s <= plan.budget_s
+    # what it asked for is what the fit was least sure of among the joints the parts label
+    assert plan.sd_deg and max(plan.sd_deg.values()) > 0
+    stored = [s.segment["name"] for s in session.segments()]
+    assert stored == names
 
 
 # --- bad frames ------------------------------------------------------------------------------
@@ -528,18 +660,3 @@ def test_a_video_calibration_on_a_running_daemon_keeps_the_stream_gap_free(zenoh
     fitted = {j for j, e in profile.to_dict()["joints"].items()
               if e.get("fit", {}).get("source") != "generic-cg2-22"}  # fmt: skip
     assert {"index_mcp", "ring_pip", "pinky_abd", "thumb_ip", "thumb_tm_abd"} <= fitted
-
-
-def test_guidance_does_not_repeat_for_joints_the_glove_cannot_sense():
-    from handeyed.calibration.guidance import sensed_joints
-
-    script = default_script()
-    curl = script[0]
-    labelled = {f"{f}_{j}": (0, hi) for f in ("index", "middle", "ring", "pinky")
-                for j, hi in (("mcp", 90), ("pip", 100))}  # fmt: skip
-    labelled |= {f"{f}_dip": (0, 20) for f in ("index", "middle", "ring", "pinky")}
-    frames = _frames("side_radial", 200, labelled)
-    assert "dip" not in "".join(sensed_joints("cg2-18")) and "index_dip" in sensed_joints("cg2-22")
-    assert Plan(script, sensed=sensed_joints("cg2-18")).after(curl, frames) is None
-    again = Plan(script, sensed=sensed_joints("cg2-22")).after(curl, frames)
-    assert again is not None and "end joint" in again.why

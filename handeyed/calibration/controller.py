@@ -27,9 +27,10 @@ import numpy as np
 from handeyed.calibration.capture import HoldCheck, Prompter, RecordTap, prompt_and_capture
 from handeyed.calibration.guidance import Plan, sensed_joints
 from handeyed.calibration.latency import LatencyEstimate
-from handeyed.calibration.motion import Segment, default_script
+from handeyed.calibration.motion import Segment, budget_for, default_script
 from handeyed.calibration.prompts import Animation, Prompts
 from handeyed.calibration.session import Session
+from handeyed.calibration.uncertainty import session_uncertainty
 from handeyed.calibration.video import LiveRecorder, SegmentTake, store_take
 from handeyed.config import valid_profile_name
 from handeyed.errors import CalibrationError, ConfigError, ControlRefused, SessionError, VisionError
@@ -173,6 +174,9 @@ class CalibrationController:
             "used_s": round(self.plan.used_s, 3),
             "budget_s": self.plan.budget_s,
             "labels": self.plan.labels_json(),
+            # once the script is played: each joint's posterior sd then (degrees), what the
+            # parts played again were chosen by
+            "uncertainty_deg": self.plan.sd_deg,
         }
 
     async def start(self, body: dict[str, Any]) -> dict[str, Any]:
@@ -199,7 +203,8 @@ class CalibrationController:
             if video:
                 made = self._new_session(directory, subject, [], hand_length,
                                          video={"script": [s.to_json() for s in script]})
-                self.plan = Plan(script, sensed=sensed_joints(self.glove.model))
+                self.plan = Plan(script, budget_for(script), sensed=sensed_joints(self.glove.model),
+                                 judge=lambda: session_uncertainty(made), clock=time.monotonic)
                 return made, hand_length
             poses = pose_set(quick=bool(body.get("quick", False)))
             return self._new_session(directory, subject, poses, hand_length), hand_length
@@ -430,7 +435,9 @@ class CalibrationController:
             records = [r for r in tap.since(start_ns - MARGIN_NS) if r.t_ns <= end_ns + MARGIN_NS]
             take = SegmentTake(segment, start_ns, labels, records, counters, keys)
             await asyncio.to_thread(store_take, session, take)
-            again = self.plan.after(segment, labels, time.monotonic() - began)
+            # after the script, the guidance fits the session so far: off the event loop
+            again = await asyncio.to_thread(self.plan.after, segment, labels,
+                                            time.monotonic() - began)  # fmt: skip
         summary = take.summary()
         log.info("recorded %s (%s): %d of %d frames labelled", segment.name, segment.view,
                  summary["labelled"], summary["frames"])  # fmt: skip

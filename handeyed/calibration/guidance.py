@@ -1,39 +1,48 @@
-"""Active guidance of a video calibration: after each segment, what is still uncertain, and
-what to play next.
+"""Active guidance of a video calibration: once the script has been played, what the fit is
+still unsure of, and which parts of the motion to play again in the time left.
 
-A joint is *covered* when the frames have labelled it at least :data:`MIN_LABELS` times over at
-least :data:`MIN_RANGE_FRACTION` of the range the script's segments sweep it (a map fitted on
-a narrow range extrapolates). After each segment, the joints that segment was meant to label
-(those its view measures and its trajectory moves) and that are not covered get that segment
-again, told why ("spread the fingers again: the ring finger was hidden in 70 % of the frames"),
-as long as the rest of the script still fits in the time budget; a repeat is shortened to what
-is left, and a segment is repeated at most :data:`MAX_REPEATS` times.
+When the last segment of the script has been played, the session so far is fitted as it will be
+at the end and each joint's map has a posterior uncertainty (:mod:`handeyed.calibration.
+uncertainty`). The time left in the budget then goes, part by part, to what lowers that
+uncertainty most per second of the user's time: a *part* is a run of moves of a played segment
+(keyframe to keyframe), played again :data:`REPEAT_PACE` times as slowly, and its worth is the
+drop in the posterior variance of every joint its labels of the first take would bring again.
+After each pick the posteriors count it as played (the next pick sees what is still unsure),
+until no part fits the time left or the best is worth less than :data:`MIN_DROP_DEG2_PER_S`.
+Each part is told why ("the ring finger's knuckle is still uncertain (±0.7°)"): the
+joint it sharpens most.
+
+So a repeat is not the segment again from its start: it is the moves that label what the fit
+lacks (the hook of a curl for a PIP, the little-finger-side fist for the palm arch), at whatever
+point of the script they were, and a joint the later segments label well is not asked for again.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from handeyed.calibration.motion import BUDGET_S, REDO_BUDGET_S, Segment, redo_script
 from handeyed.hand import JOINT_BY_NAME, JOINT_INDEX
 
-#: Labels a joint needs, at least, to count as covered.
-MIN_LABELS = 40
-#: And the fraction of the range the script sweeps it that its labels must span.
-MIN_RANGE_FRACTION = 0.6
-#: A segment shorter than this is not worth playing again (s).
+if TYPE_CHECKING:
+    from handeyed.calibration.uncertainty import Uncertainty
+
+#: A part shorter than this is not worth turning the hand back for (s, lead-in included).
 MIN_REPEAT_S = 2.5
-#: Repeats of one segment, at most.
-MAX_REPEATS = 1
-#: A repeat plays at most this fraction of its segment (the part that is missing is usually a
-#: few of its moves; the budget is shared by every segment that may need one).
-REPEAT_FRACTION = 0.6
-#: A joint moved less than this by a segment is not what the segment is for (degrees).
-MOVES_DEG = 10.0
+#: A part is played this many times as slowly as the first time (the user knows the motion now
+#: and follows it closer; more frames per degree).
+REPEAT_PACE = 1.25
+#: A part whose labels would lower the joints' summed squared posterior sd by less than this
+#: per second of the user's time is not worth playing (degrees² / s: one joint at ±1° going
+#: to ±0.99° in a second).
+MIN_DROP_DEG2_PER_S = 0.02
+#: A joint hidden in at least this share of the frames whose view measures it is said so.
+HIDDEN_SHARE = 0.3
 
 
 @dataclass(frozen=True)
@@ -79,32 +88,23 @@ def coverage(frames: Sequence[Any]) -> dict[str, JointCoverage]:
     return out
 
 
-def _meant_for(segment: Segment) -> list[str]:
-    from handeyed.vision.views import get_view
-
-    moved = segment.range_deg()
-    return [j for j in get_view(segment.view).measures if moved.get(j, 0.0) >= MOVES_DEG]
-
-
 def _what(joint: str) -> str:
+    """``joint`` as a person says it: "the little finger's knuckle"."""
     j = JOINT_BY_NAME[joint]
     kind = {"mcp": "knuckle", "pip": "middle joint", "dip": "end joint", "abd": "spread",
-            "tm_flex": "base", "tm_abd": "base", "ip": "end joint", "cmc": "palm"}  # fmt: skip
+            "tm_flex": "base", "tm_abd": "base", "ip": "end joint", "cmc": "palm arch"}  # fmt: skip
     part = kind.get(joint.removeprefix(f"{j.finger}_"), joint)
-    return f"the {j.finger}{' finger' if j.finger != 'thumb' else ''}'s {part}"
+    said = {"thumb": "thumb", "pinky": "little finger"}.get(j.finger, f"{j.finger} finger")
+    return f"the {said}'s {part}"
 
 
-def why_again(segment: Segment, lacking: dict[str, JointCoverage], swept: dict[str, float]) -> str:
-    """The prompt's reason for playing ``segment`` again: the worst-covered joint, said as a
-    person understands it (hidden, or only part of its range seen)."""
-    joint, cov = min(lacking.items(), key=lambda kv: (kv[1].count, kv[1].range_deg))
-    finger = JOINT_BY_NAME[joint].finger
-    who = f"the {finger}{' finger' if finger != 'thumb' else ''}"
-    if cov.count < MIN_LABELS:
-        share = 100.0 * cov.hidden / max(cov.seen, 1)
-        return f"{who} was hidden in {share:.0f} % of the frames ({cov.count} labels of {joint})"
-    return (f"{_what(joint)} was only seen between {cov.low_deg:.0f}° and {cov.high_deg:.0f}° "
-            f"of the {swept.get(joint, 0.0):.0f}° it should sweep")  # fmt: skip
+def why_again(joint: str, sd_deg: float, cov: JointCoverage | None) -> str:
+    """The prompt's reason for a part played again: the joint it sharpens most, its
+    uncertainty, and that it was hidden when it mostly was."""
+    why = f"{_what(joint)} is still uncertain (±{sd_deg:.1f}°)"
+    if cov is not None and cov.seen and cov.hidden >= HIDDEN_SHARE * cov.seen:
+        why += f": hidden in {100.0 * cov.hidden / cov.seen:.0f} % of the frames"
+    return why
 
 
 def sensed_joints(glove_model: str) -> frozenset[str]:
@@ -116,14 +116,31 @@ def sensed_joints(glove_model: str) -> frozenset[str]:
     return frozenset(j for j in JOINT_NAMES if paper_sensors(j, model))
 
 
+@dataclass(frozen=True)
+class _Pick:
+    """A part worth playing again: moves ``first``.. of ``played[segment]``, ``moves`` of them,
+    ``duration_s`` long, lowering the squared sds by ``drop`` (per joint, degrees²)."""
+
+    segment: int
+    first: int
+    moves: int
+    duration_s: float
+    drop: dict[str, float]
+    rate: float
+
+
 @dataclass
 class Plan:
     """The segments still to play, in order, and what was played (see the module docstring).
 
-    ``budget_s`` bounds the motion time of the whole session; :meth:`after` is told each
-    segment's frames and may put a repeat at the front. ``sensed`` names the joints the glove
-    has sensors for (:func:`sensed_joints`; None: all): only they are worth a repeat (an
-    18-sensor glove's DIPs follow their PIPs by a ratio).
+    ``budget_s`` bounds the user's time of the whole session; :meth:`after` is told each
+    segment's frames and, once the script has been played, asks ``judge`` for the fit's
+    :class:`~handeyed.calibration.uncertainty.Uncertainty` (None: no judge, no parts played
+    again) and queues the parts worth playing again. ``clock`` (seconds, monotonic) times the
+    judge, whose time is the user's too (None: not counted, as on a virtual clock where
+    computing takes no time). ``sensed`` names the joints the glove has sensors for
+    (:func:`sensed_joints`; None: all): only their uncertainty counts (an 18-sensor glove's
+    DIPs follow their PIPs by a ratio).
     """
 
     script: tuple[Segment, ...]
@@ -131,9 +148,13 @@ class Plan:
     queue: list[Segment] = field(default_factory=list)
     played: list[Segment] = field(default_factory=list)
     frames: list[Any] = field(default_factory=list)
-    repeats: dict[str, int] = field(default_factory=dict)
     elapsed: list[float] = field(default_factory=list)
     sensed: frozenset[str] | None = None
+    judge: Callable[[], Uncertainty | None] | None = None
+    clock: Callable[[], float] | None = None
+    #: the judge's time (s) and, once judged, each joint's uncertainty then (degrees)
+    judging_s: float = 0.0
+    sd_deg: dict[str, float] | None = None
 
     def __post_init__(self) -> None:
         if not self.queue and not self.played:
@@ -142,65 +163,81 @@ class Plan:
     @property
     def used_s(self) -> float:
         """The user's time so far: each played segment's elapsed time (its duration, or what
-        :meth:`after` was told it took, with the camera's tail and storing)."""
-        return float(sum(self.elapsed))
+        :meth:`after` was told it took, with the camera's tail and storing), and the judge's."""
+        return float(sum(self.elapsed)) + self.judging_s
 
     def next(self) -> Segment | None:
         """The segment to play next, or None when the session is done."""
         return self.queue[0] if self.queue else None
 
-    def swept(self) -> dict[str, float]:
-        """The range (degrees) the script's segments sweep each joint (the most any does)."""
-        out: dict[str, float] = {}
-        for s in self.script:
-            for j, r in s.range_deg().items():
-                out[j] = max(out.get(j, 0.0), r)
-        return out
-
-    def lacking(self, joints: Sequence[str]) -> dict[str, JointCoverage]:
-        """Those of ``joints`` not covered yet, with their coverage."""
-        cov = coverage(self.frames)
-        swept = self.swept()
-        empty = JointCoverage(0, 0.0, 0.0, 0, 0)
-        out = {}
-        for j in joints:
-            c = cov.get(j, empty)
-            if c.count < MIN_LABELS or c.range_deg < MIN_RANGE_FRACTION * swept.get(j, 0.0):
-                out[j] = c
-        return out
-
     def after(self, segment: Segment, frames: Sequence[Any],
               elapsed_s: float | None = None) -> Segment | None:  # fmt: skip
         """``segment`` was played and gave ``frames`` (taking ``elapsed_s``, default its
-        duration); returns the repeat this puts next (its ``why`` says the reason), or None."""
+        duration); returns the part played again that this puts next (its ``why`` says the
+        reason), or None."""
         if self.queue and self.queue[0] is segment:
             self.queue.pop(0)
         self.played.append(segment)
         self.elapsed.append(segment.duration_s if elapsed_s is None else float(elapsed_s))
         self.frames.extend(frames)
-        base = segment.name.split("#")[0]
-        if self.repeats.get(base, 0) >= MAX_REPEATS:
+        if self.queue or self.judge is None or self.sd_deg is not None:
             return None
-        meant = [j for j in _meant_for(segment) if self.sensed is None or j in self.sensed]
-        lacking = self.lacking(meant)
-        if not lacking:
+        began = self.clock() if self.clock else 0.0
+        uncertainty = self.judge()
+        self.judging_s += (self.clock() - began) if self.clock else 0.0
+        if uncertainty is None:
+            self.sd_deg = {}
             return None
-        # every segment still to play, and the repeat, will take what each took beyond its
-        # motion so far (the camera's tail, storing): reserved, so the session ends in budget
-        overhead = max(0.0, (self.used_s - sum(s.duration_s for s in self.played))
-                       / len(self.played))  # fmt: skip
-        spare = (self.budget_s - self.used_s - sum(s.duration_s for s in self.queue)
-                 - overhead * (len(self.queue) + 1))  # fmt: skip
-        if spare < MIN_REPEAT_S:
-            return None
-        original = next((s for s in self.script if s.name == base), segment)
-        longest = min(spare, REPEAT_FRACTION * original.duration_s)
-        again = original.repeated(why_again(original, lacking, self.swept()), duration_s=longest)
-        if again.duration_s < MIN_REPEAT_S:
-            return None
-        self.repeats[base] = self.repeats.get(base, 0) + 1
-        self.queue.insert(0, again)
-        return again
+        self.sd_deg = {j: round(v, 3) for j, v in uncertainty.sd_deg().items()}
+        self.queue.extend(self._parts(uncertainty))
+        return self.next()
+
+    def _overhead_s(self) -> float:
+        """What each played segment took beyond its motion, on average (the camera's tail,
+        storing): every part to come will take it too."""
+        return max(0.0, (float(sum(self.elapsed)) - sum(s.duration_s for s in self.played))
+                   / max(len(self.played), 1))  # fmt: skip
+
+    def _parts(self, uncertainty: Uncertainty) -> list[Segment]:
+        """The parts to play again, best first, within the time left (module docstring)."""
+        overhead = self._overhead_s()
+        spare = self.budget_s - self.used_s
+        script = {s.name: s for s in self.script}
+        cov = coverage(self.frames)
+        parts: list[Segment] = []
+        while (pick := self._best(uncertainty, spare - overhead, overhead, script)) is not None:
+            played = uncertainty.played[pick.segment]
+            joint = max(pick.drop, key=lambda j: pick.drop[j])
+            why = why_again(joint, uncertainty.sd_deg()[joint], cov.get(joint))
+            part = script[played.name].part(pick.first, pick.moves, why, pace=REPEAT_PACE)
+            taken = sum(p.name.split("#")[0] == played.name for p in parts)
+            if taken:  # a second part of the same segment: its own name (its animation differs)
+                part = dataclasses.replace(part, name=f"{part.name}-{taken + 1}")
+            parts.append(part)
+            uncertainty.take(pick.segment, pick.first, pick.moves, REPEAT_PACE)
+            spare -= pick.duration_s + overhead
+        return parts
+
+    def _best(self, uncertainty: Uncertainty, room_s: float, overhead_s: float,
+              script: dict[str, Segment]) -> _Pick | None:  # fmt: skip
+        """The part worth most per second that fits in ``room_s``, or None."""
+        best = None
+        for i, played in enumerate(uncertainty.played):
+            if played.name not in script:
+                continue  # only the script's own segments are played again
+            for first in range(played.moves):
+                for moves in range(1, played.moves - first + 1):
+                    duration = played.lead_in_s + moves * played.move_s * REPEAT_PACE
+                    if duration > room_s:
+                        break
+                    if duration < MIN_REPEAT_S:
+                        continue
+                    drop = {j: d for j, d in uncertainty.drop(i, first, moves, REPEAT_PACE).items()
+                            if d > 0 and (self.sensed is None or j in self.sensed)}  # fmt: skip
+                    rate = sum(drop.values()) / (duration + overhead_s)
+                    if drop and rate >= MIN_DROP_DEG2_PER_S and (best is None or rate > best.rate):
+                        best = _Pick(i, first, moves, duration, drop, rate)
+        return best
 
     def labels_json(self) -> dict[str, dict[str, Any]]:
         """Per joint: label count and range covered (degrees), for every joint labelled."""

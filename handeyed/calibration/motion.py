@@ -82,16 +82,22 @@ class Segment:
         span = k.max(axis=0) - k.min(axis=0)
         return {j: float(span[i]) for i, j in enumerate(JOINT_NAMES) if span[i] >= 1.0}
 
-    def repeated(self, why: str, *, duration_s: float | None = None) -> Segment:
-        """This segment again, told ``why`` (at most ``duration_s`` long: fewer keyframes)."""
-        keys, dur = self.keyframes, self.duration_s
-        if duration_s is not None and duration_s < dur:
-            per_move = (dur - self.lead_in_s) / (len(keys) - 1)
-            moves = max(1, int((duration_s - self.lead_in_s) // per_move))
-            keys = keys[: moves + 1]
-            dur = self.lead_in_s + moves * per_move
-        return Segment(f"{self.name.split('#')[0]}#again", self.view, self.group, keys, dur,
-                       self.prompt, why, self.lead_in_s)  # fmt: skip
+    @property
+    def moves(self) -> int:
+        """Keyframe-to-keyframe moves in this segment."""
+        return len(self.keyframes) - 1
+
+    def part(self, first: int, moves: int, why: str, *, pace: float = 1.0) -> Segment:
+        """Moves ``first``..``first + moves - 1`` of this segment played again, ``pace`` times as
+        slowly, told ``why`` (named ``<name>#again``; the lead-in holds its first keyframe)."""
+        if not (first >= 0 and moves >= 1 and first + moves <= self.moves) or pace <= 0:
+            raise ValueError(f"segment {self.name!r}: no part of {moves} move(s) from move "
+                             f"{first} at pace {pace} in its {self.moves}")  # fmt: skip
+        per_move = (self.duration_s - self.lead_in_s) / self.moves
+        return Segment(f"{self.name.split('#')[0]}#again", self.view, self.group,
+                       self.keyframes[first : first + moves + 1],
+                       self.lead_in_s + moves * per_move * pace, self.prompt, why,
+                       self.lead_in_s)  # fmt: skip
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -224,3 +230,10 @@ def redo_script() -> tuple[Segment, ...]:
 def script_duration_s(script: Sequence[Segment]) -> float:
     """Seconds of motion in ``script``."""
     return float(sum(s.duration_s for s in script))
+
+
+def budget_for(script: Sequence[Segment]) -> float:
+    """The user's time budget of ``script`` (s): :data:`BUDGET_S` for the default script; a
+    shorter one (its first segments, ``--segments``) keeps the same share of its time for the
+    parts played again."""
+    return min(BUDGET_S, script_duration_s(script) * BUDGET_S / script_duration_s(default_script()))

@@ -1,0 +1,161 @@
+"""What a video calibration's fit is still unsure of, and which part of the guided motion would
+make it surer: the measure the guidance (:mod:`handeyed.calibration.guidance`) spends the time
+left on.
+
+The session is fitted as it will be at the end (:func:`~handeyed.calibration.refit.fit_session`'s
+models, pairing and latency estimate), and each joint's chosen map has a posterior
+(:class:`~handeyed.calibration.fit.JointPosterior`). A joint's *uncertainty* is the posterior sd
+of its mapped angle, RMS over the poses the session visited (the fit report's ``sd_deg``).
+
+A *part* of a played segment is a run of its moves (keyframe to keyframe). Played again, it
+would give about the labels it gave the first time: the same poses, through the same view, with
+the same fingers hidden. So its worth for a joint is how much those labels, once more, would
+lower the joint's posterior variance: with covariance ``C``, the part's labelled design rows
+``D`` with weights ``W`` and the label precision ``λ`` (noise and design effect included),
+``C' = (C⁻¹ + λ·DᵀWD)⁻¹``, and the drop is ``tr((C − C')·M)``, ``M`` the mean outer product of
+the session's design rows: the mean drop in the squared sd of the mapped angle (radians²).
+That is the expected improvement of a Bayesian linear model, the classical optimal-design
+criterion (A-optimality weighted by where the map is used); it cannot see a label's bias, only
+how much the labels pin the map down.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from handeyed.calibration.fit import JointPosterior
+
+#: A frame belongs to the move the animation showed this long before its stamp (s): the user
+#: follows the animation late (:data:`handeyed.calibration.video.REACTION_S`).
+FOLLOW_S = 0.25
+
+
+@dataclass(frozen=True)
+class Played:
+    """One played segment as the guidance knows it: its ``name``, when it started
+    (``start_ns``, the camera's clock), its ``lead_in_s`` and ``duration_s``, and its number of
+    ``moves`` (keyframes − 1)."""
+
+    name: str
+    start_ns: int
+    lead_in_s: float
+    duration_s: float
+    moves: int
+
+    @property
+    def move_s(self) -> float:
+        """Seconds per move."""
+        return (self.duration_s - self.lead_in_s) / self.moves
+
+    def move_of(self, stamps_ns: np.ndarray) -> np.ndarray:
+        """The move (0..moves-1) each frame stamp of this segment belongs to."""
+        t = (np.asarray(stamps_ns, dtype=np.int64) - self.start_ns) / 1e9 - FOLLOW_S
+        return np.clip(np.floor((t - self.lead_in_s) / self.move_s), 0, self.moves - 1).astype(int)
+
+    @classmethod
+    def from_json(cls, segment: Mapping[str, Any]) -> Played:
+        """From a stored segment's JSON (:meth:`~handeyed.calibration.motion.Segment.to_json`
+        with its ``start_ns``)."""
+        return cls(str(segment["name"]), int(segment["start_ns"]), float(segment["lead_in_s"]),
+                   float(segment["duration_s"]), len(segment["keyframes"]) - 1)  # fmt: skip
+
+
+@dataclass
+class Uncertainty:
+    """Every fitted joint's posterior (``posteriors``), and for each row of the fit's data the
+    played segment (``segment_of``, an index into ``played``, -1 for none) and move
+    (``move_of``) it was recorded in. :meth:`drop` tells what playing a part again would
+    give; :meth:`take` counts it as played."""
+
+    posteriors: dict[str, JointPosterior]
+    played: list[Played]
+    segment_of: np.ndarray
+    move_of: np.ndarray
+    _info: dict[tuple[str, int, int], np.ndarray] = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def of(cls, posteriors: Mapping[str, JointPosterior], played: Sequence[Played],
+           stamps_ns: np.ndarray) -> Uncertainty:  # fmt: skip
+        """From a fit's ``posteriors``, the ``played`` segments in order, and the fit's rows'
+        camera stamps (-1 for a still capture)."""
+        stamps = np.asarray(stamps_ns, dtype=np.int64)
+        segment_of = np.full(len(stamps), -1)
+        move_of = np.zeros(len(stamps), dtype=int)
+        for i, p in enumerate(played):
+            end = played[i + 1].start_ns if i + 1 < len(played) else np.iinfo(np.int64).max
+            rows = (stamps >= p.start_ns) & (stamps < end)
+            segment_of[rows] = i
+            move_of[rows] = p.move_of(stamps[rows])
+        return cls(dict(posteriors), list(played), segment_of, move_of)
+
+    def sd_deg(self) -> dict[str, float]:
+        """Per joint, the posterior sd of its mapped angle, RMS over the session's poses."""
+        return {j: float(np.degrees(np.sqrt(max(_mean_variance(p, p.cov), 0.0))))
+                for j, p in self.posteriors.items()}  # fmt: skip
+
+    def _information(self, joint: str, segment: int, move: int) -> np.ndarray:
+        """The precision one more take of ``move`` of ``segment`` adds to ``joint``'s map."""
+        key = (joint, segment, move)
+        if key not in self._info:
+            p = self.posteriors[joint]
+            mine = (self.segment_of[p.rows] == segment) & (self.move_of[p.rows] == move)
+            d = p.design[p.rows[mine]]
+            self._info[key] = p.precision * (d.T * p.weights[mine]) @ d
+        return self._info[key]
+
+    def drop(self, segment: int, first: int, moves: int, pace: float = 1.0) -> dict[str, float]:
+        """Per joint, how much the mean squared sd of its mapped angle (degrees²) would fall if
+        moves ``first``..``first + moves - 1`` of ``played[segment]`` were played again, ``pace``
+        times as slow (as many times the frames)."""
+        out = {}
+        for joint, p in self.posteriors.items():
+            info = sum(self._information(joint, segment, m) for m in range(first, first + moves))
+            if not np.any(info):
+                continue
+            after = _updated(p.cov, pace * np.asarray(info))
+            out[joint] = float(np.degrees(1.0) ** 2 * (_mean_variance(p, p.cov)
+                                                       - _mean_variance(p, after)))  # fmt: skip
+        return out
+
+    def take(self, segment: int, first: int, moves: int, pace: float = 1.0) -> None:
+        """Count that part as played: every joint's posterior takes its labels once more."""
+        for joint, p in list(self.posteriors.items()):
+            info = sum(self._information(joint, segment, m) for m in range(first, first + moves))
+            if np.any(info):
+                self.posteriors[joint] = JointPosterior(
+                    p.design, p.rows, p.weights, _updated(p.cov, pace * np.asarray(info)),
+                    p.precision,
+                )
+
+
+def _updated(cov: np.ndarray, information: np.ndarray) -> np.ndarray:
+    """``(cov⁻¹ + information)⁻¹``, as ``cov − cov·(I + information·cov)⁻¹·information·cov``
+    (no inverse of ``cov`` itself, which may be nearly singular where the prior is tight)."""
+    k = len(cov)
+    gain = np.linalg.solve(np.eye(k) + information @ cov, information @ cov)
+    out = cov - cov @ gain
+    return (out + out.T) / 2.0
+
+
+def _mean_variance(p: JointPosterior, cov: np.ndarray) -> float:
+    """Mean over the session's design rows ``d`` of ``dᵀ·cov·d`` (radians²)."""
+    return float(np.sum(cov * p.moments))
+
+
+def session_uncertainty(session: Any) -> Uncertainty | None:
+    """The uncertainty of a video session's fit so far (None: nothing to fit yet)."""
+    from handeyed.calibration.refit import fit_session
+    from handeyed.errors import CalibrationError
+
+    try:
+        fit = fit_session(session)
+    except CalibrationError:
+        return None
+    if fit.data.stamps_ns is None:
+        return None
+    played = [Played.from_json(s.segment) for s in session.segments()]
+    return Uncertainty.of(fit.result.posteriors, played, fit.data.stamps_ns)
