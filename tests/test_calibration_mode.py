@@ -60,6 +60,11 @@ BAD = [
     ("start", b'{"subject": "x", "video": true, "quick": true}', "no 'quick' or 'resume'"),
     ("start", b'{"subject": "x", "video": true, "segments": 0}', "'segments' must be 1.."),
     ("start", b'{"subject": "x", "segments": 2}', "'segments' is for a video session"),
+    ("start", b'{"subject": "x", "budget_s": 90}', "'budget_s' is for a video session"),
+    ("start", b'{"subject": "x", "video": true, "budget_s": "90"}', "'budget_s' must be a number"),
+    ("start", b'{"subject": "x", "video": true, "budget_s": true}', "'budget_s' must be a number"),
+    ("start", b'{"subject": "x", "video": true, "budget_s": 4}', "in [5, 300], got 4"),
+    ("start", b'{"subject": "x", "video": true, "budget_s": 1e9}', "in [5, 300]"),
     ("start", b"[1]", "JSON object"),
     ("start", b"\xff", "not JSON"),
     ("redo", b"{}", "'subject'"),
@@ -74,12 +79,13 @@ BAD = [
 
 
 @pytest.mark.parametrize("other", ["--stills", "--quick", "--redo"])
-def test_calibrate_segments_is_only_for_the_video_session(other, capsys):
+@pytest.mark.parametrize("option", [("--segments", "2"), ("--budget", "90")])
+def test_calibrate_segments_and_budget_are_only_for_the_video_session(other, option, capsys):
     from handeyed.cli import main
 
-    assert main(["calibrate", "--subject", "x", other, "--segments", "2"]) == 2
+    assert main(["calibrate", "--subject", "x", other, *option]) == 2
     err = capsys.readouterr().err
-    assert "--segments" in err and "video session" in err and err.count("\n") == 1
+    assert option[0] in err and "video session" in err and err.count("\n") == 1
 
 
 def test_calibrate_refusals_and_resume(zenoh_endpoint, tmp_path):

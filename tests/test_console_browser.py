@@ -232,14 +232,17 @@ def test_a_short_video_calibration_by_clicks_follows_the_animation_to_an_active_
         c.page.wait_for_function(
             "document.getElementById('error').textContent.includes(\"'segments' must be 1..\")"
         )
-        # the first segment of the guided motion
+        # the first segment of the guided motion, with 20 s of the user's time: what it
+        # leaves after the segment goes to the parts the fit is least sure of
         c.page.fill("#cal-segments", "1")
+        c.page.fill("#cal-budget", "20")
         c.page.click("#cal-start-button")
         first = wait_status(c.session, f"{PREFIX}/status",
                             lambda s: s["calibration_mode"]["mode"] == "video")  # fmt: skip
         segment = first["calibration_mode"]["next_segment"]
         assert c.page.text_content("#cal-seg-words") == segment["prompt"]
         assert "segment 1 of 1" in c.page.text_content("#cal-seg-count")
+        assert first["calibration_mode"]["budget_s"] == 20
         # the animation plays while the daemon records: the canvas moves, the time runs, the
         # camera shows the segment's view
         playing = "window.handeyedVideo.t0 !== null && performance.now() - window.handeyedVideo.t0"
@@ -259,12 +262,13 @@ def test_a_short_video_calibration_by_clicks_follows_the_animation_to_an_active_
         assert take["segment"] == segment["name"] and take["frames"] > 0
         line = c.page.text_content("#cal-history li")
         assert f"{take['labelled']} of {take['frames']} frames labelled" in line
-        if take["again"]:  # the guidance repeats it: the page says why, beside its prompt
-            c.page.wait_for_selector("#cal-why:not([hidden])")
-            assert take["why"] in c.page.text_content("#cal-why")
-            assert take["why"] in line
-            assert "segment 2 of 2" in c.page.text_content("#cal-seg-count")
-            assert c.page.is_enabled("#cal-record")
+        # the guidance plays a part of it again: the page says why, beside its prompt
+        assert take["again"] and "is still uncertain (±" in take["why"], take
+        c.page.wait_for_selector("#cal-why:not([hidden])")
+        assert take["why"] in c.page.text_content("#cal-why")
+        assert take["why"] in line
+        assert "segment 2 of " in c.page.text_content("#cal-seg-count")
+        assert c.page.is_enabled("#cal-record")
         # the labels per joint the page shows are the daemon's
         labels = c.status()["calibration_mode"]["labels"]
         assert labels and sum(v["count"] for v in labels.values()) > 0

@@ -180,13 +180,15 @@ class CalibrationController:
         }
 
     async def start(self, body: dict[str, Any]) -> dict[str, Any]:
-        subject, hand_length = self._opening(body, {"quick", "resume", "video", "segments"})
+        subject, hand_length = self._opening(body, {"quick", "resume", "video", "segments",
+                                                    "budget_s"})  # fmt: skip
         video = body.get("video", False)
         if not isinstance(video, bool):
             raise ControlRefused("'video' must be true or false")
         if video and (body.get("resume") or body.get("quick")):
             raise ControlRefused("a video session is one minute: it has no 'quick' or 'resume'")
         script = _script(body.get("segments"), video=video)
+        budget_s = _budget(body.get("budget_s"), script, video=video)
         if not _writable(self.profile_dir):
             raise ControlRefused(
                 f"calibration needs a writable calibration.profile_dir (now {self.profile_dir})"
@@ -203,7 +205,7 @@ class CalibrationController:
             if video:
                 made = self._new_session(directory, subject, [], hand_length,
                                          video={"script": [s.to_json() for s in script]})
-                self.plan = Plan(script, budget_for(script), sensed=sensed_joints(self.glove.model),
+                self.plan = Plan(script, budget_s, sensed=sensed_joints(self.glove.model),
                                  judge=lambda: session_uncertainty(made), clock=time.monotonic)
                 return made, hand_length
             poses = pose_set(quick=bool(body.get("quick", False)))
@@ -757,6 +759,25 @@ def _script(segments: Any, *, video: bool) -> tuple[Segment, ...]:
         raise ControlRefused(f"'segments' must be 1..{len(script)} (the first N of the guided "
                              f"motion), got {segments!r}")  # fmt: skip
     return script[:segments]
+
+
+#: The user's time a start request may give a video session, seconds (``budget_s``).
+BUDGET_RANGE_S = (5.0, 300.0)
+
+
+def _budget(value: Any, script: tuple[Segment, ...], *, video: bool) -> float:
+    """The user's time budget of a start request's video session: ``budget_s``, or the
+    script's default (:func:`~handeyed.calibration.motion.budget_for`). Less than the script's
+    motion plays it all and nothing again; more leaves more for the parts played again."""
+    if value is None:
+        return budget_for(script)
+    if not video:
+        raise ControlRefused("'budget_s' is for a video session ('video': true)")
+    lo, hi = BUDGET_RANGE_S
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
+        raise ControlRefused(f"'budget_s' must be a number of seconds in [{lo:g}, {hi:g}], "
+                             f"got {value!r}")  # fmt: skip
+    return float(value)
 
 
 def _hand_length(body: dict[str, Any], default: float) -> float:

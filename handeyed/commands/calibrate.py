@@ -78,6 +78,15 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         help="the video session with only the first N segments of the guided motion (a short "
         "try; default all)",
     )
+    p.add_argument(
+        "--budget",
+        type=float,
+        default=None,
+        metavar="S",
+        help="the video session's time budget in seconds (default 60, the script's 51 s and "
+        "what the guidance plays again; with --segments in proportion): more gives the "
+        "guidance more time for what the fit is unsure of",
+    )
     p.add_argument("--no-activate", action="store_true", help="fit but do not switch to it")
     p.add_argument(
         "--timeout",
@@ -118,10 +127,10 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigError("give the user's profile name (or --cancel)", source="command line",
                           key="--subject")  # fmt: skip
     video = not (args.stills or args.quick or args.resume or args.manual)
-    if args.segments is not None and not (video and not args.redo):
-        raise ConfigError("is for the video session (not with --stills, --quick, --resume, "
-                          "--manual or --redo)", source="command line",
-                          key="--segments")  # fmt: skip
+    for key, value in (("--segments", args.segments), ("--budget", args.budget)):
+        if value is not None and not (video and not args.redo):
+            raise ConfigError("is for the video session (not with --stills, --quick, --resume, "
+                              "--manual or --redo)", source="command line", key=key)  # fmt: skip
     prompts_dir = Path(args.prompts) if args.prompts else None
     if prompts_dir:
         prompts_dir.mkdir(parents=True, exist_ok=True)
@@ -139,6 +148,8 @@ def main(args: argparse.Namespace) -> int:
                 print("re-don cancelled; the profile is unchanged", file=sys.stderr)
                 return 130
         short = {} if args.segments is None else {"segments": args.segments}
+        if args.budget is not None:
+            short["budget_s"] = args.budget
         # A refused start (another session open, no camera) ends here: that session is not ours.
         opening = {"subject": args.subject, "video": True, **short, **_hand(args)} if video else {
             "subject": args.subject, "quick": args.quick, "resume": args.resume, **_hand(args),
