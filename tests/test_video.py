@@ -645,6 +645,9 @@ def test_a_video_calibration_on_a_running_daemon_keeps_the_stream_gap_free(zenoh
     run, samples, status = cal.run, cal.samples, cal.status
     out = run.stdout
     assert "video calibration" in out and "frames labelled" in out and "camera latency:" in out
+    # once the script was played, the guidance fitted it (off the event loop: the stream below
+    # stays gap-free) and said what it found
+    assert "guidance: the session so far fitted in" in out and "least certain" in out, out
     profile = Profile.load(tmp_path / "vera.json")
     assert status["calibration"]["id"] == profile.id
     # The camera, the vision workers, the disk and the fit never held up the stream.

@@ -177,6 +177,7 @@ class CalibrationController:
             # once the script is played: each joint's posterior sd then (degrees), what the
             # parts played again were chosen by
             "uncertainty_deg": self.plan.sd_deg,
+            "judging_s": round(self.plan.judging_s, 3),
         }
 
     async def start(self, body: dict[str, Any]) -> dict[str, Any]:

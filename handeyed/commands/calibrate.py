@@ -290,7 +290,7 @@ def _video_session(daemon: Daemon, args: argparse.Namespace, started: dict[str, 
           f"segments, at most {started['budget_s']:.0f} s of guided motion",
           flush=True)  # fmt: skip
     first = time.monotonic()
-    segment, i = started["next_segment"], 0
+    segment, i, judged = started["next_segment"], 0, False
     while segment is not None:
         i += 1
         if prompts_dir:
@@ -305,7 +305,11 @@ def _video_session(daemon: Daemon, args: argparse.Namespace, started: dict[str, 
         if out["camera"].get("behind"):
             line += f"; {out['camera']['behind']} dropped (the vision was behind)"
         print(line, flush=True)
-        segment = out["progress"]["next_segment"]
+        progress = out["progress"]
+        if progress.get("uncertainty_deg") and not judged:
+            judged = True
+            print(_guidance_line(progress), flush=True)
+        segment = progress["next_segment"]
     print(f"recorded in {time.monotonic() - first:.0f} s; fitting …", flush=True)
     fit = daemon.request("calibrate/fit", {}, timeout=120.0)
     print(fit["report"])
@@ -323,6 +327,17 @@ def _video_session(daemon: Daemon, args: argparse.Namespace, started: dict[str, 
     print(f"done in {time.monotonic() - first:.0f} s")
     daemon.request("calibrate/cancel", {})
     return 0
+
+
+def _guidance_line(progress: dict[str, Any]) -> str:
+    """What the guidance found once the script was played: its fit's time, the least certain
+    joints, and how many parts it plays again."""
+    sd = progress["uncertainty_deg"]
+    worst = sorted(sd.items(), key=lambda kv: -kv[1])[:3]
+    parts = sum("#" in name for name in progress["remaining"])
+    return (f"    guidance: the session so far fitted in {progress['judging_s']:.2f} s; least "
+            f"certain {', '.join(f'{j} ±{v:.1f}°' for j, v in worst)}; "
+            f"{parts} part(s) to play again")  # fmt: skip
 
 
 def _draw_animation(segment: dict[str, Any], directory: Path) -> None:
