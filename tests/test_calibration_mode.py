@@ -78,6 +78,15 @@ BAD = [
 ]
 
 
+@pytest.mark.parametrize("budget", ["4", "301", "nan"])
+def test_calibrate_budget_out_of_range_is_refused_naming_it(budget, capsys):
+    from handeyed.cli import main
+
+    assert main(["calibrate", "--subject", "x", "--budget", budget]) == 2
+    err = capsys.readouterr().err
+    assert "--budget" in err and "5..300 seconds" in err and err.count("\n") == 1
+
+
 @pytest.mark.parametrize("other", ["--stills", "--quick", "--redo"])
 @pytest.mark.parametrize("option", [("--segments", "2"), ("--budget", "90")])
 def test_calibrate_segments_and_budget_are_only_for_the_video_session(other, option, capsys):

@@ -232,17 +232,20 @@ def test_a_short_video_calibration_by_clicks_follows_the_animation_to_an_active_
         c.page.wait_for_function(
             "document.getElementById('error').textContent.includes(\"'segments' must be 1..\")"
         )
-        # the first segment of the guided motion, with 20 s of the user's time: what it
-        # leaves after the segment goes to the parts the fit is least sure of
+        # the first segment of the guided motion, with 40 s of the user's time: what it
+        # leaves after the segment (far more than the guidance's fit takes on a loaded
+        # machine) goes to the parts the fit is least sure of
         c.page.fill("#cal-segments", "1")
-        c.page.fill("#cal-budget", "20")
+        c.page.fill("#cal-budget-s", "40")
         c.page.click("#cal-start-button")
         first = wait_status(c.session, f"{PREFIX}/status",
                             lambda s: s["calibration_mode"]["mode"] == "video")  # fmt: skip
         segment = first["calibration_mode"]["next_segment"]
         assert c.page.text_content("#cal-seg-words") == segment["prompt"]
         assert "segment 1 of 1" in c.page.text_content("#cal-seg-count")
-        assert first["calibration_mode"]["budget_s"] == 20
+        assert first["calibration_mode"]["budget_s"] == 40
+        # the page's "time used … of 40 s"
+        c.page.wait_for_function("document.getElementById('cal-budget').textContent === '40'")
         # the animation plays while the daemon records: the canvas moves, the time runs, the
         # camera shows the segment's view
         playing = "window.handeyedVideo.t0 !== null && performance.now() - window.handeyedVideo.t0"

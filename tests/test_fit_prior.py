@@ -403,25 +403,33 @@ def test_status_names_the_active_profiles_faulty_sensors(tmp_path):
     assert set(SENSORS_22) >= set(faulty)
 
 
-def test_a_thumb_map_does_not_take_the_index_knuckle_for_a_coupling():
-    # The thumb-index web sensor feels index MCP flexion by -8..8 counts/rad over its 140
-    # (THUMB_CROSS_SD, RMS 0.033 rad/rad). TM abduction labelled only with the index MCP at
-    # 20..60° (the back view's spreads), by labels whose error grows 0.25 rad per rad of index
-    # MCP flexion, must not make the coupled map read the index MCP sensor at that slope and
-    # swing once the index finger curls (subject 21's session: 6.9° held-out with CROSS_SD's
-    # 0.25 there, 1.75° with the documented sd).
+def _coupled_fit_with_a_flexion_linked_label_error(joint: str, knuckle: str) -> tuple[float, float]:
+    """``joint`` labelled only with ``knuckle`` (an MCP) at 20..60°, by labels whose error
+    grows 0.25 rad per rad of that flexion: the ``coupled`` map's slope on the knuckle's
+    sensor (rad/rad) and its RMS error over every pose (degrees)."""
     data, truth = synthetic_fit_data(400, seed=1, coupling=0.2)
-    j, mcp = JOINT_INDEX["thumb_tm_abd"], truth.angles[:, JOINT_INDEX["index_mcp"]]
+    j, mcp = JOINT_INDEX[joint], truth.angles[:, JOINT_INDEX[knuckle]]
     band = np.flatnonzero((mcp > np.radians(20.0)) & (mcp < np.radians(60.0)))[:40]
     angles = np.array(data.angles)
     angles[:, j] = np.nan
     error = 0.25 * (mcp[band] - mcp[band].mean())
     noise = np.random.default_rng(2).normal(0.0, np.radians(2.0), len(band))
     angles[band, j] = truth.angles[band, j] + error + noise
-    fit = fit_profile(dataclasses.replace(data, angles=angles)).per_model["coupled"]["thumb_tm_abd"]
-    slope = fit.coef[fit.sensors.index("index_mcp")] / sensor_scales(GENERIC.joints)["index_mcp"]
+    fit = fit_profile(dataclasses.replace(data, angles=angles)).per_model["coupled"][joint]
+    slope = fit.coef[fit.sensors.index(knuckle)] / sensor_scales(GENERIC.joints)[knuckle]
     x = data.counts[:, [data.sensors.index(s) for s in fit.sensors]]
     err_deg = np.degrees(np.sqrt(np.mean((fit.intercept + x @ fit.coef - truth.angles[:, j]) ** 2)))
+    return slope, float(err_deg)
+
+
+def test_a_thumb_map_does_not_take_the_index_knuckle_for_a_coupling():
+    # The thumb-index web sensor feels index MCP flexion by -8..8 counts/rad over its 140
+    # (THUMB_CROSS_SD, RMS 0.033 rad/rad). TM abduction labelled with an error that follows the
+    # index MCP (the back view's spreads move the index knuckle with the thumb) must not make
+    # the coupled map read the index MCP sensor at that slope and swing once the index finger
+    # curls (subject 21's session: 6.9° held-out with CROSS_SD's 0.25 there, 1.75° with the
+    # documented sd).
+    slope, err_deg = _coupled_fit_with_a_flexion_linked_label_error("thumb_tm_abd", "index_mcp")
     # with the 0.25 sd of an undocumented coupling: 0.18 rad/rad, 8.7° over every pose
     assert slope < 0.15
     assert err_deg < 7.0
@@ -432,18 +440,7 @@ def test_an_abduction_map_does_not_take_a_flexion_linked_label_error_for_a_coupl
     # ring abduction labelled only with the ring MCP at 20..60°, by labels whose error grows
     # 0.25 rad per rad of MCP flexion (vision's spread labels err with the flexion), must not
     # make the coupled map read the ring MCP sensor at the labels' 0.25 and extrapolate it.
-    data, truth = synthetic_fit_data(400, seed=1, coupling=0.2)
-    j, mcp = JOINT_INDEX["ring_abd"], truth.angles[:, JOINT_INDEX["ring_mcp"]]
-    band = np.flatnonzero((mcp > np.radians(20.0)) & (mcp < np.radians(60.0)))[:40]
-    angles = np.array(data.angles)
-    angles[:, j] = np.nan
-    error = 0.25 * (mcp[band] - mcp[band].mean())
-    noise = np.random.default_rng(2).normal(0.0, np.radians(2.0), len(band))
-    angles[band, j] = truth.angles[band, j] + error + noise
-    fit = fit_profile(dataclasses.replace(data, angles=angles)).per_model["coupled"]["ring_abd"]
-    slope = fit.coef[fit.sensors.index("ring_mcp")] / sensor_scales(GENERIC.joints)["ring_mcp"]
-    x = data.counts[:, [data.sensors.index(s) for s in fit.sensors]]
-    err_deg = np.degrees(np.sqrt(np.mean((fit.intercept + x @ fit.coef - truth.angles[:, j]) ** 2)))
+    slope, err_deg = _coupled_fit_with_a_flexion_linked_label_error("ring_abd", "ring_mcp")
     # with the 0.25 sd every sensor pair shares: 0.14 rad/rad, 6.7° over every pose
     assert slope < 0.125
     assert err_deg < 6.0

@@ -199,6 +199,33 @@ def test_the_simulated_user_mirrors_the_animation_late_and_imperfectly():
     assert np.sqrt(np.mean(np.square(late))) < np.sqrt(np.mean(np.square(on_time)))
 
 
+def test_the_user_mirrors_a_segment_alike_whatever_was_played_before_it():
+    """Two sessions of one seed that play different things first see the same user in the
+    segments both play: a segment's wander is the user's for that segment (and how often it
+    was played), not the next draws of one stream."""
+    from types import SimpleNamespace
+
+    from handeyed.synthetic.user import SimulatedUser
+
+    curl, ulnar, spread = default_script()[:3]
+    glove = SimpleNamespace(subject=Subject.random(4))  # what mirroring reads of the glove
+    times = np.linspace(0.0, spread.duration_s, 17)
+
+    def hand(segment, before=(), seed=4):
+        user = SimulatedUser(glove, np.random.default_rng(seed))
+        for other in before:
+            user.mirroring(other)
+        return np.array([user.mirroring(segment)(t) for t in times])
+
+    alone = hand(spread)
+    after_two, after_one = hand(spread, (curl, ulnar)), hand(spread, (curl,))
+    again = hand(spread, (spread,))  # the second take of the same segment
+    other_user = hand(spread, seed=5)
+    assert np.array_equal(alone, after_two) and np.array_equal(alone, after_one)
+    # a segment played again is mirrored afresh (another take), and another user otherwise
+    assert not np.allclose(alone, again) and not np.allclose(alone, other_user)
+
+
 # --- the camera's timing ---------------------------------------------------------------------
 
 
@@ -283,16 +310,17 @@ def _uncertain(script, sd_deg, where, *, frames_per_move=10):
     (an angle at the centre and one slope) that uncertain, labelled only in the moves of
     ``where[joint]`` (``(segment name, move)`` pairs), 10 frames each."""
     from handeyed.calibration.fit import JointPosterior
-    from handeyed.calibration.uncertainty import FOLLOW_S, Played, Uncertainty
+    from handeyed.calibration.uncertainty import Played, Uncertainty
+    from handeyed.calibration.video import REACTION_S
 
     played, stamps, at = [], [], {}
     start = 0
     for seg in script:
-        p = Played(seg.name, start, seg.lead_in_s, seg.duration_s, seg.moves)
-        for m in range(p.moves):
+        p = Played(seg, start)
+        for m in range(seg.moves):
             at[(seg.name, m)] = list(range(len(stamps), len(stamps) + frames_per_move))
             for k in range(frames_per_move):
-                t_s = p.lead_in_s + (m + (k + 0.5) / frames_per_move) * p.move_s + FOLLOW_S
+                t_s = seg.lead_in_s + (m + (k + 0.5) / frames_per_move) * seg.move_s + REACTION_S
                 stamps.append(start + round(t_s * 1e9))
         played.append(p)
         start += round((seg.duration_s + 0.4) * 1e9)
@@ -344,6 +372,8 @@ def test_guidance_plays_again_the_moves_that_label_the_least_certain_joint_and_s
     # each further part sees the posteriors as if the first were played: it is worth less
     assert plan.used_s + sum(s.duration_s for s in plan.queue) <= plan.budget_s
     parts = list(plan.queue)
+    told = [float(p.why.split("±")[1].split("°")[0]) for p in parts if "ring finger" in p.why]
+    assert told[0] == 2.0 and told == sorted(told, reverse=True) and told[-1] < 2.0, told
     assert len(parts) >= 2 and parts[0].name == "spread#again"
     # each part has its own name: a console asks for its animation by it
     assert len({p.name for p in parts}) == len(parts) and all("#again" in p.name for p in parts)
@@ -351,6 +381,26 @@ def test_guidance_plays_again_the_moves_that_label_the_least_certain_joint_and_s
     for part in parts:
         plan.after(part, [], part.duration_s)
     assert calls == [1] and plan.next() is None
+
+
+def test_a_frame_belongs_to_the_move_the_animation_showed_a_reaction_earlier():
+    from handeyed.calibration.uncertainty import Played
+    from handeyed.calibration.video import REACTION_S
+
+    # the spread: every move goes between two other postures, so its half-way pose is its own
+    spread = next(s for s in default_script() if s.name == "spread")
+    played = Played(spread, start_ns=5_000_000_000)
+    for k in range(spread.moves):
+        # the animation's time at which it is half way from keyframe k to k + 1 (minimum jerk:
+        # half way in time is half way in angle), found by the animation itself
+        grid = np.arange(0.0, spread.duration_s, 0.001)
+        half = (spread.keyframes[k] + spread.keyframes[k + 1]) / 2
+        t = grid[np.argmin([np.abs(spread.target_at(t) - half).max() for t in grid])]
+        stamp = played.start_ns + round((t + REACTION_S) * 1e9)
+        assert played.move_of(np.array([stamp]))[0] == k
+    # the lead-in belongs to the first move, after the end to the last
+    assert played.move_of(np.array([played.start_ns, played.start_ns + 10**11])).tolist() == [
+        0, spread.moves - 1]
 
 
 def test_a_part_played_again_lowers_the_uncertainty_by_a_bayesian_update():
@@ -398,11 +448,27 @@ def test_guidance_stays_within_the_budget_counting_every_segments_tail():
     again = _played_once(roomy, tail_s)
     assert again is not None and roomy.used_s + again.duration_s + tail_s <= roomy.budget_s
     # the judge's own time is the user's: timed by the plan's clock
-    ticks = iter([100.0, 101.5])
+    ticks = iter([100.0, 101.0, 101.5])  # before the fit, after it, after choosing the parts
     slow = Plan(script, budget_s=fits_alone + tail_s, judge=judge, clock=lambda: next(ticks))
     assert _played_once(slow, tail_s) is None and slow.judging_s == 1.5
     # a fit that has nothing to say leaves the session as it is
     assert _played_once(Plan(script, judge=lambda: None)) is None
+    # with too little time left for any part, the session is not even fitted for it
+    asked = []
+    short = Plan(script, budget_s=motion + MIN_REPEAT_S - 0.01, judge=lambda: asked.append(1))
+    assert _played_once(short) is None and not asked and short.sd_deg is None
+
+
+def test_a_session_the_guidance_cannot_fit_ends_with_its_script(tmp_path, caplog):
+    from handeyed.calibration.uncertainty import session_uncertainty
+
+    session, _ = _video_run(tmp_path, 6, default_script()[:1])
+    assert session_uncertainty(session) is not None
+    stored = next(session.segments_dir.iterdir()) / "segment.json"
+    stored.write_text(stored.read_text()[:-40])  # a damaged segment: the fit cannot read it
+    with caplog.at_level("WARNING"):
+        assert session_uncertainty(Session.open(session.directory)) is None
+    assert "guidance: the session so far could not be fitted" in caplog.text
 
 
 def test_guidance_does_not_repeat_for_joints_the_glove_cannot_sense():
@@ -442,8 +508,10 @@ def test_guidance_on_a_recorded_session_picks_parts_by_the_fits_posterior(tmp_pa
     assert all(p.moves < next(s for s in script if s.name == p.name.split("#")[0]).moves
                for p in parts)  # fmt: skip
     assert run.user_time_s <= plan.budget_s
-    # what it asked for is what the fit was least sure of among the joints the parts label
+    # each part says the uncertainty of a joint the fit had then
     assert plan.sd_deg and max(plan.sd_deg.values()) > 0
+    said = float(parts[0].why.split("±")[1].split("°")[0])
+    assert said in {round(v, 1) for v in plan.sd_deg.values()}, (parts[0].why, plan.sd_deg)
     stored = [s.segment["name"] for s in session.segments()]
     assert stored == names
 

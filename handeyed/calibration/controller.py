@@ -27,7 +27,7 @@ import numpy as np
 from handeyed.calibration.capture import HoldCheck, Prompter, RecordTap, prompt_and_capture
 from handeyed.calibration.guidance import Plan, sensed_joints
 from handeyed.calibration.latency import LatencyEstimate
-from handeyed.calibration.motion import Segment, budget_for, default_script
+from handeyed.calibration.motion import BUDGET_RANGE_S, Segment, budget_for, default_script
 from handeyed.calibration.prompts import Animation, Prompts
 from handeyed.calibration.session import Session
 from handeyed.calibration.uncertainty import session_uncertainty
@@ -716,7 +716,8 @@ class CalibrationController:
     async def cancel(self, body: dict[str, Any]) -> dict[str, Any]:
         """End the session (its captures stay on disk; start with resume to go on). A capture
         under way is stopped first (its request is answered that it was cancelled), so a new
-        session can start at once."""
+        session can start at once; what cannot be stopped half way (storing a segment, the
+        guidance's fit of the session, a fit) is waited for (a second or so)."""
         was = self.status()
         work = self._work
         if self._recorder is not None:
@@ -725,7 +726,8 @@ class CalibrationController:
             self._stopped = work
             work.cancel()
             await asyncio.wait([work])
-            async with self._busy:  # the capture request has let go of the session
+        if self._busy.locked():
+            async with self._busy:  # the capture or fit request has let go of the session
                 pass
         if self.prompter is not None:
             self.prompter.release()
@@ -760,10 +762,6 @@ def _script(segments: Any, *, video: bool) -> tuple[Segment, ...]:
         raise ControlRefused(f"'segments' must be 1..{len(script)} (the first N of the guided "
                              f"motion), got {segments!r}")  # fmt: skip
     return script[:segments]
-
-
-#: The user's time a start request may give a video session, seconds (``budget_s``).
-BUDGET_RANGE_S = (5.0, 300.0)
 
 
 def _budget(value: Any, script: tuple[Segment, ...], *, video: bool) -> float:

@@ -362,8 +362,9 @@ class JointPosterior:
 
     ``design`` ``(n, 1 + p)``: the map's design row at every capture of the fit's data (the
     poses the session visited); ``rows`` the captures labelled for the joint and ``weights``
-    their label weights (confidence × robust weight); ``cov`` the posterior covariance
-    (radians², of the coefficients); ``precision`` what a label of weight 1 adds to the
+    their label weights (confidence × robust weight); ``cov`` the posterior covariance of
+    the coefficients (radians² for the angle at the centre, per count or count² for the
+    slopes and curvatures); ``precision`` what a label of weight 1 adds to the
     coefficients' precision per design row outer product: 1 / (noise variance × design
     effect), rad⁻² (0 without labels).
     """

@@ -182,14 +182,15 @@ class Plan:
         self.frames.extend(frames)
         if self.queue or self.judge is None or self.sd_deg is not None:
             return None
+        if self.budget_s - self.used_s - self._overhead_s() < MIN_REPEAT_S:
+            return None  # no part could fit: the session ends with the script
         began = self.clock() if self.clock else 0.0
         uncertainty = self.judge()
+        sd = {} if uncertainty is None else uncertainty.sd_deg()
+        parts = [] if uncertainty is None else self._parts(uncertainty, began)
         self.judging_s += (self.clock() - began) if self.clock else 0.0
-        if uncertainty is None:
-            self.sd_deg = {}
-            return None
-        self.sd_deg = {j: round(v, 3) for j, v in uncertainty.sd_deg().items()}
-        self.queue.extend(self._parts(uncertainty))
+        self.sd_deg = {j: round(v, 3) for j, v in sd.items()}
+        self.queue.extend(parts)
         return self.next()
 
     def _overhead_s(self) -> float:
@@ -198,10 +199,11 @@ class Plan:
         return max(0.0, (float(sum(self.elapsed)) - sum(s.duration_s for s in self.played))
                    / max(len(self.played), 1))  # fmt: skip
 
-    def _parts(self, uncertainty: Uncertainty) -> list[Segment]:
-        """The parts to play again, best first, within the time left (module docstring)."""
+    def _parts(self, uncertainty: Uncertainty, began: float) -> list[Segment]:
+        """The parts to play again, best first, within the time left (module docstring); the
+        judge's time since ``began`` (by :attr:`clock`) is the user's too."""
         overhead = self._overhead_s()
-        spare = self.budget_s - self.used_s
+        spare = self.budget_s - self.used_s - ((self.clock() - began) if self.clock else 0.0)
         script = {s.name: s for s in self.script}
         cov = coverage(self.frames)
         parts: list[Segment] = []
@@ -223,11 +225,12 @@ class Plan:
         """The part worth most per second that fits in ``room_s``, or None."""
         best = None
         for i, played in enumerate(uncertainty.played):
-            if played.name not in script:
+            seg = played.segment
+            if seg.name not in script:
                 continue  # only the script's own segments are played again
-            for first in range(played.moves):
-                for moves in range(1, played.moves - first + 1):
-                    duration = played.lead_in_s + moves * played.move_s * REPEAT_PACE
+            for first in range(seg.moves):
+                for moves in range(1, seg.moves - first + 1):
+                    duration = seg.part_s(moves, REPEAT_PACE)
                     if duration > room_s:
                         break
                     if duration < MIN_REPEAT_S:

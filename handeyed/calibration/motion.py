@@ -26,6 +26,8 @@ from handeyed.poses import flexion_pose, named_pose, spread_pose, thumb_pose
 
 #: The whole session's time budget, seconds of motion (the script and its extensions).
 BUDGET_S = 60.0
+#: The budgets a user may give a video session instead (s: ``calibrate --budget``).
+BUDGET_RANGE_S = (5.0, 300.0)
 #: The first keyframe is held this long before the motion starts (s): the user turns the hand
 #: to the view and takes the starting posture.
 LEAD_IN_S = 0.75
@@ -87,17 +89,24 @@ class Segment:
         """Keyframe-to-keyframe moves in this segment."""
         return len(self.keyframes) - 1
 
+    @property
+    def move_s(self) -> float:
+        """Seconds each move takes."""
+        return (self.duration_s - self.lead_in_s) / self.moves
+
+    def part_s(self, moves: int, pace: float = 1.0) -> float:
+        """How long a :meth:`part` of ``moves`` moves at ``pace`` takes (s, lead-in included)."""
+        return self.lead_in_s + moves * self.move_s * pace
+
     def part(self, first: int, moves: int, why: str, *, pace: float = 1.0) -> Segment:
         """Moves ``first``..``first + moves - 1`` of this segment played again, ``pace`` times as
         slowly, told ``why`` (named ``<name>#again``; the lead-in holds its first keyframe)."""
         if not (first >= 0 and moves >= 1 and first + moves <= self.moves) or pace <= 0:
             raise ValueError(f"segment {self.name!r}: no part of {moves} move(s) from move "
                              f"{first} at pace {pace} in its {self.moves}")  # fmt: skip
-        per_move = (self.duration_s - self.lead_in_s) / self.moves
         return Segment(f"{self.name.split('#')[0]}#again", self.view, self.group,
-                       self.keyframes[first : first + moves + 1],
-                       self.lead_in_s + moves * per_move * pace, self.prompt, why,
-                       self.lead_in_s)  # fmt: skip
+                       self.keyframes[first : first + moves + 1], self.part_s(moves, pace),
+                       self.prompt, why, self.lead_in_s)  # fmt: skip
 
     def to_json(self) -> dict[str, Any]:
         return {

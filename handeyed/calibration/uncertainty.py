@@ -13,7 +13,8 @@ the same fingers hidden. So its worth for a joint is how much those labels, once
 lower the joint's posterior variance: with covariance ``C``, the part's labelled design rows
 ``D`` with weights ``W`` and the label precision ``λ`` (noise and design effect included),
 ``C' = (C⁻¹ + λ·DᵀWD)⁻¹``, and the drop is ``tr((C − C')·M)``, ``M`` the mean outer product of
-the session's design rows: the mean drop in the squared sd of the mapped angle (radians²).
+the session's design rows: the mean drop in the squared sd of the mapped angle (given in
+degrees²).
 That is the expected improvement of a Bayesian linear model, the classical optimal-design
 criterion (A-optimality weighted by where the map is used); it cannot see a label's bias, only
 how much the labels pin the map down.
@@ -21,6 +22,7 @@ how much the labels pin the map down.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,40 +30,36 @@ from typing import Any
 import numpy as np
 
 from handeyed.calibration.fit import JointPosterior
+from handeyed.calibration.motion import Segment
+from handeyed.calibration.video import REACTION_S
 
-#: A frame belongs to the move the animation showed this long before its stamp (s): the user
-#: follows the animation late (:data:`handeyed.calibration.video.REACTION_S`).
-FOLLOW_S = 0.25
-
+log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class Played:
-    """One played segment as the guidance knows it: its ``name``, when it started
-    (``start_ns``, the camera's clock), its ``lead_in_s`` and ``duration_s``, and its number of
-    ``moves`` (keyframes − 1)."""
+    """One played ``segment`` and when it started (``start_ns``, the camera's clock)."""
 
-    name: str
+    segment: Segment
     start_ns: int
-    lead_in_s: float
-    duration_s: float
-    moves: int
 
     @property
-    def move_s(self) -> float:
-        """Seconds per move."""
-        return (self.duration_s - self.lead_in_s) / self.moves
+    def name(self) -> str:
+        return self.segment.name
 
     def move_of(self, stamps_ns: np.ndarray) -> np.ndarray:
-        """The move (0..moves-1) each frame stamp of this segment belongs to."""
-        t = (np.asarray(stamps_ns, dtype=np.int64) - self.start_ns) / 1e9 - FOLLOW_S
-        return np.clip(np.floor((t - self.lead_in_s) / self.move_s), 0, self.moves - 1).astype(int)
+        """The move (0..moves-1) each frame stamp of this segment belongs to: the one the
+        animation showed :data:`~handeyed.calibration.video.REACTION_S` before the stamp (the
+        user follows it late), the first during the lead-in."""
+        seg = self.segment
+        t = (np.asarray(stamps_ns, dtype=np.int64) - self.start_ns) / 1e9 - REACTION_S
+        move = np.floor((t - seg.lead_in_s) / seg.move_s)
+        return np.clip(move, 0, seg.moves - 1).astype(int)
 
     @classmethod
     def from_json(cls, segment: Mapping[str, Any]) -> Played:
         """From a stored segment's JSON (:meth:`~handeyed.calibration.motion.Segment.to_json`
         with its ``start_ns``)."""
-        return cls(str(segment["name"]), int(segment["start_ns"]), float(segment["lead_in_s"]),
-                   float(segment["duration_s"]), len(segment["keyframes"]) - 1)  # fmt: skip
+        return cls(Segment.from_json(segment), int(segment["start_ns"]))
 
 
 @dataclass
@@ -149,13 +147,16 @@ def _mean_variance(p: JointPosterior, cov: np.ndarray) -> float:
 def session_uncertainty(session: Any) -> Uncertainty | None:
     """The uncertainty of a video session's fit so far (None: nothing to fit yet)."""
     from handeyed.calibration.refit import fit_session
-    from handeyed.errors import CalibrationError
+    from handeyed.errors import CalibrationError, SessionError
 
     try:
         fit = fit_session(session)
-    except CalibrationError:
+        played = [Played.from_json(s.segment) for s in session.segments()]
+    except (CalibrationError, SessionError, KeyError, TypeError, ValueError) as err:
+        # the guidance is a help, not a step the session needs: without it the session ends
+        # with the script (the final fit says what is wrong with it)
+        log.warning("guidance: the session so far could not be fitted: %s", err)
         return None
     if fit.data.stamps_ns is None:
         return None
-    played = [Played.from_json(s.segment) for s in session.segments()]
     return Uncertainty.of(fit.result.posteriors, played, fit.data.stamps_ns)

@@ -121,6 +121,7 @@ def register(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def main(args: argparse.Namespace) -> int:
+    from handeyed.calibration.motion import BUDGET_RANGE_S
     from handeyed.errors import ConfigError, ControlRefused
 
     if not args.cancel and not args.subject:
@@ -131,6 +132,10 @@ def main(args: argparse.Namespace) -> int:
         if value is not None and not (video and not args.redo):
             raise ConfigError("is for the video session (not with --stills, --quick, --resume, "
                               "--manual or --redo)", source="command line", key=key)  # fmt: skip
+    lo, hi = BUDGET_RANGE_S
+    if args.budget is not None and not lo <= args.budget <= hi:
+        raise ConfigError(f"must be {lo:g}..{hi:g} seconds, got {args.budget:g}",
+                          source="command line", key="--budget")  # fmt: skip
     prompts_dir = Path(args.prompts) if args.prompts else None
     if prompts_dir:
         prompts_dir.mkdir(parents=True, exist_ok=True)

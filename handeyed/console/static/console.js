@@ -529,7 +529,7 @@ $("cal-start").addEventListener("submit", act(async () => {
   if (calKind() === "video") {
     body.video = true;
     if ($("cal-segments").value) body.segments = Number($("cal-segments").value);
-    if ($("cal-budget").value) body.budget_s = Number($("cal-budget").value);
+    if ($("cal-budget-s").value) body.budget_s = Number($("cal-budget-s").value);
   } else if ($("cal-quick").checked) body.quick = true;
   calibration.skipped.clear();
   Object.assign(video, { anim: null, t0: null, next: null, history: [], lastLabels: {} });
