@@ -283,7 +283,7 @@ async def test_clients_beyond_the_limit_are_turned_away_and_counted(console):
 async def test_a_segments_animated_prompt_is_served_and_bad_requests_are_refused(console):
     import base64
 
-    from handeyed.calibration.motion import default_script
+    from handeyed.calibration.motion import budget_for, default_script
     from handeyed.calibration.prompts import ANIMATION_FPS, ANIMATION_SIZE
 
     daemon, base = console
@@ -328,7 +328,9 @@ async def test_a_segments_animated_prompt_is_served_and_bad_requests_are_refused
             assert started["mode"] == "video"
             assert started["remaining"] == [s.name for s in default_script()[:2]]
             assert started["next_segment"]["prompt"] == default_script()[0].prompt
-            assert started["used_s"] == 0 and started["budget_s"] == 60.0
+            # two segments of the nine: their share of the 60 s (the script's and its parts')
+            assert started["used_s"] == 0 and started["budget_s"] == budget_for(default_script()[:2])
+            assert 16.0 < started["budget_s"] < 60.0
             # a capture with a still pose's fields is refused, the session stays open
             async with http.post(f"{base}/api/control/calibrate/capture",
                                  json={"pose": "flat"}) as r:  # fmt: skip
