@@ -299,3 +299,20 @@ def test_a_video_redo_on_a_running_daemon_brings_the_offsets_back(zenoh_endpoint
     # frames move it either way (1.9-4.0° against 2.9° stale).
     assert redone["flexion"] <= 0.5 * stale["flexion"], (redone, stale)
     assert redone["all"] <= 0.75 * stale["all"], (redone, stale)
+
+
+def test_the_guidance_line_names_the_least_certain_labelled_joints_and_the_unlabelled_apart():
+    """What ``calibrate`` prints once the script is played: the least certain joints the
+    session labelled (a part can sharpen them), and apart the ones nothing played labels (they
+    keep the population's spread: no part can help them)."""
+    from handeyed.commands.calibrate import _guidance_line
+
+    progress = {"judging_s": 0.34, "remaining": ["curl-ulnar#again", "spread#again-2"],
+                "uncertainty_deg": {"thumb_tm_flex": 13.8, "ring_pip": 0.7, "pinky_mcp": 0.9,
+                                    "index_mcp": 0.3, "middle_mcp": 0.2},
+                "labels": {"ring_pip": {"count": 50}, "pinky_mcp": {"count": 9},
+                           "index_mcp": {"count": 100}, "middle_mcp": {"count": 3}}}  # fmt: skip
+    assert _guidance_line(progress) == (
+        "    guidance: the session so far fitted in 0.34 s; least certain pinky_mcp ±0.9°, "
+        "ring_pip ±0.7°, index_mcp ±0.3°; 2 part(s) to play again; not labelled by what was "
+        "played: thumb_tm_flex")

@@ -338,11 +338,16 @@ def _guidance_line(progress: dict[str, Any]) -> str:
     """What the guidance found once the script was played: its fit's time, the least certain
     joints, and how many parts it plays again."""
     sd = progress["uncertainty_deg"]
-    worst = sorted(sd.items(), key=lambda kv: -kv[1])[:3]
+    labelled = {j for j, c in progress.get("labels", {}).items() if c.get("count")}
+    worst = sorted(((j, v) for j, v in sd.items() if j in labelled), key=lambda kv: -kv[1])[:3]
+    unlabelled = sorted(j for j in sd if j not in labelled)
     parts = sum("#" in name for name in progress["remaining"])
-    return (f"    guidance: the session so far fitted in {progress['judging_s']:.2f} s; least "
-            f"certain {', '.join(f'{j} ±{v:.1f}°' for j, v in worst)}; "
+    line = (f"    guidance: the session so far fitted in {progress['judging_s']:.2f} s; least "
+            f"certain {', '.join(f'{j} ±{v:.1f}°' for j, v in worst) or 'none labelled'}; "
             f"{parts} part(s) to play again")  # fmt: skip
+    if unlabelled:  # no segment played labels them: they keep the population's spread
+        line += f"; not labelled by what was played: {', '.join(unlabelled)}"
+    return line
 
 
 def _draw_animation(segment: dict[str, Any], directory: Path) -> None:
