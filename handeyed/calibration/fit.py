@@ -383,11 +383,12 @@ class JointPosterior:
         return np.asarray(self.design.T @ self.design / n)
 
     @classmethod
-    def of(cls, prior: Prior, post: Posterior, x_model: np.ndarray, rows: np.ndarray,
+    def of(cls, post: Posterior, design: np.ndarray, rows: np.ndarray,
            w: np.ndarray) -> JointPosterior:  # fmt: skip
+        """From a joint's ``post`` given the labels of ``rows`` (weights ``w``), with the
+        ``design`` rows of every capture."""
         noise2 = post.noise_rad**2 * post.design_effect
-        return cls(prior.design(x_model), rows, w * post.robust, post.cov,
-                   1.0 / noise2 if noise2 > 0 else 0.0)  # fmt: skip
+        return cls(design, rows, w * post.robust, post.cov, 1.0 / noise2 if noise2 > 0 else 0.0)
 
 
 @dataclass(frozen=True)
@@ -610,27 +611,31 @@ def _measures(sensor: str, joint: str) -> bool:
     return joint in primary or (joint in ARCH_WEIGHTS and any(j in ARCH_WEIGHTS for j in primary))
 
 
-#: The long fingers' MCP flexion sensors: all an abduction sensor's documented cross-talk.
-_MCP_SENSORS = frozenset(f"{f}_mcp" for f in LONG_FINGERS)
-#: The thumb's TM joints, read off the rotation and thumb-index sensors.
-_THUMB_TM = frozenset({"thumb_tm_flex", "thumb_tm_abd"})
+def _documented_couplings() -> dict[str, dict[str, float]]:
+    """Joint → {sensor: prior sd of the joint's slope on it} where a documented coupling is
+    tighter than :data:`~handeyed.calibration.fit_prior.CROSS_SD`: a long finger's abduction
+    on the MCP sensors (its spread sensors' pull by the neighbouring knuckles,
+    :data:`~handeyed.calibration.fit_prior.ABDUCTION_MCP_SD`), a thumb TM map on the index and
+    thumb MCP sensors (:data:`~handeyed.calibration.fit_prior.THUMB_CROSS_SD`)."""
+    mcps = dict.fromkeys((f"{f}_mcp" for f in LONG_FINGERS), ABDUCTION_MCP_SD)
+    table = {f"{f}_abd": mcps for f in LONG_FINGERS}
+    table.update({"thumb_tm_flex": THUMB_CROSS_SD, "thumb_tm_abd": THUMB_CROSS_SD})
+    return table
+
+
+#: Joint → sensor → the documented coupling's prior sd (:func:`_documented_couplings`).
+DOCUMENTED_CROSS_SD: dict[str, dict[str, float]] = _documented_couplings()
 
 
 def _documented_cross_sd(joint: str, spec: _Spec) -> dict[str, float]:
-    """Sensor → prior sd of ``joint``'s slope on it, where a documented coupling is tighter
-    than :data:`~handeyed.calibration.fit_prior.CROSS_SD`: a long finger's abduction on the
-    MCP sensors (:data:`~handeyed.calibration.fit_prior.ABDUCTION_MCP_SD`), a thumb TM map on
-    the index and thumb MCP sensors (:data:`~handeyed.calibration.fit_prior.THUMB_CROSS_SD`).
-    Not for an ``implied`` map, which reads the joint off other joints' sensors through the hand's
-    synergies, not through a sensor's cross-talk."""
-    info = JOINT_BY_NAME[joint]
+    """Sensor → prior sd of ``joint``'s slope on it, for the sensors of ``spec`` with a
+    documented coupling (:data:`DOCUMENTED_CROSS_SD`). Not for an ``implied`` map, which reads
+    the joint off other joints' sensors through the hand's synergies, not through a sensor's
+    cross-talk."""
     if spec.model == "implied":
         return {}
-    if joint in _THUMB_TM:
-        return {s: THUMB_CROSS_SD[s] for s in spec.sensors if s in THUMB_CROSS_SD}
-    if info.group is not JointGroup.ABDUCTION:
-        return {}
-    return {s: ABDUCTION_MCP_SD for s in spec.sensors if s in _MCP_SENSORS}
+    known = DOCUMENTED_CROSS_SD.get(joint, {})
+    return {s: known[s] for s in spec.sensors if s in known}
 
 
 @dataclass(frozen=True)
@@ -697,14 +702,14 @@ def _fit_spec(
     y: np.ndarray, w: np.ndarray, fold: np.ndarray, folds: int, robust: bool = True,
     robust_weights: np.ndarray | None = None, prior_scale: float | None = None,
     clusters: np.ndarray | None = None,
-) -> tuple[JointFit, np.ndarray, Posterior]:  # fmt: skip
+) -> tuple[JointFit, np.ndarray, Posterior, JointPosterior]:  # fmt: skip
     """Posterior fit plus cross-validation of one candidate on the labelled ``rows`` of one
     joint (``robust_weights`` and ``prior_scale``: the joint's robust weights and prior
-    widening, else this fit finds its own); ``(fit, out-of-fold errors, posterior)``. The
-    folds reuse the full fit's noise level and robust weights, so cross-validation costs one
-    small eigendecomposition per fold."""
-    x_model = x_all[:, [col[s] for s in spec.sensors]]
-    design = prior.design(x_model[rows])
+    widening, else this fit finds its own); ``(fit, out-of-fold errors, posterior, the
+    posterior over every capture)``. The folds reuse the full fit's noise level and robust
+    weights, so cross-validation costs one small eigendecomposition per fold."""
+    every = prior.design(x_all[:, [col[s] for s in spec.sensors]])  # row by row: rows' own
+    design = every[rows]
     post = posterior(design, y, w, prior, robust=robust, robust_weights=robust_weights,
                      prior_scale=prior_scale, clusters=clusters)  # fmt: skip
     intercept, coef = to_raw(prior, post.theta)
@@ -718,7 +723,7 @@ def _fit_spec(
         oof = cross_validate(design, y, w, prior, post, fold, folds)
     ok = np.isfinite(oof) & (used > 0)
     cv = _weighted_stats(y[ok], oof[ok], used[ok])[0] if ok.any() else float("nan")
-    sd = post.sd(prior.design(x_model))
+    sd = post.sd(every)
     sd_deg = float(np.degrees(np.sqrt(np.mean(sd * sd)))) if sd.size else 0.0
     fit = JointFit(
         spec.model, spec.sensors, spec.features, intercept, tuple(float(c) for c in coef),
@@ -726,7 +731,7 @@ def _fit_spec(
         float(np.degrees(post.noise_rad)), int(np.sum(post.robust < 0.5)), post.log_evidence,
     )  # fmt: skip
     # a label the robust loss rejected scores as it would without it: out of the choice
-    return fit, np.where(used > 0, oof, np.nan), post
+    return fit, np.where(used > 0, oof, np.nan), post, JointPosterior.of(post, every, rows, w)
 
 
 def _se_of_mean(x: np.ndarray, clusters: np.ndarray | None) -> float:
@@ -1018,9 +1023,7 @@ def fit_profile(
                 pick = next((c for c, _ in cands if c.model == choose), paper_fit or cands[0][0])
             chosen[joint] = pick.model
             per_model[pick.model][joint] = pick
-            k = next(i for i, (c, _) in enumerate(cands) if c is pick)
-            x_model = x_all[:, [col[s] for s in specs[k].sensors]]
-            posteriors[joint] = JointPosterior.of(priors[k], fitted[k][2], x_model, rows, w)
+            posteriors[joint] = next(f[3] for f in fitted if f[0] is pick)
         if progress is not None:
             progress(done, len(targets), joint)
 
