@@ -22,6 +22,7 @@ how much the labels pin the map down.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -105,29 +106,33 @@ class Uncertainty:
             self._info[key] = p.precision * (d.T * p.weights[mine]) @ d
         return self._info[key]
 
+    def _played_again(self, joint: str, segment: int, first: int, moves: int,
+                      pace: float) -> np.ndarray | None:  # fmt: skip
+        """``joint``'s posterior covariance once those moves are played again, or None when
+        they label it nowhere."""
+        info = sum(self._information(joint, segment, m) for m in range(first, first + moves))
+        if not np.any(info):
+            return None
+        return _updated(self.posteriors[joint].cov, pace * np.asarray(info))
+
     def drop(self, segment: int, first: int, moves: int, pace: float = 1.0) -> dict[str, float]:
         """Per joint, how much the mean squared sd of its mapped angle (degrees²) would fall if
         moves ``first``..``first + moves - 1`` of ``played[segment]`` were played again, ``pace``
         times as slow (as many times the frames)."""
         out = {}
         for joint, p in self.posteriors.items():
-            info = sum(self._information(joint, segment, m) for m in range(first, first + moves))
-            if not np.any(info):
-                continue
-            after = _updated(p.cov, pace * np.asarray(info))
-            out[joint] = float(np.degrees(1.0) ** 2 * (_mean_variance(p, p.cov)
-                                                       - _mean_variance(p, after)))  # fmt: skip
+            after = self._played_again(joint, segment, first, moves, pace)
+            if after is not None:
+                out[joint] = float(np.degrees(1.0) ** 2 * (_mean_variance(p, p.cov)
+                                                           - _mean_variance(p, after)))  # fmt: skip
         return out
 
     def take(self, segment: int, first: int, moves: int, pace: float = 1.0) -> None:
         """Count that part as played: every joint's posterior takes its labels once more."""
         for joint, p in list(self.posteriors.items()):
-            info = sum(self._information(joint, segment, m) for m in range(first, first + moves))
-            if np.any(info):
-                self.posteriors[joint] = JointPosterior(
-                    p.design, p.rows, p.weights, _updated(p.cov, pace * np.asarray(info)),
-                    p.precision,
-                )
+            after = self._played_again(joint, segment, first, moves, pace)
+            if after is not None:
+                self.posteriors[joint] = dataclasses.replace(p, cov=after)
 
 
 def _updated(cov: np.ndarray, information: np.ndarray) -> np.ndarray:
