@@ -135,21 +135,19 @@ def main(args: argparse.Namespace) -> int:
     if args.segments is not None and not 1 <= args.segments <= n_segments:
         raise ConfigError(f"must be 1..{n_segments} (the script's segments), got "
                           f"{args.segments}", key="--segments")  # fmt: skip
-    fps = 30.0 if args.fps is None else args.fps
-    if not 1.0 <= fps <= 60.0:
-        raise ConfigError(f"must be 1..60 frames a second, got {fps:g}", key="--fps")
+    if args.fps is not None and not 1.0 <= args.fps <= 60.0:
+        raise ConfigError(f"must be 1..60 frames a second, got {args.fps:g}", key="--fps")
+    # the options not given (None: --rescore must tell them apart) take evaluate()'s defaults
+    given = {"model": args.model, "held_out": args.held_out, "seed": args.seed, "fps": args.fps}
     ev = evaluate(
         args.subject,
-        model=args.model or "cg2-22",
         poses=args.poses,
-        held_out=500 if args.held_out is None else args.held_out,
-        seed=args.seed or 0,
         session_dir=args.session,
         stills=args.stills,
         redo=not args.no_redo,
         segments=args.segments,
-        fps=fps,
         progress=progress,
+        **{k: v for k, v in given.items() if v is not None},
     )
     return _report(ev, args.json)
 
