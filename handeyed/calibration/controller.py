@@ -635,8 +635,8 @@ class CalibrationController:
         return await self.prompts.png(pose)
 
     def segment_named(self, name: str) -> Segment | None:
-        """The segment ``name`` of the open video session (to play or played: a repeat is
-        ``NAME#again``), else of the default guided motion."""
+        """The segment ``name`` of the open video session (to play or played: a part played
+        again is ``NAME#again``, ``NAME#again-2``, …), else of the default guided motion."""
         session = (*self.plan.queue, *reversed(self.plan.played)) if self.plan else ()
         return next((s for s in (*session, *default_script()) if s.name == name), None)
 

@@ -48,7 +48,7 @@ TAIL_S = 0.05
 class VideoRun:
     """What a synthetic video session did: the takes' summaries, the camera ``timing`` (its
     latency is the truth the estimate is scored against), ``user_time_s`` (first prompt to the
-    last frame, virtual seconds), the plan (coverage, repeats) and ``glove_delay_s``: how long
+    last frame, virtual seconds), the plan (coverage, the parts played again) and ``glove_delay_s``: how long
     after sampling the glove's records were stamped (median; the camera's latency relative to
     the glove is ``timing.latency_s - glove_delay_s``)."""
 
