@@ -516,6 +516,85 @@ def test_guidance_on_a_recorded_session_picks_parts_by_the_fits_posterior(tmp_pa
     assert stored == names
 
 
+# --- labels that lean on another angle --------------------------------------------------------
+
+
+def _back_view_inverts_tm_abduction_at_the_prompt(noise_deg: float = 1.0):
+    """A labeller that labels TM abduction in the back view as the vision does: the angle
+    between the metacarpals the true hand shows, inverted at the *prompt's* TM flexion (the
+    vision's own inversion, without rendering), its observation kept; every other joint of a
+    view is the truth plus noise. Every frame keeps its prompt, as the vision's do."""
+    from dataclasses import replace
+
+    from handeyed.vision.features import _thumb_abd_table, tm_abd_from_observation
+
+    plain = noisy_truth(noise_deg)
+
+    def label(camera, slots, prompt, **kwargs):
+        out = []
+        for s, lab in zip(slots, plain(camera, slots, prompt, **kwargs), strict=True):
+            if s.view != "back":
+                out.append(replace(lab, prompt=tuple(prompt(s.stamp_ns))))
+                continue
+            grid, shown = _thumb_abd_table(round(float(s.truth[JOINT_INDEX["thumb_tm_flex"]]), 4))
+            seen = float(np.interp(s.truth[JOINT_INDEX["thumb_tm_abd"]], grid, shown))
+            at = float(prompt(s.stamp_ns)[JOINT_INDEX["thumb_tm_flex"]])
+            angles = {**lab.angles, "thumb_tm_abd": tm_abd_from_observation(seen, at)[0]}
+            out.append(FrameLabel(s.stamp_ns, s.view, angles, dict.fromkeys(angles, 1.0),
+                                  truth=lab.truth, observations={"thumb_tm_abd": [seen]},
+                                  prompt=tuple(prompt(s.stamp_ns))))  # fmt: skip
+        return out
+
+    return label
+
+
+def _tm_abduction_labels(tmp_path, motions, seed=6):
+    """A real session (virtual glove, simulated user off the animation) of ``motions``, its
+    back-view TM abduction labelled by :func:`_back_view_inverts_tm_abduction_at_the_prompt`,
+    fitted: the vision's labels, the fit's, and the truth, of the rows that label it."""
+    from handeyed.calibration.refit import fit_session, session_fit_data
+
+    script = [s for s in default_script() if s.name in motions]
+    session = _session(tmp_path)
+    with SyntheticWorld(Subject.random(seed), seed=seed, link="virtual") as world:
+        run_video_session(world, session, Plan(script), seed=seed,
+                          labeller=_back_view_inverts_tm_abduction_at_the_prompt(), keyframes=0)  # fmt: skip
+    fit = fit_session(session)
+    assert fit.latency is not None  # the curl tells it
+    before = session_fit_data(session, latency_s=fit.latency.latency_s)
+    truth = session_fit_data(session, use_truth=True, latency_s=fit.latency.latency_s)
+    k = JOINT_INDEX["thumb_tm_abd"]
+    rows = np.isfinite(before.angles[:, k])
+    assert rows.sum() >= 100 and len(truth.angles) == len(before.angles)
+    # the labels that lean on nothing are the vision's
+    others = [j for j in range(len(JOINT_NAMES)) if j != k]
+    np.testing.assert_array_equal(fit.data.angles[:, others], before.angles[:, others])
+    return before.angles[rows, k], fit.data.angles[rows, k], truth.angles[rows, k]
+
+
+def test_a_video_fit_inverts_the_back_views_tm_abduction_again_at_the_gloves_flexion(tmp_path):
+    """The stored TM abduction labels lean on the prompt's flexion; the fit takes them again
+    at the prompt's and its map's flexion weighed together, and they come closer to the truth
+    (measured: 3.38° → 2.22° RMS; 2.89° → 1.93° on the whole default script). The flexion's
+    map learned from two thumb motions, so how far it carries to the back view's motion can
+    be told."""
+    vision, fitted, truth = _tm_abduction_labels(
+        tmp_path, ("curl-radial", "thumb-spread", "thumb-circle", "thumb-opposition"))
+
+    def rms(a):
+        return float(np.degrees(np.sqrt(np.mean(np.square(a - truth)))))
+
+    assert rms(fitted) <= 0.75 * rms(vision), (rms(vision), rms(fitted))
+
+
+def test_a_flexion_map_learned_from_one_motion_does_not_move_the_abduction_labels(tmp_path):
+    """With one thumb motion, nothing tells how the flexion's map carries to the back view's
+    motion (there it is off by more than the prompt): the vision's labels stand."""
+    vision, fitted, _ = _tm_abduction_labels(
+        tmp_path, ("curl-radial", "thumb-spread", "thumb-circle"))
+    np.testing.assert_array_equal(fitted, vision)
+
+
 # --- bad frames ------------------------------------------------------------------------------
 
 

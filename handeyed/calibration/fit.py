@@ -366,7 +366,9 @@ class JointPosterior:
     the coefficients (radians² for the angle at the centre, per count or count² for the
     slopes and curvatures); ``precision`` what a label of weight 1 adds to the
     coefficients' precision per design row outer product: 1 / (noise variance × design
-    effect), rad⁻² (0 without labels).
+    effect), rad⁻² (0 without labels); ``theta`` the posterior mean of the coefficients
+    (the mapped angle is ``design @ theta``, radians) and ``noise_rad`` the labels' noise sd
+    at weight 1 (None: not kept).
     """
 
     design: np.ndarray
@@ -374,6 +376,8 @@ class JointPosterior:
     weights: np.ndarray
     cov: np.ndarray
     precision: float
+    theta: np.ndarray | None = None
+    noise_rad: float | None = None
 
     @functools.cached_property
     def moments(self) -> np.ndarray:
@@ -388,7 +392,8 @@ class JointPosterior:
         """From a joint's ``post`` given the labels of ``rows`` (weights ``w``), with the
         ``design`` rows of every capture."""
         noise2 = post.noise_rad**2 * post.design_effect
-        return cls(design, rows, w * post.robust, post.cov, 1.0 / noise2 if noise2 > 0 else 0.0)
+        return cls(design, rows, w * post.robust, post.cov, 1.0 / noise2 if noise2 > 0 else 0.0,
+                   post.theta, post.noise_rad)  # fmt: skip
 
 
 @dataclass(frozen=True)

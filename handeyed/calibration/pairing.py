@@ -10,7 +10,7 @@ a gap in them (lost records, a stall), is not paired. The latency comes from
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -54,13 +54,35 @@ class GloveTrack:
 @dataclass(frozen=True)
 class FrameLabels:
     """The labelled frames of a session: camera stamps ``t_ns`` (m,), ``angles`` (m, 25)
-    radians (NaN: not measured), ``confidence`` (m, 25) 0..1, and for synthetic sessions
-    ``truth`` (m, 25, the hand at the true exposure time; NaN when unknown)."""
+    radians (NaN: not measured), ``confidence`` (m, 25) 0..1, for synthetic sessions
+    ``truth`` (m, 25, the hand at the true exposure time; NaN when unknown), and
+    ``observations`` (m,): per frame a dict joint → the view measurement a label was inverted
+    from, ``prompts`` (m, 25) the pose the vision measured it against, radians, and
+    ``motion`` (m,) which motion of the script the frame was filmed in, a part played again
+    counting as its segment's (:mod:`handeyed.calibration.relabel`; default: none, NaN, -1)."""
 
     t_ns: np.ndarray
     angles: np.ndarray
     confidence: np.ndarray
     truth: np.ndarray
+    observations: np.ndarray = field(default_factory=lambda: no_observations(0))
+    prompts: np.ndarray = field(default_factory=lambda: np.zeros((0, len(JOINT_NAMES))))
+    motion: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def __post_init__(self) -> None:
+        m = len(self.t_ns)
+        if len(self.observations) != m:
+            if len(self.observations):
+                raise ValueError("frame labels: observations (m,) must match t_ns (m,)")
+            object.__setattr__(self, "observations", no_observations(m))
+        if len(self.prompts) != m:
+            if len(self.prompts):
+                raise ValueError("frame labels: prompts (m, 25) must match t_ns (m,)")
+            object.__setattr__(self, "prompts", np.full((m, len(JOINT_NAMES)), np.nan))
+        if len(self.motion) != m:
+            if len(self.motion):
+                raise ValueError("frame labels: motion (m,) must match t_ns (m,)")
+            object.__setattr__(self, "motion", np.full(m, -1, np.int64))
 
     @classmethod
     def empty(cls) -> FrameLabels:
@@ -76,19 +98,26 @@ class FrameLabels:
             np.concatenate([p.angles for p in parts]),
             np.concatenate([p.confidence for p in parts]),
             np.concatenate([p.truth for p in parts]),
+            np.concatenate([p.observations for p in parts]),
+            np.concatenate([p.prompts for p in parts]),
+            np.concatenate([p.motion for p in parts]),
         )
 
 
 @dataclass(frozen=True)
 class PairedRows:
     """Fitter rows: ``counts`` (n, S) at each frame's exposure, its ``angles``, ``confidence``
-    and ``truth`` (n, 25), and its stamp ``t_ns`` (n,), for the frames that could be paired."""
+    and ``truth`` (n, 25), its stamp ``t_ns`` (n,), ``observations`` (n,), ``prompts``
+    (n, 25) and ``motion`` (n,), for the frames that could be paired."""
 
     counts: np.ndarray
     angles: np.ndarray
     confidence: np.ndarray
     truth: np.ndarray
     t_ns: np.ndarray
+    observations: np.ndarray
+    prompts: np.ndarray
+    motion: np.ndarray
 
 
 def pair(labels: FrameLabels, glove: GloveTrack, latency_ns: int) -> PairedRows:
@@ -97,4 +126,14 @@ def pair(labels: FrameLabels, glove: GloveTrack, latency_ns: int) -> PairedRows:
     counts = glove.at(labels.t_ns - int(latency_ns))
     keep = np.isfinite(counts).all(axis=1) & np.isfinite(labels.angles).any(axis=1)
     return PairedRows(counts[keep], labels.angles[keep], labels.confidence[keep],
-                      labels.truth[keep], np.asarray(labels.t_ns)[keep])  # fmt: skip
+                      labels.truth[keep], np.asarray(labels.t_ns)[keep],
+                      labels.observations[keep], labels.prompts[keep],
+                      labels.motion[keep])  # fmt: skip
+
+
+def no_observations(m: int) -> np.ndarray:
+    """An object array of ``m`` empty observation dicts."""
+    out = np.empty(m, dtype=object)
+    for i in range(m):
+        out[i] = {}
+    return out

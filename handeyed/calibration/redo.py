@@ -98,9 +98,27 @@ def refit_offsets_video(profile: Profile, session: Session, *, new_id: str,
     motion says more than the re-don's seconds); None estimates it from the re-don's own frames
     (0 when they cannot tell). CalibrationError when no frame measured a joint the profile maps.
     """
+    from handeyed.calibration.relabel import GloveReading, Leaning, refit_with_relabelling
     from handeyed.calibration.video import video_rows
+    from handeyed.profile.mapper import Mapper
 
     rows, estimate = video_rows(session, latency_s=latency.latency_s if latency else None)
-    new, shifts = refit_offsets_rows(profile, rows.counts, rows.angles, session.sensors,
-                                     new_id=new_id)  # fmt: skip
+
+    def fit(angles: np.ndarray, _confidence: np.ndarray) -> tuple[Profile, dict[str, float]]:
+        return refit_offsets_rows(profile, rows.counts, angles, session.sensors, new_id=new_id)
+
+    def glove_of(fitted: tuple[Profile, dict[str, float]]) -> GloveReading:
+        angles = Mapper.from_profile(fitted[0], session.sensors).map_batch(rows.counts)
+        # the profile keeps no posterior row by row: its out-of-fold error is an upper bound
+        var = np.full_like(angles, np.inf)
+        for joint, jm in fitted[0].joints.items():
+            cv = (jm.fit or {}).get("cv_rmse_deg")
+            if cv is not None and np.isfinite(cv):
+                var[:, JOINT_INDEX[joint]] = np.radians(float(cv)) ** 2
+        return GloveReading(angles, var)
+
+    # the TM labels lean on the other TM angle: taken again at a better estimate of it
+    (new, shifts), _ = refit_with_relabelling(rows.angles, rows.confidence,
+                                              Leaning(rows.observations, rows.prompts, rows.motion),
+                                              fit, glove_of)  # fmt: skip
     return VideoRedo(new, shifts, latency or estimate, len(rows.counts))

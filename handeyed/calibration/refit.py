@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import datetime as _dt
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,9 +15,18 @@ import numpy as np
 
 from handeyed.calibration.fit import FitData, FitResult, fit_profile
 from handeyed.calibration.latency import LatencyEstimate
+from handeyed.calibration.relabel import (
+    LEANS_ON,
+    GloveReading,
+    Leaning,
+    reading_var,
+    refit_with_relabelling,
+)
 from handeyed.calibration.session import Session
 from handeyed.errors import CalibrationError
+from handeyed.hand import JOINT_INDEX, JOINT_NAMES
 from handeyed.profile.format import Profile, save_profile
+from handeyed.profile.mapper import Mapper
 from handeyed.profile.store import shipped_generic_path
 
 DEFAULT_MODELS = ("linear", "linear2", "coupled", "ridge", "poly")
@@ -54,9 +63,22 @@ def session_fit_data(
 
     ``use_truth`` takes the synthetic truth instead of the vision labels (the ``oracle``).
     """
+    return _session_rows(session, use_truth=use_truth, latency_s=latency_s)[0]
+
+
+def _session_rows(
+    session: Session, *, use_truth: bool, latency_s: float | None
+) -> tuple[FitData, Leaning]:
+    """:func:`session_fit_data`, and per row what its labels were inverted from (none for
+    still captures and the truth)."""
+    from handeyed.calibration.pairing import no_observations
+
     counts, angles, conf = session.label_arrays(use_truth=use_truth)
     groups = np.arange(len(counts))  # a still capture is independent of the others
     stamps = None
+    observations = no_observations(len(counts))
+    prompts = np.full((len(counts), len(JOINT_NAMES)), np.nan)
+    motion = np.full(len(counts), -1, np.int64)
     if session.is_video:  # every usable frame of the video, paired at its exposure time
         from handeyed.calibration.video import video_rows
 
@@ -65,12 +87,18 @@ def session_fit_data(
             ok = np.isfinite(rows.truth).all(axis=1)
             v_angles, v_conf = rows.truth[ok], np.ones_like(rows.truth[ok])
             v_counts, v_t_ns = rows.counts[ok], rows.t_ns[ok]
+            v_obs, v_prompts = no_observations(len(v_t_ns)), np.full_like(v_angles, np.nan)
+            v_motion = rows.motion[ok]
         else:
             v_counts, v_angles, v_conf = rows.counts, rows.angles, rows.confidence
-            v_t_ns = rows.t_ns
+            v_t_ns, v_obs, v_prompts = rows.t_ns, rows.observations, rows.prompts
+            v_motion = rows.motion
         counts = np.concatenate([counts, v_counts])
         angles = np.concatenate([angles, v_angles])
         conf = np.concatenate([conf, v_conf])
+        observations = np.concatenate([observations, v_obs])
+        prompts = np.concatenate([prompts, v_prompts])
+        motion = np.concatenate([motion, v_motion])
         # Frames of the same second of motion are not independent: they are held out together.
         seconds = (v_t_ns // VIDEO_GROUP_NS).astype(np.int64)
         groups = np.concatenate([groups, len(groups) + seconds - seconds.min(initial=0)])
@@ -78,7 +106,7 @@ def session_fit_data(
     if len(counts) == 0:
         raise CalibrationError(f"{session.directory}: the session has no captures to fit")
     glove = session.meta["glove"]
-    return FitData(
+    data = FitData(
         sensors=session.sensors,
         counts=counts,
         angles=angles,
@@ -89,6 +117,7 @@ def session_fit_data(
         groups=groups,
         stamps_ns=stamps,
     )
+    return data, Leaning(observations, prompts, motion)
 
 
 def fit_session(
@@ -122,8 +151,25 @@ def fit_session(
 
             latency = session_latency(session)
         latency_s = latency.latency_s if latency is not None else 0.0
-    data = session_fit_data(session, use_truth=use_truth, latency_s=latency_s)
-    result = fit_profile(data, models=tuple(models), progress=progress)
+    rows, leaning = _session_rows(session, use_truth=use_truth, latency_s=latency_s)
+
+    def fit(angles: np.ndarray, confidence: np.ndarray) -> tuple[FitData, FitResult]:
+        data = replace(rows, angles=angles, weights=confidence)
+        return data, fit_profile(data, models=tuple(models), progress=progress)
+
+    def glove_of(fitted: tuple[FitData, FitResult]) -> GloveReading:
+        draft = Profile.from_dict(fitted[1].profile, source="the fit before relabelling")
+        angles = Mapper.from_profile(draft, rows.sensors).map_batch(rows.counts)
+        var = np.full_like(angles, np.inf)
+        for joint in set(LEANS_ON.values()) & set(fitted[1].posteriors):
+            post, j = fitted[1].posteriors[joint], JOINT_INDEX[joint]
+            var[:, j] = reading_var(post, fitted[0].angles[:, j], leaning.motion)
+        return GloveReading(angles, var)
+
+    # a video frame's TM labels lean on the other TM angle: taken again at a better estimate
+    assert rows.weights is not None
+    (data, result), _ = refit_with_relabelling(rows.angles, rows.weights, leaning, fit,
+                                               glove_of)  # fmt: skip
     draft: dict[str, Any] = dict(result.profile)
     if profile_id:
         draft["id"] = profile_id

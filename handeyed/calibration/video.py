@@ -25,14 +25,20 @@ import threading
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from handeyed.calibration.latency import LatencyEstimate, estimate_latency
 from handeyed.calibration.motion import Segment
-from handeyed.calibration.pairing import FrameLabels, GloveTrack, PairedRows, pair
+from handeyed.calibration.pairing import (
+    FrameLabels,
+    GloveTrack,
+    PairedRows,
+    no_observations,
+    pair,
+)
 from handeyed.calibration.session import Session
 from handeyed.errors import VisionError
 from handeyed.hand import JOINT_INDEX, JOINT_NAMES
@@ -63,7 +69,11 @@ SKIP_REASONS = ("no_hand", "unmeasured", "vision_error")
 class FrameLabel:
     """One measured frame: its camera stamp ``t_ns``, ``view``, the joint ``angles`` (radians)
     and their ``confidence`` it measured, or ``skipped`` (one of :data:`SKIP_REASONS`) and
-    ``note`` why; ``truth`` is the synthetic hand at its exposure (25 radians; evaluation)."""
+    ``note`` why; ``truth`` is the synthetic hand at its exposure (25 radians; evaluation).
+    ``observations``: joint → the raw view measurement its angle was inverted from, for the
+    labels that lean on an angle the view does not see (the thumb's TM angles), and ``prompt``
+    the pose (25 radians) the vision measured the frame against, which is where it took those
+    angles from (see :mod:`handeyed.calibration.relabel`)."""
 
     t_ns: int
     view: str
@@ -73,6 +83,8 @@ class FrameLabel:
     note: str = ""
     unmeasured: dict[str, str] = field(default_factory=dict)
     truth: tuple[float, ...] | None = None
+    observations: dict[str, list[float]] = field(default_factory=dict)
+    prompt: tuple[float, ...] | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"t_ns": int(self.t_ns), "view": self.view,
@@ -80,6 +92,10 @@ class FrameLabel:
                                "skipped": self.skipped, "unmeasured": self.unmeasured}  # fmt: skip
         if self.note:
             out["note"] = self.note
+        if self.observations:
+            out["observations"] = self.observations
+        if self.prompt is not None:
+            out["prompt"] = list(self.prompt)
         if self.truth is not None:
             out["truth"] = list(self.truth)
         return out
@@ -104,8 +120,11 @@ def measure_frame(
     angles = {k: float(v) for k, v in result.angles.items() if k in JOINT_INDEX}
     confidence = {k: float(result.confidence.get(k, 1.0)) for k in angles}
     unmeasured = {k: str(v) for k, v in result.unmeasured.items()}
+    observations = {k: [float(x) for x in v] for k, v in result.observations.items()
+                    if k in angles}  # fmt: skip
     if angles:
-        return FrameLabel(frame.t_ns, frame.view, angles, confidence, None, "", unmeasured, truth)
+        return FrameLabel(frame.t_ns, frame.view, angles, confidence, None, "", unmeasured, truth,
+                          observations, tuple(float(x) for x in prompt))  # fmt: skip
     found = len(result.markers)
     reason = "no_hand" if found < MIN_MARKERS else "unmeasured"
     return FrameLabel(frame.t_ns, frame.view, {}, {}, reason, f"{found} marker(s) found",
@@ -286,6 +305,8 @@ def labels_of(frames: Sequence[dict[str, Any]] | Sequence[FrameLabel]) -> FrameL
     angles = np.full((len(rows), n), np.nan)
     conf = np.zeros((len(rows), n))
     truth = np.full((len(rows), n), np.nan)
+    observations = no_observations(len(rows))
+    prompts = np.full((len(rows), n), np.nan)
     for i, f in enumerate(rows):
         for joint, value in (f.get("angles") or {}).items():
             j = JOINT_INDEX.get(joint)
@@ -294,13 +315,23 @@ def labels_of(frames: Sequence[dict[str, Any]] | Sequence[FrameLabel]) -> FrameL
                 conf[i, j] = float((f.get("confidence") or {}).get(joint, 1.0))
         if f.get("truth") is not None and len(f["truth"]) == n:
             truth[i] = np.asarray(f["truth"], float)
-    return FrameLabels(t, angles, conf, truth)
+        observations[i] = {str(k): [float(x) for x in v]
+                           for k, v in (f.get("observations") or {}).items()}  # fmt: skip
+        if f.get("prompt") is not None and len(f["prompt"]) == n:
+            prompts[i] = np.asarray(f["prompt"], float)
+    return FrameLabels(t, angles, conf, truth, observations, prompts)
 
 
 def session_track(session: Session) -> tuple[FrameLabels, GloveTrack]:
     """A video session's labels and glove records, all segments together (time order)."""
     segments = session.segments()
-    labels = FrameLabels.concat([labels_of(s.frames) for s in segments])
+    motions: dict[str, int] = {}  # a part played again is its segment's motion
+    parts = []
+    for s in segments:
+        k = motions.setdefault(str(s.segment.get("name", "")).split("#")[0], len(motions))
+        got = labels_of(s.frames)
+        parts.append(replace(got, motion=np.full(len(got.t_ns), k, np.int64)))
+    labels = FrameLabels.concat(parts)
     if segments:
         t_ns = np.concatenate([s.t_ns for s in segments])
         counts = np.concatenate([s.sensors for s in segments])

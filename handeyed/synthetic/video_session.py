@@ -48,9 +48,9 @@ TAIL_S = 0.05
 class VideoRun:
     """What a synthetic video session did: the takes' summaries, the camera ``timing`` (its
     latency is the truth the estimate is scored against), ``user_time_s`` (first prompt to the
-    last frame, virtual seconds), the plan (coverage, the parts played again) and ``glove_delay_s``: how long
-    after sampling the glove's records were stamped (median; the camera's latency relative to
-    the glove is ``timing.latency_s - glove_delay_s``)."""
+    last frame, virtual seconds), the plan (what was played, the parts played again among it)
+    and ``glove_delay_s``: how long after sampling the glove's records were stamped (median;
+    the camera's latency relative to the glove is ``timing.latency_s - glove_delay_s``)."""
 
     takes: list[dict[str, Any]]
     timing: CameraTiming
