@@ -1,11 +1,11 @@
-"""A video frame's thumb TM labels, inverted again at the glove's reading of the other TM angle
-(handeyed/calibration/relabel.py).
+"""A video frame's thumb TM labels, inverted again at the prompt's and the glove's reading of
+the other TM angle weighed together (handeyed/calibration/relabel.py).
 
 Stated, on frames of the synthetic renderer with the thumb 6° (σ) off the prompt in each TM
 angle and the glove reading the true angles: the back view's abduction RMS falls to at most a
 quarter (measured 6.1° → 0.8°, 14 frames labelled of 24), the thumb view's flexion to at most
 70 % (measured 4.9° → 2.7°, 23 of 24; what remains is the view's own error, the metacarpal's
-line back-projected at the prompt's depth).
+line back-projected at the prompt's depth). A recorded session is in tests/test_video.py.
 """
 
 from __future__ import annotations
@@ -14,12 +14,18 @@ import numpy as np
 import pytest
 
 from handeyed import hand
+from handeyed.calibration.fit import JointPosterior
 from handeyed.calibration.pairing import no_observations
 from handeyed.calibration.relabel import (
     OUTSIDE_CONFIDENCE,
+    GloveReading,
+    Leaning,
     invert,
+    leaned_on,
+    prompt_var,
     refit_with_relabelling,
     relabel,
+    transfer_var,
 )
 from handeyed.vision.pipeline import measure
 from handeyed.vision.synthetic import SyntheticCamera
@@ -34,12 +40,12 @@ def _rms(e) -> float:
 
 def _off_prompt_frames(view: str, n: int, seed: int):
     """``n`` poses whose thumb is off the prompt, measured in ``view``: the labels (n, 25),
-    confidences, observations, and the true angles."""
+    confidences, what they were inverted from (one motion), and the true angles."""
     camera = SyntheticCamera(seed=seed)
     rng = np.random.default_rng(seed)
     joint = VIEW_JOINT[view]
     angles, conf = np.full((n, 25), np.nan), np.zeros((n, 25))
-    observations, truths = no_observations(n), np.zeros((n, 25))
+    observations, prompts, truths = no_observations(n), np.zeros((n, 25)), np.zeros((n, 25))
     for i in range(n):
         prompt = np.zeros(25)
         prompt[J["thumb_tm_flex"]] = np.radians(rng.uniform(0, 40))
@@ -50,75 +56,160 @@ def _off_prompt_frames(view: str, n: int, seed: int):
         truth[J["thumb_tm_flex"]] += np.radians(rng.normal(0, 6))
         truth[J["thumb_tm_abd"]] += np.radians(rng.normal(0, 6))
         truths[i] = truth = hand.clip_to_range(truth)
+        prompts[i] = prompt
         result = measure(camera.capture(truth, view, exact=True).image, view, prompt=prompt)
         if joint in result.angles:
             angles[i, J[joint]] = result.angles[joint]
             conf[i, J[joint]] = result.confidence[joint]
             observations[i] = {joint: result.observations[joint]}
-    return angles, conf, observations, truths
+    return angles, conf, Leaning(observations, prompts, np.zeros(n, np.int64)), truths
+
+
+def _exact(truth: np.ndarray) -> GloveReading:
+    """A glove that reads the true angles, and knows it (variance 0)."""
+    return GloveReading(truth, np.zeros_like(truth))
 
 
 @pytest.mark.parametrize(("view", "at_most"), [("back", 0.25), ("thumb", 0.7)])
-def test_a_tm_label_inverted_again_at_the_glove_reading_of_the_other_angle_is_closer(
+def test_a_tm_label_inverted_again_at_a_glove_that_reads_the_other_angle_is_closer(
     view, at_most
 ):
     joint = VIEW_JOINT[view]
-    angles, conf, observations, truth = _off_prompt_frames(view, 24, seed=41)
+    angles, conf, leaning, truth = _off_prompt_frames(view, 24, seed=41)
     measured = np.isfinite(angles[:, J[joint]])
     assert measured.sum() >= 12
     before = np.degrees(angles[measured, J[joint]] - truth[measured, J[joint]])
-    step = relabel(angles, conf, observations, glove_rad=truth)
+    step = relabel(angles, conf, leaning, _exact(truth))
     after = np.degrees(step.angles[measured, J[joint]] - truth[measured, J[joint]])
     assert _rms(after) <= at_most * _rms(before), (_rms(before), _rms(after))
     assert step.count == measured.sum() and step.moved_rad > 0
+    # the prompt was found off by about the user's 6° of wander (the reading has variance 0)
+    other = "thumb_tm_flex" if joint == "thumb_tm_abd" else "thumb_tm_abd"
+    assert 3.0 <= np.degrees(step.prompt_off_rad[f"{other}@0"]) <= 9.0
     # the labels it does not lean on, and the input, are left as they were
     others = [k for k in range(25) if k != J[joint]]
     np.testing.assert_array_equal(step.angles[:, others], angles[:, others])
     assert np.isnan(angles[~measured, J[joint]]).all()
 
 
-def test_relabel_leaves_rows_without_an_observation_and_keeps_the_glove_reading_in_range():
-    angles, conf, observations, truth = _off_prompt_frames("back", 3, seed=42)
-    observations[1] = {}  # a frame stored before observations were kept
-    angles[2, J["thumb_tm_abd"]] = np.nan  # an observation without a label is not one
-    wild = truth.copy()
-    wild[:, J["thumb_tm_flex"]] = 40.0  # a map far outside the joint's range (radians)
-    step = relabel(angles, conf, observations, glove_rad=wild)
-    upper = hand.JOINT_BY_NAME["thumb_tm_flex"].upper
-    if np.isfinite(angles[0, J["thumb_tm_abd"]]):
-        expected, _ = invert("thumb_tm_abd", observations[0]["thumb_tm_abd"], upper)
-        assert step.angles[0, J["thumb_tm_abd"]] == pytest.approx(expected)
-    assert step.angles[1, J["thumb_tm_abd"]] == angles[1, J["thumb_tm_abd"]]
-    assert np.isnan(step.angles[2, J["thumb_tm_abd"]])
+def test_relabel_leaves_what_it_cannot_weigh_and_keeps_the_glove_reading_in_range():
+    angles, conf, leaning, truth = _off_prompt_frames("back", 6, seed=42)
+    k = J["thumb_tm_abd"]
+    labelled = [i for i in range(6) if np.isfinite(angles[i, k])]
+    assert len(labelled) >= 3
+    a, b, c = labelled[:3]
+    leaning.observations[b] = {}  # a frame stored before observations were kept
+    leaning.prompts[c] = np.nan  # ... or before prompts were
+    glove = _exact(truth)
+    glove.angles_rad[:, J["thumb_tm_flex"]] = 40.0  # a map far outside the joint's range (rad)
+    step = relabel(angles, conf, leaning, glove)
+    expected, _ = invert("thumb_tm_abd", leaning.observations[a]["thumb_tm_abd"],
+                         hand.JOINT_BY_NAME["thumb_tm_flex"].upper)  # fmt: skip
+    assert step.angles[a, k] == pytest.approx(expected)
+    assert step.angles[b, k] == angles[b, k] and step.angles[c, k] == angles[c, k]
+    # a reading whose variance nothing tells: the vision's labels stand
+    unknown = GloveReading(truth, np.full_like(truth, np.inf))
+    np.testing.assert_array_equal(relabel(angles, conf, leaning, unknown).angles, angles)
 
 
-def test_an_abduction_the_hand_cannot_show_at_the_glove_flexion_loses_its_confidence():
+def test_an_abduction_the_hand_cannot_show_at_the_flexion_loses_its_confidence():
     angles = np.full((1, 25), np.nan)
     angles[0, J["thumb_tm_abd"]] = 0.5
     conf = np.zeros((1, 25))
     conf[0, J["thumb_tm_abd"]] = 0.9
     observations = no_observations(1)
     observations[0] = {"thumb_tm_abd": [3.0]}  # 172° between the metacarpals: no hand shows it
-    step = relabel(angles, conf, observations, glove_rad=np.zeros((1, 25)))
+    leaning = Leaning(observations, np.zeros((1, 25)), np.zeros(1, np.int64))
+    step = relabel(angles, conf, leaning, _exact(np.zeros((1, 25))))
     assert step.confidence[0, J["thumb_tm_abd"]] == OUTSIDE_CONFIDENCE
     assert conf[0, J["thumb_tm_abd"]] == 0.9  # the input is not changed
 
 
+def test_the_prompt_and_the_glove_are_weighed_by_inverse_variance():
+    rng = np.random.default_rng(5)
+    truth = rng.uniform(0, 1, 4000)
+    prompt = truth + rng.normal(0, 0.08, truth.size)  # the user off the prompt by 0.08 rad
+    glove = truth + rng.normal(0, 0.05, truth.size)  # the reading off by 0.05 rad, and it says so
+    found = prompt_var(prompt, glove, np.full(truth.size, 0.05**2))
+    assert np.sqrt(found) == pytest.approx(0.08, rel=0.05)
+    fused = np.array([leaned_on(p, found, g, 0.05**2) for p, g in zip(prompt, glove, strict=True)])
+    # better than either, as two independent estimates combined should be: 1/√(1/.08² + 1/.05²)
+    assert _rms(fused - truth) == pytest.approx(0.0424, rel=0.05)
+    # nothing off in the prompt, or a reading that knows nothing: the prompt
+    assert leaned_on(0.3, 0.0, 0.5, 0.01) == 0.3
+    assert prompt_var(prompt, prompt, np.full(truth.size, 0.01)) == 0.0
+
+
+def _posterior(x, y, w, precision):
+    """A Gaussian posterior of a map ``x @ theta`` under the prior N(0, I)."""
+    a = np.eye(x.shape[1]) + precision * (x * w[:, None]).T @ x
+    cov = np.linalg.inv(a)
+    return cov, cov @ (precision * x.T @ (w * y))
+
+
+def test_how_far_a_map_carries_is_told_by_holding_out_each_motion_exactly():
+    rng = np.random.default_rng(7)
+    n, noise = 300, 0.02
+    motion = np.repeat([0, 1, 2], n // 3)
+    x = np.c_[np.ones(n), rng.normal(size=(n, 2))]
+    y = x @ np.array([0.3, 0.5, -0.2]) + rng.normal(0, noise, n)
+    y[motion == 2] += 0.1  # the map does not carry to the third motion as it does between two
+    w = rng.uniform(0.5, 1.0, n)
+    precision = 1 / noise**2
+    cov, theta = _posterior(x, y, w, precision)
+    post = JointPosterior(x, np.arange(n), w, cov, precision, theta, noise)
+    expected_sq, weight = 0.0, 0.0
+    for k in range(3):
+        keep = motion != k
+        _, theta_k = _posterior(x[keep], y[keep], w[keep], precision)
+        e = y[~keep] - x[~keep] @ theta_k
+        expected_sq += float(w[~keep] @ (e * e))
+        weight += float(w[~keep].sum())
+    assert transfer_var(post, y, motion) == pytest.approx(expected_sq / weight - noise**2)
+    assert np.sqrt(transfer_var(post, y, motion)) > 0.03
+    # one motion alone tells nothing; nor does a posterior without its mean
+    assert transfer_var(post, y, np.zeros(n, np.int64)) == np.inf
+    bare = JointPosterior(x, np.arange(n), w, cov, precision)
+    assert transfer_var(bare, y, motion) == np.inf
+
+
 def test_the_session_is_fitted_again_once_after_the_relabelling():
-    angles, conf, observations, truth = _off_prompt_frames("back", 4, seed=43)
+    angles, conf, leaning, truth = _off_prompt_frames("back", 4, seed=43)
     seen = []
 
     def fit(a, c):
         seen.append(a.copy())
         return len(seen)
 
-    result, step = refit_with_relabelling(angles, conf, observations, fit,
-                                          glove_of=lambda _: truth)  # fmt: skip
+    result, step = refit_with_relabelling(angles, conf, leaning, fit,
+                                          glove_of=lambda _: _exact(truth))  # fmt: skip
     assert result == 2 and step is not None and step.count >= 1
     np.testing.assert_array_equal(seen[0], angles)
     np.testing.assert_array_equal(seen[1], step.angles)
     # no observation to invert again: fitted once
     seen.clear()
-    result, step = refit_with_relabelling(angles, conf, no_observations(4), fit,
-                                          glove_of=lambda _: truth)  # fmt: skip
+    bare = Leaning(no_observations(4), leaning.prompts, leaning.motion)
+    result, step = refit_with_relabelling(angles, conf, bare, fit,
+                                          glove_of=lambda _: _exact(truth))  # fmt: skip
     assert result == 1 and step is None
+
+
+def test_a_video_frame_keeps_what_its_tm_label_was_inverted_from_on_disk():
+    """The vision's observation and prompt travel with the frame's label into the session
+    file and back into the fitter's rows."""
+    from handeyed.calibration.video import labels_of, measure_frame
+
+    camera = SyntheticCamera(seed=44)
+    prompt = np.zeros(25)
+    prompt[J["thumb_tm_abd"]] = np.radians(30)
+    label = measure_frame(camera.capture(prompt, "back", t_ns=5, exact=True), prompt)
+    assert label.skipped is None and "thumb_tm_abd" in label.observations
+    assert label.prompt == tuple(prompt)
+    read = labels_of([label.to_json()])
+    assert read.observations[0] == label.observations
+    np.testing.assert_array_equal(read.prompts[0], prompt)
+    assert read.motion[0] == -1  # a motion is the session's to say (session_track)
+    # a frame stored before these were kept reads as none
+    old = {k: v for k, v in label.to_json().items() if k not in ("observations", "prompt")}
+    again = labels_of([old])
+    assert again.observations[0] == {} and np.isnan(again.prompts[0]).all()

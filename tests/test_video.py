@@ -514,6 +514,12 @@ def test_guidance_on_a_recorded_session_picks_parts_by_the_fits_posterior(tmp_pa
     assert said in {round(v, 1) for v in plan.sd_deg.values()}, (parts[0].why, plan.sd_deg)
     stored = [s.segment["name"] for s in session.segments()]
     assert stored == names
+    # a part played again is filmed in its segment's motion (how far a map carries is told
+    # between motions, not between a motion and its repeat)
+    from handeyed.calibration.video import session_track
+
+    labels, _ = session_track(session)
+    assert sorted(set(labels.motion.tolist())) == [0, 1]
 
 
 # --- labels that lean on another angle --------------------------------------------------------
