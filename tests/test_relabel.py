@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from thumb_poses import thumb_off_prompt
 
 from handeyed import hand
 from handeyed.calibration.fit import JointPosterior
@@ -47,16 +48,8 @@ def _off_prompt_frames(view: str, n: int, seed: int):
     angles, conf = np.full((n, 25), np.nan), np.zeros((n, 25))
     observations, prompts, truths = no_observations(n), np.zeros((n, 25)), np.zeros((n, 25))
     for i in range(n):
-        prompt = np.zeros(25)
-        prompt[J["thumb_tm_flex"]] = np.radians(rng.uniform(0, 40))
-        prompt[J["thumb_tm_abd"]] = np.radians(rng.uniform(10, 50))
-        prompt[J["thumb_mcp"]] = np.radians(rng.uniform(0, 30))
-        prompt[J["thumb_ip"]] = np.radians(rng.uniform(0, 30))
-        truth = prompt.copy()
-        truth[J["thumb_tm_flex"]] += np.radians(rng.normal(0, 6))
-        truth[J["thumb_tm_abd"]] += np.radians(rng.normal(0, 6))
-        truths[i] = truth = hand.clip_to_range(truth)
-        prompts[i] = prompt
+        prompt, truth = thumb_off_prompt(rng)
+        truths[i], prompts[i] = truth, prompt
         result = measure(camera.capture(truth, view, exact=True).image, view, prompt=prompt)
         if joint in result.angles:
             angles[i, J[joint]] = result.angles[joint]

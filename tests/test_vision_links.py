@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from thumb_poses import thumb_off_prompt
 
 from handeyed import hand
 from handeyed.errors import VisionError
@@ -226,15 +227,7 @@ def test_two_views_of_one_pose_give_better_tm_angles():
     single = {"thumb_tm_flex": [], "thumb_tm_abd": []}
     both = {"thumb_tm_flex": [], "thumb_tm_abd": []}
     for _ in range(16):
-        prompt = np.zeros(25)
-        prompt[J["thumb_tm_flex"]] = np.radians(rng.uniform(0, 40))
-        prompt[J["thumb_tm_abd"]] = np.radians(rng.uniform(10, 50))
-        prompt[J["thumb_mcp"]] = np.radians(rng.uniform(0, 30))
-        prompt[J["thumb_ip"]] = np.radians(rng.uniform(0, 30))
-        truth = prompt.copy()
-        truth[J["thumb_tm_flex"]] += np.radians(rng.normal(0, 6))
-        truth[J["thumb_tm_abd"]] += np.radians(rng.normal(0, 6))
-        truth = hand.clip_to_range(truth)
+        prompt, truth = thumb_off_prompt(rng)
         back = measure(camera.capture(truth, "back", exact=True).image, "back", prompt=prompt)
         thumb = measure(camera.capture(truth, "thumb", exact=True).image, "thumb", prompt=prompt)
         try:
