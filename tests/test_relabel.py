@@ -18,16 +18,17 @@ from handeyed import hand
 from handeyed.calibration.fit import JointPosterior
 from handeyed.calibration.pairing import no_observations
 from handeyed.calibration.relabel import (
-    OUTSIDE_CONFIDENCE,
     GloveReading,
     Leaning,
     invert,
     leaned_on,
+    learned_var,
     prompt_var,
     refit_with_relabelling,
     relabel,
     transfer_var,
 )
+from handeyed.vision.features import OUTSIDE_TM_ABD_CONFIDENCE
 from handeyed.vision.pipeline import measure
 from handeyed.vision.synthetic import SyntheticCamera
 
@@ -113,8 +114,11 @@ def test_an_abduction_the_hand_cannot_show_at_the_flexion_loses_its_confidence()
     observations = no_observations(1)
     observations[0] = {"thumb_tm_abd": [3.0]}  # 172° between the metacarpals: no hand shows it
     leaning = Leaning(observations, np.zeros((1, 25)), np.zeros(1, np.int64))
-    step = relabel(angles, conf, leaning, _exact(np.zeros((1, 25))))
-    assert step.confidence[0, J["thumb_tm_abd"]] == OUTSIDE_CONFIDENCE
+    glove = np.zeros((1, 25))
+    glove[0, J["thumb_tm_flex"]] = 0.3  # the glove reads the flexion off the prompt's 0
+    step = relabel(angles, conf, leaning, _exact(glove))
+    assert step.count == 1
+    assert step.confidence[0, J["thumb_tm_abd"]] == OUTSIDE_TM_ABD_CONFIDENCE
     assert conf[0, J["thumb_tm_abd"]] == 0.9  # the input is not changed
 
 
@@ -133,6 +137,22 @@ def test_the_prompt_and_the_glove_are_weighed_by_inverse_variance():
     assert prompt_var(prompt, prompt, np.full(truth.size, 0.01)) == 0.0
 
 
+def test_a_fit_learns_the_wander_only_where_the_prompt_holds_the_angle_still():
+    # a motion that holds the angle: the sensors see all of the wander
+    assert learned_var(0.01, 0.0) == pytest.approx(0.01)
+    # one that sweeps it 3× wider than the wander: a tenth of its variance is told apart
+    assert learned_var(0.01, 0.09) == pytest.approx(0.001)
+    assert learned_var(0.0, 0.0) == 0.0
+    # measured: a wander regressed on the angle the sensors see over a sweeping prompt
+    rng = np.random.default_rng(9)
+    prompt = rng.uniform(-0.5, 0.5, 20000)
+    wander = rng.normal(0, 0.1, prompt.size)
+    seen = prompt + wander
+    slope = np.cov(wander, seen)[0, 1] / np.var(seen)
+    told = np.var(slope * (seen - seen.mean()))
+    assert told == pytest.approx(learned_var(0.01, float(np.var(prompt))), rel=0.05)
+
+
 def _posterior(x, y, w, precision):
     """A Gaussian posterior of a map ``x @ theta`` under the prior N(0, I)."""
     a = np.eye(x.shape[1]) + precision * (x * w[:, None]).T @ x
@@ -142,12 +162,13 @@ def _posterior(x, y, w, precision):
 
 def test_how_far_a_map_carries_is_told_by_holding_out_each_motion_exactly():
     rng = np.random.default_rng(7)
-    n, noise = 300, 0.02
+    n, noise, offset = 600, 0.02, 0.05
     motion = np.repeat([0, 1, 2], n // 3)
     x = np.c_[np.ones(n), rng.normal(size=(n, 2))]
-    y = x @ np.array([0.3, 0.5, -0.2]) + rng.normal(0, noise, n)
-    y[motion == 2] += 0.1  # the map does not carry to the third motion as it does between two
-    w = rng.uniform(0.5, 1.0, n)
+    w = rng.uniform(0.3, 1.0, n)
+    # a label of weight w has noise σ/√w, as the fit models it
+    y = x @ np.array([0.3, 0.5, -0.2]) + rng.normal(0, noise, n) / np.sqrt(w)
+    y[motion == 2] += offset  # the map does not carry to the third motion as between two
     precision = 1 / noise**2
     cov, theta = _posterior(x, y, w, precision)
     post = JointPosterior(x, np.arange(n), w, cov, precision, theta, noise)
@@ -158,12 +179,37 @@ def test_how_far_a_map_carries_is_told_by_holding_out_each_motion_exactly():
         e = y[~keep] - x[~keep] @ theta_k
         expected_sq += float(w[~keep] @ (e * e))
         weight += float(w[~keep].sum())
-    assert transfer_var(post, y, motion) == pytest.approx(expected_sq / weight - noise**2)
-    assert np.sqrt(transfer_var(post, y, motion)) > 0.03
+    found = transfer_var(post, y, motion)
+    assert found == pytest.approx((expected_sq - noise**2 * n) / weight)  # the exact update
+    # the planted offset, seen from every side: held out, the third motion is off by all of
+    # it (the map learned from the other two), each of the others by half (the map then
+    # learned from one motion with it and one without)
+    assert np.sqrt(found) == pytest.approx(offset * np.sqrt((1 + 1 / 4 + 1 / 4) / 3), rel=0.15)
+    # ... and nothing planted, nothing found beyond the noise
+    flat = y.copy()
+    flat[motion == 2] -= offset
+    cov0, theta0 = _posterior(x, flat, w, precision)
+    post0 = JointPosterior(x, np.arange(n), w, cov0, precision, theta0, noise)
+    assert np.sqrt(transfer_var(post0, flat, motion)) < 0.2 * offset
     # one motion alone tells nothing; nor does a posterior without its mean
     assert transfer_var(post, y, np.zeros(n, np.int64)) == np.inf
     bare = JointPosterior(x, np.arange(n), w, cov, precision)
     assert transfer_var(bare, y, motion) == np.inf
+
+
+def test_a_malformed_observation_is_left_alone_not_a_crash():
+    angles = np.full((5, 25), np.nan)
+    angles[:, J["thumb_tm_flex"]] = 0.3
+    conf = np.ones((5, 25))
+    observations = no_observations(5)
+    for i, bad in enumerate(([0.1, 0.2], [0.0, 1.0, 0.0, 0.5], [float("nan")] * 3, "abc",
+                             [None, 1, 2])):  # fmt: skip
+        observations[i] = {"thumb_tm_flex": bad}
+    leaning = Leaning(observations, np.zeros((5, 25)), np.zeros(5, np.int64))
+    assert not leaning.any()
+    step = relabel(angles, conf, leaning, _exact(np.full((5, 25), 0.2)))
+    assert step.count == 0
+    np.testing.assert_array_equal(step.angles, angles)
 
 
 def test_the_session_is_fitted_again_once_after_the_relabelling():

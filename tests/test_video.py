@@ -554,10 +554,10 @@ def _back_view_inverts_tm_abduction_at_the_prompt(noise_deg: float = 1.0):
     return label
 
 
-def _tm_abduction_labels(tmp_path, motions, seed=6):
+def _tm_abduction_fit(tmp_path, motions, seed=6):
     """A real session (virtual glove, simulated user off the animation) of ``motions``, its
     back-view TM abduction labelled by :func:`_back_view_inverts_tm_abduction_at_the_prompt`,
-    fitted: the vision's labels, the fit's, and the truth, of the rows that label it."""
+    fitted: the fit, and the labels the vision stored (the fitter's rows)."""
     from handeyed.calibration.refit import fit_session, session_fit_data
 
     script = [s for s in default_script() if s.name in motions]
@@ -566,39 +566,48 @@ def _tm_abduction_labels(tmp_path, motions, seed=6):
         run_video_session(world, session, Plan(script), seed=seed,
                           labeller=_back_view_inverts_tm_abduction_at_the_prompt(), keyframes=0)  # fmt: skip
     fit = fit_session(session)
-    assert fit.latency is not None  # the curl tells it
-    before = session_fit_data(session, latency_s=fit.latency.latency_s)
-    truth = session_fit_data(session, use_truth=True, latency_s=fit.latency.latency_s)
-    k = JOINT_INDEX["thumb_tm_abd"]
-    rows = np.isfinite(before.angles[:, k])
-    assert rows.sum() >= 100 and len(truth.angles) == len(before.angles)
+    assert fit.latency is not None and fit.relabelled is not None  # the curls tell the latency
+    stored = session_fit_data(session, latency_s=fit.latency.latency_s)
     # the labels that lean on nothing are the vision's
+    k = JOINT_INDEX["thumb_tm_abd"]
     others = [j for j in range(len(JOINT_NAMES)) if j != k]
-    np.testing.assert_array_equal(fit.data.angles[:, others], before.angles[:, others])
-    return before.angles[rows, k], fit.data.angles[rows, k], truth.angles[rows, k]
+    np.testing.assert_array_equal(fit.data.angles[:, others], stored.angles[:, others])
+    return fit, stored
 
 
-def test_a_video_fit_inverts_the_back_views_tm_abduction_again_at_the_gloves_flexion(tmp_path):
-    """The stored TM abduction labels lean on the prompt's flexion; the fit takes them again
-    at the prompt's and its map's flexion weighed together, and they come closer to the truth
-    (measured: 3.38° → 2.22° RMS; 2.89° → 1.93° on the whole default script). The flexion's
-    map learned from two thumb motions, so how far it carries to the back view's motion can
-    be told."""
-    vision, fitted, truth = _tm_abduction_labels(
-        tmp_path, ("curl-radial", "thumb-spread", "thumb-circle", "thumb-opposition"))
+def test_a_video_fit_inverts_the_back_views_tm_abduction_again_and_maps_it_better(tmp_path):
+    """The whole default script. The stored TM abduction labels lean on the prompt's flexion;
+    the fit takes them again at the prompt's and its map's flexion weighed together, then
+    fits again: the TM abduction map held out (300 random poses of the subject) is at most
+    0.7 of the map fitted on the stored labels (measured 3.26° → 1.66°; seed 8: 1.44° →
+    0.79°). The flexion's map learned from two thumb motions, so how far it carries to the
+    back view's motions can be told; the spread and the cupping hold the thumb's flexion, so
+    the fit would learn the prompt's error there (the thumb's spread sweeps it)."""
+    from handeyed.calibration.fit import fit_profile
+    from handeyed.calibration.refit import VIDEO_MODELS
+    from handeyed.evaluate import held_out_score
+    from handeyed.profile.format import Profile
 
-    def rms(a):
-        return float(np.degrees(np.sqrt(np.mean(np.square(a - truth)))))
+    fit, stored = _tm_abduction_fit(tmp_path, tuple(s.name for s in default_script()))
+    step = fit.relabelled
+    assert step.count >= 300 and step.moved_rad > 0
+    assert {m.split("@")[0] for m in step.prompt_off_rad} == {"thumb_tm_flex"}
+    plain = Profile.from_dict(fit_profile(stored, models=VIDEO_MODELS).profile, source="stored")
+    subject = Subject.random(6)
 
-    assert rms(fitted) <= 0.75 * rms(vision), (rms(vision), rms(fitted))
+    def held_out(profile):
+        return held_out_score(profile, subject, GLOVE, 300, 1)["per_joint_deg"]["thumb_tm_abd"]
+
+    assert held_out(fit.profile) <= 0.7 * held_out(plain), (held_out(plain), held_out(fit.profile))
 
 
 def test_a_flexion_map_learned_from_one_motion_does_not_move_the_abduction_labels(tmp_path):
     """With one thumb motion, nothing tells how the flexion's map carries to the back view's
-    motion (there it is off by more than the prompt): the vision's labels stand."""
-    vision, fitted, _ = _tm_abduction_labels(
-        tmp_path, ("curl-radial", "thumb-spread", "thumb-circle"))
-    np.testing.assert_array_equal(fitted, vision)
+    motion: the vision's labels stand, and the session is fitted once."""
+    fit, stored = _tm_abduction_fit(tmp_path, ("curl-radial", "thumb-spread", "thumb-circle"))
+    k = JOINT_INDEX["thumb_tm_abd"]
+    np.testing.assert_array_equal(fit.data.angles[:, k], stored.angles[:, k])
+    assert fit.relabelled.count == 0
 
 
 # --- bad frames ------------------------------------------------------------------------------

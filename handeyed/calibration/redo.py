@@ -113,7 +113,7 @@ def refit_offsets_video(profile: Profile, session: Session, *, new_id: str,
         var = np.full_like(angles, np.inf)
         for joint, jm in fitted[0].joints.items():
             cv = (jm.fit or {}).get("cv_rmse_deg")
-            if cv is not None and np.isfinite(cv):
+            if cv is not None and np.isfinite(cv) and cv > 0:  # 0: the fit could not tell
                 var[:, JOINT_INDEX[joint]] = np.radians(float(cv)) ** 2
         return GloveReading(angles, var)
 

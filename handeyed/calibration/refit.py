@@ -19,6 +19,7 @@ from handeyed.calibration.relabel import (
     LEANS_ON,
     GloveReading,
     Leaning,
+    Relabelled,
     reading_var,
     refit_with_relabelling,
 )
@@ -44,22 +45,26 @@ VIDEO_GROUP_NS = 1_000_000_000
 
 @dataclass(frozen=True)
 class SessionFit:
-    """A fit of one session: the data it saw, the result, and the profile built from it;
-    of a video session, the camera latency its frames were paired at (None: too little motion
-    to estimate it, paired at 0)."""
+    """A fit of one session: the data it saw (with its TM labels as inverted again, see
+    ``relabelled``), the result, and the profile built from it; of a video session, the camera
+    latency its frames were paired at (None: too little motion to estimate it, paired at 0)."""
 
     data: FitData
     result: FitResult
     profile: Profile
     latency: LatencyEstimate | None = None
+    #: The video frames' TM labels inverted again before the last fit (None: none could be).
+    relabelled: Relabelled | None = None
 
 
 def session_fit_data(
     session: Session, *, use_truth: bool = False, latency_s: float | None = None
 ) -> FitData:
-    """The fitter's input from a session: mean counts of each hold and the vision labels; of a
-    video session, each usable frame's labels with the counts at its exposure, paired at
-    ``latency_s`` (default: estimated from the session).
+    """The fitter's input from a session as stored: mean counts of each hold and the vision
+    labels; of a video session, each usable frame's labels with the counts at its exposure,
+    paired at ``latency_s`` (default: estimated from the session). :func:`fit_session` fits
+    these, then inverts a video frame's thumb TM labels again (:mod:`.relabel`) and fits once
+    more.
 
     ``use_truth`` takes the synthetic truth instead of the vision labels (the ``oracle``).
     """
@@ -140,7 +145,9 @@ def fit_session(
     ``fallback=None`` leaves them out. ``models`` defaults to :data:`DEFAULT_MODELS`, for a
     video session :data:`VIDEO_MODELS`. A video session's frames are paired at ``latency``
     (another fit of the same session's :attr:`SessionFit.latency`), else at the latency
-    estimated from it.
+    estimated from it. A video session's thumb TM labels, which lean on the other TM angle,
+    are inverted again at the prompt's and the first fit's reading of it and the session is
+    fitted once more (:mod:`handeyed.calibration.relabel`; ``SessionFit.relabelled``).
     """
     if models is None:
         models = VIDEO_MODELS if session.is_video else DEFAULT_MODELS
@@ -168,8 +175,8 @@ def fit_session(
 
     # a video frame's TM labels lean on the other TM angle: taken again at a better estimate
     assert rows.weights is not None
-    (data, result), _ = refit_with_relabelling(rows.angles, rows.weights, leaning, fit,
-                                               glove_of)  # fmt: skip
+    (data, result), relabelled = refit_with_relabelling(rows.angles, rows.weights, leaning,
+                                                        fit, glove_of)  # fmt: skip
     draft: dict[str, Any] = dict(result.profile)
     if profile_id:
         draft["id"] = profile_id
@@ -185,7 +192,7 @@ def fit_session(
         fallback_profile = fallback
     if fallback_profile is not None:
         profile = with_fallback(profile, fallback_profile)
-    return SessionFit(data, result, profile, latency)
+    return SessionFit(data, result, profile, latency, relabelled)
 
 
 def _shipped_generic(glove_model: str, bits: int) -> Profile | None:

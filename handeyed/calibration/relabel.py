@@ -21,6 +21,18 @@ by inverse variance (:func:`leaned_on`):
   independent errors, their mean squared disagreement over the motion's frames is the sum of
   the two variances, so the wander's is that less the reading's (:func:`prompt_var`).
 
+They are weighed by what a fit would learn from each error, not by the error's size: a map
+learns the part of its labels' error its sensors can predict, and leaves the rest to average
+out. The reading's error is a function of the counts: all of it is learned. The wander is the
+user's angle off the prompt, which the sensors see only as the angle itself: over a motion
+whose prompt sweeps the angle widely, little of the wander is told apart from the sweep
+(:func:`learned_var`: its share is wander² / (wander² + the prompt's own variance)), over a
+motion that holds the angle still, all of it. So a label is moved toward the glove's reading
+where the prompt holds the angle it leans on, and stays near the vision's where the prompt
+sweeps it. (Weighed by the errors' sizes alone, one subject's TM abduction map learned the
+flexion map's error and was worse held out, though its labels had come closer to the truth:
+docs/vision.md.)
+
 Then the session is fitted again, once. Not to a fixed point: the first fit's maps learned from
 labels whose errors are the user's wander, which varies from frame to frame and averages out.
 After one relabelling each map's labels carry the *other* map's error instead, a systematic one,
@@ -42,10 +54,6 @@ from handeyed.hand import JOINT_BY_NAME, JOINT_INDEX
 
 #: Joint → the angle its view's inversion leans on.
 LEANS_ON = {"thumb_tm_abd": "thumb_tm_flex", "thumb_tm_flex": "thumb_tm_abd"}
-#: An abduction the hand model cannot show at the angle it is inverted at keeps at most this
-#: confidence (as :func:`handeyed.vision.thumb_tm.combine_thumb_tm` does for two views).
-OUTSIDE_CONFIDENCE = 0.2
-
 R = TypeVar("R")
 
 
@@ -62,8 +70,9 @@ class Leaning:
     motion: np.ndarray
 
     def any(self) -> bool:
-        """Whether a row has an observation :func:`relabel` would invert again."""
-        return any(set(seen or {}) & set(LEANS_ON) for seen in self.observations)
+        """Whether a row has an observation :func:`relabel` could invert again."""
+        return any(usable(j, v) for seen in self.observations
+                   for j, v in (seen or {}).items() if j in LEANS_ON)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -91,10 +100,13 @@ class Relabelled:
 
 def transfer_var(post: JointPosterior, labels_rad: np.ndarray, motion: np.ndarray) -> float:
     """How far (rad², beyond the labels' own noise) a joint's map carries to a motion it did not
-    learn from: the map refitted without each motion that labelled it in turn (an exact
-    update of its Gaussian posterior), its mean squared error on that motion's labels, less
-    the labels' noise variance. inf with fewer than two motions (nothing to tell it by), or
-    without the posterior's mean and noise.
+    learn from: the map refitted without each motion that labelled it in turn (its Gaussian
+    posterior updated exactly, the noise, prior widening, robust weights and design effect
+    held at the full fit's, as its cross-validation holds them), its weighted mean squared error
+    on that motion's labels, less the labels' noise (σ²/w for a label of weight w). It keeps the
+    held-out map's own posterior variance, so it errs toward the prompt. inf with fewer than
+    two motions (nothing to tell it by), without the posterior's mean and noise, or where the
+    update is singular.
 
     ``labels_rad`` (n,): the joint's labels at every row of the fit; ``motion`` (n,) each row's.
     """
@@ -106,23 +118,44 @@ def transfer_var(post: JointPosterior, labels_rad: np.ndarray, motion: np.ndarra
     motions = np.unique(m[ok])
     if len(motions) < 2:
         return float("inf")
-    precision = np.linalg.inv(post.cov)
-    b = precision @ post.theta
-    sq, weight = 0.0, 0.0
+    eye = np.eye(len(post.theta))
+    sq, weight, count = 0.0, 0.0, 0
     for k in motions:
         held = ok & (m == k)
         xk, yk, wk = x[held], y[held], w[held] * post.precision
-        theta = np.linalg.solve(precision - (xk * wk[:, None]).T @ xk, b - xk.T @ (wk * yk))
+        # without the motion: precision A − Aₖ, its information b − bₖ; solved as
+        # (I − C·Aₖ)·θₖ = θ − C·bₖ (C the posterior covariance), with no inverse of C
+        a_k, b_k = (xk * wk[:, None]).T @ xk, xk.T @ (wk * yk)
+        try:
+            theta = np.linalg.solve(eye - post.cov @ a_k, post.theta - post.cov @ b_k)
+        except np.linalg.LinAlgError:
+            return float("inf")
         sq += float(w[held] @ np.square(yk - xk @ theta))
         weight += float(w[held].sum())
-    return max(sq / weight - post.noise_rad**2, 0.0)
+        count += int(held.sum())
+    return max((sq - post.noise_rad**2 * count) / weight, 0.0)
 
 
 def reading_var(post: JointPosterior, labels_rad: np.ndarray, motion: np.ndarray) -> np.ndarray:
     """The variance (rad², per row) of a fitted map's reading of its joint at each row of the
-    fit: :func:`transfer_var` plus the map's posterior variance at the row's counts."""
+    fit: :func:`transfer_var` plus the map's posterior variance at the row's counts (which the
+    transfer already holds in part: again toward the prompt)."""
     at_row = np.sum((post.design @ post.cov) * post.design, axis=1)
     return at_row + transfer_var(post, labels_rad, motion)
+
+
+def usable(joint: str, observation: object) -> bool:
+    """Whether ``observation`` is one :func:`invert` can use for ``joint``: finite numbers, one
+    for the back view's abduction, 3 or 9 for the thumb view's flexion (its metacarpal's
+    direction, then the index metacarpal's measured and predicted ones)."""
+    if not isinstance(observation, list | tuple):
+        return False
+    sizes = (1,) if joint == "thumb_tm_abd" else (3, 9)
+    try:
+        values = np.asarray(observation, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return values.ndim == 1 and len(values) in sizes and bool(np.isfinite(values).all())
 
 
 def invert(joint: str, observation: list[float], other_rad: float) -> tuple[float, bool]:
@@ -148,10 +181,20 @@ def prompt_var(prompt_rad: np.ndarray, glove_rad: np.ndarray, glove_var_rad2: np
     return max(gap - float(np.mean(glove_var_rad2)), 0.0)
 
 
+def learned_var(wander_var_rad2: float, prompt_spread_rad2: float) -> float:
+    """Of the user's wander off the prompt (variance ``wander_var_rad2``), the part a map's
+    sensors can tell apart over a motion whose prompt varies by ``prompt_spread_rad2``: the
+    sensors see the angle, prompt plus wander, and the wander's best prediction from it
+    explains wander² / (wander² + spread) of its variance (rad²)."""
+    total = wander_var_rad2 + prompt_spread_rad2
+    return wander_var_rad2 * wander_var_rad2 / total if total > 0 else 0.0
+
+
 def leaned_on(prompt_rad: float, prompt_var_rad2: float, glove_rad: float,
               glove_var_rad2: float) -> float:  # fmt: skip
     """The other angle a label is inverted at: the prompt's and the glove's reading, each
-    weighed by the inverse of its variance."""
+    weighed by the inverse of the error variance a fit would learn from it (the prompt's:
+    :func:`learned_var`; the reading's: all of it)."""
     total = prompt_var_rad2 + glove_var_rad2
     trust = prompt_var_rad2 / total if total > 0 else 0.0
     return prompt_rad + trust * (glove_rad - prompt_rad)
@@ -159,20 +202,23 @@ def leaned_on(prompt_rad: float, prompt_var_rad2: float, glove_rad: float,
 
 def relabel(angles: np.ndarray, confidence: np.ndarray, leaning: Leaning,
             glove: GloveReading) -> Relabelled:  # fmt: skip
-    """Every label with an observation of a joint in :data:`LEANS_ON` and a stored prompt,
-    inverted again at :func:`leaned_on` of the angle it leans on, the prompt's variance
-    :func:`prompt_var` over the frames of its motion.
+    """Every label with a :func:`usable` observation of a joint in :data:`LEANS_ON` and a
+    stored prompt, inverted again at :func:`leaned_on` of the angle it leans on, the prompt's
+    error :func:`prompt_var` over the frames of its motion, of which a fit would learn
+    :func:`learned_var` (0: the motion's labels stand).
 
     ``angles``, ``confidence`` (n, 25): the labels (NaN: none); ``leaning``: what they were
     inverted from; ``glove``: the fitted map's reading of each row. A row without an
     observation or a prompt, or whose glove reading has no finite variance (nothing tells how
     far the map carries), is returned as it is.
     """
+    from handeyed.vision.features import OUTSIDE_TM_ABD_CONFIDENCE
+
     out, conf = angles.copy(), confidence.copy()
     todo: dict[tuple[str, int], list[int]] = {}  # (joint, motion) → rows to invert again
     for i, seen in enumerate(leaning.observations):
         for joint, observation in (seen or {}).items():
-            if joint not in LEANS_ON or not observation:
+            if joint not in LEANS_ON or not usable(joint, observation):
                 continue
             o = JOINT_INDEX[LEANS_ON[joint]]
             known = (angles[i, JOINT_INDEX[joint]], leaning.prompts[i, o],
@@ -186,13 +232,16 @@ def relabel(angles: np.ndarray, confidence: np.ndarray, leaning: Leaning,
         p, g, v = leaning.prompts[rows, o], glove.angles_rad[rows, o], glove.var_rad2[rows, o]
         off = prompt_var(p, g, v)
         spread[f"{LEANS_ON[joint]}@{motion}"] = float(np.sqrt(off))
+        learned = learned_var(off, float(np.var(p)))
+        if learned == 0.0:
+            continue  # the prompt is as good as anything here: the vision's labels stand
         for i, pi, gi, vi in zip(rows, p, g, v, strict=True):
             value, inside = invert(joint, leaning.observations[i][joint],
-                                   leaned_on(float(pi), off, float(gi), float(vi)))  # fmt: skip
+                                   leaned_on(float(pi), learned, float(gi), float(vi)))  # fmt: skip
             moved.append(value - angles[i, j])
             out[i, j] = value
-            if not inside:
-                conf[i, j] = min(conf[i, j], OUTSIDE_CONFIDENCE)
+            if not inside:  # the hand model cannot show it there: as the vision caps it
+                conf[i, j] = min(conf[i, j], OUTSIDE_TM_ABD_CONFIDENCE)
     rms = float(np.sqrt(np.mean(np.square(moved)))) if moved else 0.0
     return Relabelled(out, conf, len(moved), rms, spread)
 
@@ -202,7 +251,8 @@ def refit_with_relabelling(
     fit: Callable[[np.ndarray, np.ndarray], R], glove_of: Callable[[R], GloveReading],
 ) -> tuple[R, Relabelled | None]:  # fmt: skip
     """Fit, relabel at the fit's glove reading, fit again (see the module docstring for why
-    once); without a label to invert again, the first fit.
+    once); without a label to invert again, or when the relabelling moved none, the first
+    fit.
 
     ``fit(angles, confidence)`` fits the labels; ``glove_of(result)`` is that fit's reading of
     the rows' counts. Returns the fit kept and the relabelling (None: none).
@@ -211,4 +261,6 @@ def refit_with_relabelling(
     if not leaning.any():
         return result, None
     step = relabel(angles, confidence, leaning, glove_of(result))
+    if step.count == 0:
+        return result, step  # nothing inverted again: the first fit is the fit
     return fit(step.angles, step.confidence), step

@@ -132,7 +132,8 @@ class Uncertainty:
         for joint, p in list(self.posteriors.items()):
             after = self._played_again(joint, segment, first, moves, pace)
             if after is not None:
-                self.posteriors[joint] = dataclasses.replace(p, cov=after)
+                # the labels are not taken yet: the mean they would move is unknown
+                self.posteriors[joint] = dataclasses.replace(p, cov=after, theta=None)
 
 
 def _updated(cov: np.ndarray, information: np.ndarray) -> np.ndarray:

@@ -71,9 +71,10 @@ class FrameLabel:
     and their ``confidence`` it measured, or ``skipped`` (one of :data:`SKIP_REASONS`) and
     ``note`` why; ``truth`` is the synthetic hand at its exposure (25 radians; evaluation).
     ``observations``: joint → the raw view measurement its angle was inverted from, for the
-    labels that lean on an angle the view does not see (the thumb's TM angles), and ``prompt``
-    the pose (25 radians) the vision measured the frame against, which is where it took those
-    angles from (see :mod:`handeyed.calibration.relabel`)."""
+    labels that lean on an angle the view does not see (the thumb's TM angles), and, for a
+    frame with such a label, ``prompt``: the pose (25 radians) the vision measured the frame
+    against, which is where it took those angles from (see
+    :mod:`handeyed.calibration.relabel`)."""
 
     t_ns: int
     view: str
@@ -123,8 +124,10 @@ def measure_frame(
     observations = {k: [float(x) for x in v] for k, v in result.observations.items()
                     if k in angles}  # fmt: skip
     if angles:
+        # the prompt is what a leaning label was inverted at: kept where there is one
+        kept = tuple(float(x) for x in prompt) if observations else None
         return FrameLabel(frame.t_ns, frame.view, angles, confidence, None, "", unmeasured, truth,
-                          observations, tuple(float(x) for x in prompt))  # fmt: skip
+                          observations, kept)  # fmt: skip
     found = len(result.markers)
     reason = "no_hand" if found < MIN_MARKERS else "unmeasured"
     return FrameLabel(frame.t_ns, frame.view, {}, {}, reason, f"{found} marker(s) found",
@@ -328,7 +331,8 @@ def session_track(session: Session) -> tuple[FrameLabels, GloveTrack]:
     motions: dict[str, int] = {}  # a part played again is its segment's motion
     parts = []
     for s in segments:
-        k = motions.setdefault(str(s.segment.get("name", "")).split("#")[0], len(motions))
+        name = str(s.segment.get("name") or f"#{s.index}").split("#")[0] or f"#{s.index}"
+        k = motions.setdefault(name, len(motions))
         got = labels_of(s.frames)
         parts.append(replace(got, motion=np.full(len(got.t_ns), k, np.int64)))
     labels = FrameLabels.concat(parts)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -65,6 +66,10 @@ def main(args: argparse.Namespace) -> int:
     if sys.stderr.isatty():
         print(file=sys.stderr)
     print(format_report(fit.result, fit.profile))
+    if fit.relabelled is not None and fit.relabelled.count:
+        step = fit.relabelled
+        print(f"\nthumb TM labels inverted again at the glove's reading of the other TM angle: "
+              f"{step.count} (moved {math.degrees(step.moved_rad):.1f}° RMS), then fitted again")
     out = write_profile(fit, args.output)
     print(f"\nwrote {out} (id {fit.profile.id})")
     if args.plot:

@@ -59,6 +59,11 @@ SIDE_CMC = {v: tuple(j for j in VIEWS[v].measures if j.endswith("_cmc"))
             for v in SIDE_VIEWS}  # fmt: skip
 #: CMC labels rest on two short marker lines (≈ 20 mm): their confidence is scaled by this.
 ARCH_CONFIDENCE = 0.8
+#: A TM abduction the back view's angle gives outside what the hand model can show at the
+#: TM flexion it is inverted at (the value clamped to the table's end) keeps at most this
+#: confidence (a factor on the markers' quality here; a cap where two views or the glove's
+#: reading invert it again: :mod:`~handeyed.vision.thumb_tm`, ``calibration.relabel``).
+OUTSIDE_TM_ABD_CONFIDENCE = 0.2
 #: A CMC angle farther than this (rad) outside the joint's range of motion is not a label.
 ARCH_MARGIN = float(np.radians(8.0))
 #: A blob this many times a marker's expected area (foreshortened) is two markers merged: its
@@ -781,7 +786,8 @@ class FeatureExtractor:
         flex = float(self.layout.prompt[hand_model.JOINT_INDEX["thumb_tm_flex"]])
         value, inside = tm_abd_from_observation(measured, flex)
         self.out.observations["thumb_tm_abd"] = [measured]
-        self._set("thumb_tm_abd", value, self._quality(names) * (0.9 if inside else 0.2))
+        factor = 0.9 if inside else OUTSIDE_TM_ABD_CONFIDENCE
+        self._set("thumb_tm_abd", value, self._quality(names) * factor)
 
 
 def _rest_arch(finger: str, prompt: np.ndarray) -> float:

@@ -38,7 +38,11 @@ def combine_thumb_tm(back: VisionResult, thumb: VisionResult) -> ThumbTM:
     angle lies outside what the hand model can show at the solved flexion.
     Raises :class:`VisionError` when either view did not measure its TM angle.
     """
-    from handeyed.vision.features import tm_abd_from_observation, tm_flex_from_observation
+    from handeyed.vision.features import (
+        OUTSIDE_TM_ABD_CONFIDENCE,
+        tm_abd_from_observation,
+        tm_flex_from_observation,
+    )
 
     if back.view != "back" or thumb.view not in ("thumb", "thumb_bent"):
         raise VisionError(
@@ -58,5 +62,5 @@ def combine_thumb_tm(back: VisionResult, thumb: VisionResult) -> ThumbTM:
         flex = tm_flex_from_observation(seen_flex, abd)
     abd_conf = back.confidence["thumb_tm_abd"]
     if not inside:
-        abd_conf = min(abd_conf, 0.2)
+        abd_conf = min(abd_conf, OUTSIDE_TM_ABD_CONFIDENCE)
     return ThumbTM(flex, abd, thumb.confidence["thumb_tm_flex"], abd_conf)
