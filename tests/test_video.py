@@ -568,6 +568,13 @@ def _tm_abduction_fit(tmp_path, motions, seed=6):
     fit = fit_session(session)
     assert fit.latency is not None and fit.relabelled is not None  # the curls tell the latency
     stored = session_fit_data(session, latency_s=fit.latency.latency_s)
+    # `handeyed fit` says so when it inverted labels again
+    run = subprocess.run([sys.executable, "-m", "handeyed", "fit", str(session.directory),
+                          "-o", str(tmp_path / "p.json")], capture_output=True, text=True,
+                         timeout=120)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    said = "thumb TM labels inverted again at the glove's reading"
+    assert (said in run.stdout) == (fit.relabelled.count > 0), run.stdout[-400:]
     # the labels that lean on nothing are the vision's
     k = JOINT_INDEX["thumb_tm_abd"]
     others = [j for j in range(len(JOINT_NAMES)) if j != k]
