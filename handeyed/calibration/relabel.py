@@ -36,9 +36,8 @@ docs/vision.md.)
 Then the session is fitted again, once. Not to a fixed point: the first fit's maps learned from
 labels whose errors are the user's wander, which varies from frame to frame and averages out.
 After one relabelling each map's labels carry the *other* map's error instead, a systematic one,
-and the two feed each other with a gain near 1 (1° of flexion moves the back view's abduction by
-about 1.2°, 1° of abduction the thumb view's flexion by about 1.1°), so further passes swing
-instead of settling.
+and the two feed each other with a gain near 1 (a degree of one TM angle moves the other's
+label by about a degree), so further passes swing instead of settling.
 """
 
 from __future__ import annotations
