@@ -212,7 +212,7 @@ class Plan:
             joint = max(pick.drop, key=lambda j: pick.drop[j])
             why = why_again(joint, uncertainty.sd_deg()[joint], cov.get(joint))
             part = script[played.name].part(pick.first, pick.moves, why, pace=REPEAT_PACE)
-            taken = sum(p.name.split("#")[0] == played.name for p in parts)
+            taken = sum(p.motion == played.name for p in parts)
             if taken:  # a second part of the same segment: its own name (its animation differs)
                 part = dataclasses.replace(part, name=f"{part.name}-{taken + 1}")
             parts.append(part)

@@ -85,6 +85,11 @@ class Segment:
         return {j: float(span[i]) for i, j in enumerate(JOINT_NAMES) if span[i] >= 1.0}
 
     @property
+    def motion(self) -> str:
+        """The script's segment this one is, or was cut from (:func:`motion_of`)."""
+        return motion_of(self.name)
+
+    @property
     def moves(self) -> int:
         """Keyframe-to-keyframe moves in this segment."""
         return len(self.keyframes) - 1
@@ -104,7 +109,7 @@ class Segment:
         if not (first >= 0 and moves >= 1 and first + moves <= self.moves) or pace <= 0:
             raise ValueError(f"segment {self.name!r}: no part of {moves} move(s) from move "
                              f"{first} at pace {pace} in its {self.moves}")  # fmt: skip
-        return Segment(f"{self.name.split('#')[0]}#again", self.view, self.group,
+        return Segment(f"{self.motion}#again", self.view, self.group,
                        self.keyframes[first : first + moves + 1], self.part_s(moves, pace),
                        self.prompt, why, self.lead_in_s)  # fmt: skip
 
@@ -234,6 +239,12 @@ def redo_script() -> tuple[Segment, ...]:
                 (spread_pose(0.8, 0), spread_pose(-0.5, 0), spread_pose(0.8, 0)), 4.0,
                 "re-don: back of the hand to the camera, spread the fingers, close, spread"),
     )  # fmt: skip
+
+
+def motion_of(name: str) -> str:
+    """The script's segment a segment named ``name`` is, or was cut from: a part played again
+    is named ``<motion>#again``, ``<motion>#again-2``, … (:meth:`Segment.part`)."""
+    return name.split("#")[0]
 
 
 def script_duration_s(script: Sequence[Segment]) -> float:

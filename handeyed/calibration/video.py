@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from handeyed.calibration.latency import LatencyEstimate, estimate_latency
-from handeyed.calibration.motion import Segment
+from handeyed.calibration.motion import Segment, motion_of
 from handeyed.calibration.pairing import (
     FrameLabels,
     GloveTrack,
@@ -331,8 +331,9 @@ def session_track(session: Session) -> tuple[FrameLabels, GloveTrack]:
     motions: dict[str, int] = {}  # a part played again is its segment's motion
     parts = []
     for s in segments:
-        name = str(s.segment.get("name") or f"#{s.index}").split("#")[0] or f"#{s.index}"
-        k = motions.setdefault(name, len(motions))
+        # a segment stored without a name is a motion of its own
+        name = str(s.segment.get("name") or "")
+        k = motions.setdefault(motion_of(name) if name else f"#{s.index}", len(motions))
         got = labels_of(s.frames)
         parts.append(replace(got, motion=np.full(len(got.t_ns), k, np.int64)))
     labels = FrameLabels.concat(parts)

@@ -341,7 +341,9 @@ def _guidance_line(progress: dict[str, Any]) -> str:
     labelled = {j for j, c in progress.get("labels", {}).items() if c.get("count")}
     worst = sorted(((j, v) for j, v in sd.items() if j in labelled), key=lambda kv: -kv[1])[:3]
     unlabelled = sorted(j for j in sd if j not in labelled)
-    parts = sum("#" in name for name in progress["remaining"])
+    from handeyed.calibration.motion import motion_of
+
+    parts = sum(motion_of(name) != name for name in progress["remaining"])
     line = (f"    guidance: the session so far fitted in {progress['judging_s']:.2f} s; least "
             f"certain {', '.join(f'{j} ±{v:.1f}°' for j, v in worst) or 'none labelled'}; "
             f"{parts} part(s) to play again")  # fmt: skip
