@@ -49,6 +49,7 @@ from handeyed.calibration.fit_prior import (
     Prior,
     build_prior,
     cross_validate,
+    mapped_var,
     posterior,
     sensor_scales,
     to_raw,
@@ -378,6 +379,17 @@ class JointPosterior:
     precision: float
     theta: np.ndarray | None = None
     noise_rad: float | None = None
+
+    def reading_rad(self) -> np.ndarray:
+        """The map's angle (radians) at every capture of the fit's data: what the glove reads
+        there (ValueError when the posterior's mean was not kept)."""
+        if self.theta is None:
+            raise ValueError("the posterior's mean is not kept: no reading")
+        return np.asarray(self.design @ self.theta)
+
+    def variance_rad2(self) -> np.ndarray:
+        """The posterior variance (radians²) of the map's angle at every capture."""
+        return mapped_var(self.design, self.cov)
 
     @functools.cached_property
     def moments(self) -> np.ndarray:

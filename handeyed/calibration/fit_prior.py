@@ -278,7 +278,13 @@ class Posterior:
     def sd(self, design: np.ndarray) -> np.ndarray:
         """Posterior sd (radians) of the mapped angle at each design row (the map's own
         uncertainty, not the label noise)."""
-        return np.sqrt(np.maximum(np.sum((design @ self.cov) * design, axis=1), 0.0))
+        return np.sqrt(mapped_var(design, self.cov))
+
+
+def mapped_var(design: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """The variance (radians²) of a linear map's angle at each design row, its coefficients'
+    covariance ``cov``: ``dᵀ·cov·d`` row by row, at least 0."""
+    return np.maximum(np.sum((design @ cov) * design, axis=1), 0.0)
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,6 @@ from handeyed.calibration.session import Session
 from handeyed.errors import CalibrationError
 from handeyed.hand import JOINT_INDEX, JOINT_NAMES
 from handeyed.profile.format import Profile, save_profile
-from handeyed.profile.mapper import Mapper
 from handeyed.profile.store import shipped_generic_path
 
 DEFAULT_MODELS = ("linear", "linear2", "coupled", "ridge", "poly")
@@ -165,11 +164,12 @@ def fit_session(
         return data, fit_profile(data, models=tuple(models), progress=progress)
 
     def glove_of(fitted: tuple[FitData, FitResult]) -> GloveReading:
-        draft = Profile.from_dict(fitted[1].profile, source="the fit before relabelling")
-        angles = Mapper.from_profile(draft, rows.sensors).map_batch(rows.counts)
-        var = np.full_like(angles, np.inf)
+        # the angles leaned on, as the first fit's posteriors read them at every row
+        angles = np.full(rows.angles.shape, np.nan)
+        var = np.full(rows.angles.shape, np.inf)
         for joint in set(LEANS_ON.values()) & set(fitted[1].posteriors):
             post, j = fitted[1].posteriors[joint], JOINT_INDEX[joint]
+            angles[:, j] = post.reading_rad()
             var[:, j] = reading_var(post, fitted[0].angles[:, j], leaning.motion)
         return GloveReading(angles, var)
 

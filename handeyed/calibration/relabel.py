@@ -76,8 +76,8 @@ class Leaning:
 
 @dataclass(frozen=True)
 class GloveReading:
-    """A fitted map's angles of each row's counts (``angles_rad``, n × 25) and their variance
-    (``var_rad2``, n × 25, rad²; inf where nothing tells it)."""
+    """A fitted map's angles of each row's counts (``angles_rad``, n × 25; NaN where it gives
+    none) and their variance (``var_rad2``, n × 25, rad²; inf where nothing tells it)."""
 
     angles_rad: np.ndarray
     var_rad2: np.ndarray
@@ -139,8 +139,7 @@ def reading_var(post: JointPosterior, labels_rad: np.ndarray, motion: np.ndarray
     """The variance (rad², per row) of a fitted map's reading of its joint at each row of the
     fit: :func:`transfer_var` plus the map's posterior variance at the row's counts (which the
     transfer already holds in part: again toward the prompt)."""
-    at_row = np.sum((post.design @ post.cov) * post.design, axis=1)
-    return at_row + transfer_var(post, labels_rad, motion)
+    return post.variance_rad2() + transfer_var(post, labels_rad, motion)
 
 
 def usable(joint: str, observation: object) -> bool:
