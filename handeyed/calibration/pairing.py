@@ -71,18 +71,16 @@ class FrameLabels:
 
     def __post_init__(self) -> None:
         m = len(self.t_ns)
-        if len(self.observations) != m:
-            if len(self.observations):
-                raise ValueError("frame labels: observations (m,) must match t_ns (m,)")
-            object.__setattr__(self, "observations", no_observations(m))
-        if len(self.prompts) != m:
-            if len(self.prompts):
-                raise ValueError("frame labels: prompts (m, 25) must match t_ns (m,)")
-            object.__setattr__(self, "prompts", np.full((m, len(JOINT_NAMES)), np.nan))
-        if len(self.motion) != m:
-            if len(self.motion):
-                raise ValueError("frame labels: motion (m,) must match t_ns (m,)")
-            object.__setattr__(self, "motion", np.full(m, -1, np.int64))
+        defaults = {"observations": lambda: no_observations(m),
+                    "prompts": lambda: np.full((m, len(JOINT_NAMES)), np.nan),
+                    "motion": lambda: np.full(m, -1, np.int64)}  # fmt: skip
+        for name, default in defaults.items():
+            given = getattr(self, name)
+            if len(given) == m:
+                continue
+            if len(given):
+                raise ValueError(f"frame labels: {name} must have one row per frame ({m})")
+            object.__setattr__(self, name, default())  # not given: none for every frame
 
     @classmethod
     def empty(cls) -> FrameLabels:
